@@ -1,0 +1,75 @@
+# The simulations of Section IV of Sun, Wang, Shang and Feng, "A
+# Synchronization Approach to Trajectory Tracking of Multiple Mobile Robots
+# While Maintaining Time-Varying Formations", IEEE T-RO 25(5), 2009: twenty
+# point-mass robots on an ellipse that turns into a rounded rectangle,
+# synchronous (Fig. 5) and non-synchronous (Fig. 6) control.
+#
+# Values the paper gives are marked "paper"; every other value is our choice,
+# and the comment says why. Robot indices are zero-based (the paper counts
+# from 1). Units: m, kg, s, deg.
+#
+# Root keys beginning with an underscore are private: they hold the shared
+# parts (YAML anchors) and are not scenarios.
+
+_paper: &paper
+  duration: 10.0                  # s; the paper's figures span 10 s
+  robots:
+    count: 20                     # paper
+    drive: point_mass             # paper: eq. (1)
+    # paper: M_i = diag(0.5 + 0.075 i, 0.5 + 0.075 i), i = 1..20 (kg)
+    mass: [0.575, 0.65, 0.725, 0.8, 0.875, 0.95, 1.025, 1.1, 1.175, 1.25,
+           1.325, 1.4, 1.475, 1.55, 1.625, 1.7, 1.775, 1.85, 1.925, 2.0]
+    # Not given; the heading does not move a point mass, so any value will do.
+    rotational_inertia: 0.1       # kg m^2
+    initial_position: []          # paper: all start on the ellipse (m0 = 1)
+    initial_heading_deg: 0.0      # not given; irrelevant for a point mass
+  formation:
+    # The paper gives no radii; we chose a = 2 m, b = 1 m, held fixed as the
+    # paper says.
+    a: {initial: 2.0}
+    b: {initial: 1.0}
+    # paper: m from 1 to 1/8 by eq. (35), x0 + (xf - x0)(1 - exp(-t)).
+    m: {initial: 1.0, final: 0.125, profile: exponential, rate: 1.0}
+    # The paper gives no angles, only that they avoid the axes. The default,
+    # 360 (i + 0.5) / 20 = 9, 27, ..., 351 deg, keeps every robot 9 deg off
+    # the axes and spaces them evenly.
+    phase_deg: []
+    center_x: {initial: 0.0}      # not given; the origin
+    center_y: {initial: 0.0}      # not given; the origin
+    coupling: inverse_shape       # paper: c_i = A_i^-1, eq. (37)
+    axis_tolerance_deg: 1.0       # our margin; the robots stay 9 deg away
+  controller: &paper_controller
+    mode: sampled                 # paper: a digital controller
+    period: 0.005                 # paper: sampling period 0.005 s
+    topology: ring                # paper: neighbours i - 1 and i + 1 mod n
+    Lambda: 35.0                  # paper
+    K_r: 120.0                    # paper
+    # Heading gains: given only for the experiments (k_p = k_v = 10); unused
+    # by the translation of a point mass.
+    k_p: 10.0
+    k_v: 10.0
+    heading_deadband: 0.001       # m; our choice (eq. 23 is undefined at e = 0)
+    adaptation_gain: 0.0          # paper: known inertia in Section IV
+    initial_mass_estimate: []     # unused without adaptation
+  planner:
+    faults: []
+    abandon: []
+  # RK2 with fixed steps of controller.period (the sampled-mode default):
+  # exact for a point mass under a held command.
+  simulator_config: {}
+  log_period: 0.005               # s; one sample per control period
+  random_seed: 0
+
+paper_sync:
+  <<: *paper
+  controller:
+    <<: *paper_controller
+    beta: 15.0                    # paper
+    K_eps: 10.0                   # paper
+
+paper_nonsync:
+  <<: *paper
+  controller:
+    <<: *paper_controller
+    beta: 0.0                     # paper: the non-synchronous baseline
+    K_eps: 0.0                    # paper: the non-synchronous baseline

@@ -1,0 +1,232 @@
+"""simulate(scenario) -> Result: run the closed loop in Drake's Simulator."""
+
+import dataclasses
+import math
+import os
+import tempfile
+import typing
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+
+from drake_formation import law
+from drake_formation.diagram import (
+    TELEMETRY_SIZE,
+    TELEMETRY_SLICES,
+    build_diagram,
+    make_formation,
+)
+from drake_formation.systems import layout
+from drake_formation.systems.planner import Abandonment, Fault, fleet_status
+
+# The arrays a Result holds, with their shapes (T log times, n robots).
+RESULT_ARRAYS = {
+    "t": "(T,) s",
+    "q": "(T, n, 2) m",
+    "v": "(T, n, 2) m/s",
+    "theta": "(T, n) rad",
+    "omega": "(T, n) rad/s",
+    "q_desired": "(T, n, 2) m",
+    "v_desired": "(T, n, 2) m/s",
+    "position_error": "(T, n, 2) m, q_desired - q",
+    "sync_error": "(T, n, 2) eps_i of eq. 7",
+    "force": "(T, n, 2) N, applied",
+    "heading_torque": "(T, n) N m, applied",
+    "integral": "(T, n, 2) w_i = int s_i",
+    "mass_estimate": "(T, n, 2) kg",
+    "mass": "(n,) kg, true",
+    "active": "(T, n) 1 active, 0 abandoned",
+    "actuator_gain": "(T, n)",
+    "lyapunov": "(T,) V of Theorem 1",
+}
+
+
+@dataclasses.dataclass
+class Result:
+    """A simulated run: every array of RESULT_ARRAYS plus the scenario text."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    theta: np.ndarray
+    omega: np.ndarray
+    q_desired: np.ndarray
+    v_desired: np.ndarray
+    position_error: np.ndarray
+    sync_error: np.ndarray
+    force: np.ndarray
+    heading_torque: np.ndarray
+    integral: np.ndarray
+    mass_estimate: np.ndarray
+    mass: np.ndarray
+    active: np.ndarray
+    actuator_gain: np.ndarray
+    lyapunov: np.ndarray
+    scenario: str = ""
+
+    def save(self, path) -> None:
+        """Writes the result as .npz atomically (a temporary file renamed)."""
+        path = os.fspath(path)
+        folder = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez_compressed(
+                    f,
+                    **{k: getattr(self, k) for k in RESULT_ARRAYS},
+                    scenario=np.array(self.scenario),
+                )
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    @staticmethod
+    def load(path) -> "Result":
+        with np.load(path) as data:
+            fields = {k: data[k] for k in RESULT_ARRAYS}
+            return Result(**fields, scenario=str(data["scenario"]))
+
+
+def _log_times(duration: float, log_period: float) -> np.ndarray:
+    count = math.floor(duration / log_period + 1e-9)
+    times = log_period * np.arange(count + 1)
+    if duration - times[-1] > 1e-9 * max(1.0, duration):
+        times = np.append(times, duration)
+    return times
+
+
+def check_scenario(scenario) -> None:
+    """Raises FormationError if the formation cannot be tracked (see
+    SuperellipseFormation.check), at a grid of 2001 times and the log times."""
+    grid = np.union1d(
+        np.linspace(0.0, scenario.duration, 2001),
+        _log_times(scenario.duration, scenario.log_period),
+    )
+    make_formation(scenario).check(
+        grid, axis_tolerance_deg=scenario.formation.axis_tolerance_deg
+    )
+
+
+def simulate(
+    scenario, *, progress: typing.Callable[[float], None] | None = None
+) -> Result:
+    """Simulates a scenario and returns its Result; prints nothing.
+
+    The run is checked first (:func:`check_scenario`). Robots start at rest,
+    at ``robots.initial_position`` or their desired position at t = 0.
+    Telemetry is logged at every multiple of ``log_period`` (and at
+    ``duration``) after the discrete updates due then, so ``force`` at t_k is
+    the force applied from t_k on. ``progress``, if given, is called with the
+    simulated time after each log time.
+    """
+    check_scenario(scenario)
+    built = build_diagram(scenario)
+    n = scenario.robots.count
+    simulator = Simulator(built.diagram)
+    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    context = simulator.get_mutable_context()
+    context.SetTime(0.0)
+    q0 = scenario.initial_positions()
+    if q0 is None:
+        q0 = built.planner.fleet_reference(0.0)[:, layout.Q_DESIRED]
+    theta0 = scenario.initial_headings_rad()
+    for i, robot in enumerate(built.robots):
+        plant = robot.GetSubsystemByName("plant")
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        plant_context.SetContinuousState([q0[i][0], q0[i][1], theta0[i], 0.0, 0.0, 0.0])
+    simulator.Initialize()
+    times = _log_times(scenario.duration, scenario.log_period)
+    for t in times:
+        simulator.AdvanceTo(t)
+        simulator.AdvancePendingEvents()
+        built.diagram.ForcedPublish(context)
+        if progress is not None:
+            progress(float(t))
+    log = built.logger.FindLog(context)
+    data = np.array(log.data()).T.reshape(len(times), n, TELEMETRY_SIZE)
+    return analyze(scenario, np.array(log.sample_times()), data)
+
+
+def analyze(scenario, t, telemetry) -> Result:
+    """Builds a Result from logged telemetry (T, n, TELEMETRY_SIZE).
+
+    Desired trajectories and the planner's status are pure functions of time
+    and are re-evaluated; sync errors and V are computed from the logged
+    states with the same law functions the controllers use.
+    """
+    from drake_formation.scenario import scenario_to_yaml
+
+    n = scenario.robots.count
+    ctrl = scenario.controller
+    formation = make_formation(scenario)
+    faults = [Fault(f.robot, f.time, f.actuator_gain) for f in scenario.planner.faults]
+    abandon = [Abandonment(a.robot, a.time) for a in scenario.planner.abandon]
+    refs = [formation.reference(tk) for tk in t]
+    stack = {
+        name: np.stack([getattr(r, name) for r in refs])
+        for name in ("q_desired", "v_desired", "a_desired", "c", "c_dot", "c_ddot")
+    }
+    status = np.array([fleet_status(tk, n, faults, abandon) for tk in t])
+    active, gain = status[:, 0], status[:, 1]
+    x, wrench, w, mass_estimate = (
+        telemetry[..., TELEMETRY_SLICES[name]]
+        for name in ("state", "applied_wrench", "integral", "mass_estimate")
+    )
+    q, v = x[..., layout.POSITION], x[..., layout.VELOCITY]
+    e = stack["q_desired"] - q
+    e_dot = stack["v_desired"] - v
+    terms = law.fleet_synchronous_control(
+        e=e,
+        e_dot=e_dot,
+        v_desired=stack["v_desired"],
+        a_desired=stack["a_desired"],
+        v=v,
+        c=stack["c"],
+        c_dot=stack["c_dot"],
+        c_ddot=stack["c_ddot"],
+        w=w,
+        mass_estimate=mass_estimate,
+        active=active,
+        link_next=law.ring_links(n, ctrl.topology),
+        beta=ctrl.beta,
+        Lambda=ctrl.Lambda,
+        K_eps=ctrl.K_eps,
+        K_r=scenario.K_r_values(),
+        adaptation_gain=ctrl.adaptation_gain,
+    )
+    mass = scenario.masses()
+    mass2 = np.repeat(mass[:, None], 2, axis=1)
+    lyapunov = law.lyapunov(
+        rho=terms.rho,
+        mass=mass2,
+        eps=terms.sync_error,
+        w=w,
+        beta=ctrl.beta,
+        Lambda=ctrl.Lambda,
+        K_eps=ctrl.K_eps,
+        active=active,
+        mass_error=mass2 - mass_estimate,
+        adaptation_gain=ctrl.adaptation_gain,
+    )
+    return Result(
+        t=t,
+        q=q,
+        v=v,
+        theta=x[..., layout.HEADING],
+        omega=x[..., layout.HEADING_RATE],
+        q_desired=stack["q_desired"],
+        v_desired=stack["v_desired"],
+        position_error=e,
+        sync_error=terms.sync_error,
+        force=wrench[..., 0:2],
+        heading_torque=wrench[..., 2],
+        integral=w,
+        mass_estimate=mass_estimate,
+        mass=mass,
+        active=active,
+        actuator_gain=gain,
+        lyapunov=lyapunov,
+        scenario=scenario_to_yaml(scenario),
+    )

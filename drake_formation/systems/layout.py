@@ -1,0 +1,28 @@
+"""Layouts of the vectors that flow between the systems (no Drake here).
+
+A robot's ``state`` (6): position q = [x, y] (m), heading theta (rad),
+velocity q' (m/s), heading rate omega (rad/s).
+
+A robot's ``reference`` (20), from the planner: desired q^d, q^d', q^d''
+(m, m/s, m/s^2), coupling c, c', c'' (row-major 2x2 each), ``active`` (1, or 0
+once the robot is abandoned and virtual) and ``actuator_gain`` (the factor a
+fault puts on its force and heading torque; 0 once abandoned).
+"""
+
+STATE_SIZE = 6
+POSITION = slice(0, 2)
+HEADING = 2
+VELOCITY = slice(3, 5)
+HEADING_RATE = 5
+
+REFERENCE_SIZE = 20
+Q_DESIRED = slice(0, 2)
+V_DESIRED = slice(2, 4)
+A_DESIRED = slice(4, 6)
+COUPLING = slice(6, 10)
+COUPLING_DOT = slice(10, 14)
+COUPLING_DDOT = slice(14, 18)
+ACTIVE = 18
+ACTUATOR_GAIN = 19
+
+WRENCH_SIZE = 3  # applied force (2, N) and heading torque (1, N m)

@@ -1,0 +1,114 @@
+"""The high-level planner: desired trajectories, couplings, faults, abandonment."""
+
+import typing
+
+import numpy as np
+from pydrake.common.value import Value
+from pydrake.systems.framework import LeafSystem, ValueProducer
+
+from drake_formation.formation import SuperellipseFormation
+from drake_formation.systems import layout
+
+# Events scheduled at a time take effect from that time on; this slack (s)
+# keeps a sample time computed as k * period from missing an event by a
+# rounding error.
+TIME_SLACK = 1e-9
+
+
+class Fault(typing.NamedTuple):
+    robot: int
+    time: float  # s
+    actuator_gain: float
+
+
+class Abandonment(typing.NamedTuple):
+    robot: int
+    time: float  # s
+
+
+def fleet_status(t, count, faults=(), abandon=()):
+    """Returns (active, actuator_gain), arrays (count,), at time t (s).
+
+    A fault sets robot k's actuator gain from its time on (the latest fault
+    that has begun wins); an abandoned robot is inactive (virtual, Remark 3)
+    and its gain is 0 from the abandonment time on.
+    """
+    active = np.ones(count)
+    gain = np.ones(count)
+    for fault in sorted(faults, key=lambda f: f.time):
+        if t >= fault.time - TIME_SLACK:
+            gain[fault.robot] = fault.actuator_gain
+    for item in abandon:
+        if t >= item.time - TIME_SLACK:
+            active[item.robot] = 0.0
+            gain[item.robot] = 0.0
+    return active, gain
+
+
+class FormationPlanner(LeafSystem):
+    """Every robot's reference: desired motion, coupling, status.
+
+    .. pydrake_system::
+
+        name: FormationPlanner
+        output_ports:
+        - reference_0
+        - ...
+        - reference_{n-1}
+
+    ``reference_i`` (20, layout in :mod:`drake_formation.systems.layout`) is
+    robot i's q^d, q^d', q^d'', c, c', c'' from the formation, then
+    ``active`` and ``actuator_gain`` from the scheduled faults and
+    abandonments. All robots are evaluated together once per time (a cache
+    entry); each port slices its robot.
+
+    Args:
+        formation: the superellipse formation of all robots.
+        faults: scheduled actuator faults.
+        abandon: scheduled abandonments.
+    """
+
+    def __init__(
+        self,
+        *,
+        formation: SuperellipseFormation,
+        faults: typing.Sequence[Fault] = (),
+        abandon: typing.Sequence[Abandonment] = (),
+    ):
+        super().__init__()
+        self._formation = formation
+        self._faults = tuple(faults)
+        self._abandon = tuple(abandon)
+        self._count = formation.count
+        self._fleet = self.DeclareCacheEntry(
+            "fleet_reference",
+            ValueProducer(
+                allocate=Value(np.zeros((self._count, layout.REFERENCE_SIZE))).Clone,
+                calc=self._calc_fleet,
+            ),
+            {self.time_ticket()},
+        )
+        self._ports = [
+            self.DeclareVectorOutputPort(
+                f"reference_{i}",
+                layout.REFERENCE_SIZE,
+                lambda context, output, i=i: output.SetFromVector(
+                    self._fleet.Eval(context)[i]
+                ),
+                prerequisites_of_calc={self._fleet.ticket()},
+            )
+            for i in range(self._count)
+        ]
+
+    def get_reference_output_port(self, robot: int):
+        return self._ports[robot]
+
+    def fleet_reference(self, t: float) -> np.ndarray:
+        """Returns (n, 20): every robot's reference vector at time t (s)."""
+        active, gain = fleet_status(t, self._count, self._faults, self._abandon)
+        return np.column_stack(
+            [self._formation.reference(t).to_vectors(), active, gain]
+        )
+
+    def _calc_fleet(self, context, value):
+        value.set_value(self.fleet_reference(context.get_time()))

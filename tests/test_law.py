@@ -1,0 +1,357 @@
+import numpy as np
+import pytest
+
+from drake_formation import law
+from drake_formation.formation import SuperellipseFormation
+from drake_formation.schedules import Schedule
+
+GAINS = dict(beta=15.0, Lambda=35.0, K_eps=10.0)
+N = 5
+
+
+def _formation(coupling="inverse_shape"):
+    phases = [Schedule(np.radians(360 * (i + 0.5) / N) + 0.1, None) for i in range(N)]
+    return SuperellipseFormation(
+        a=Schedule(2.0, 2.5, "rational"),
+        b=Schedule(1.0),
+        m=Schedule(1.0, 0.5, "exponential"),
+        phases=phases,
+        coupling=coupling,
+    )
+
+
+def _deviation(t):
+    """A smooth robot trajectory offset from the desired one: q, q', q''."""
+    k = np.arange(N)[:, None] + np.array([1.0, 2.0])
+    return (0.1 * np.sin(k * t), 0.1 * k * np.cos(k * t), -0.1 * k**2 * np.sin(k * t))
+
+
+def _control(
+    formation, t, q, v, w, active=None, topology="ring", mass=None, gamma=0.0, K_r=120.0
+):
+    r = formation.reference(t)
+    mass = np.full((N, 2), 1.3) if mass is None else mass
+    return law.fleet_synchronous_control(
+        e=r.q_desired - q,
+        e_dot=r.v_desired - v,
+        v_desired=r.v_desired,
+        a_desired=r.a_desired,
+        v=v,
+        c=r.c,
+        c_dot=r.c_dot,
+        c_ddot=r.c_ddot,
+        w=w,
+        mass_estimate=mass,
+        active=np.ones(N) if active is None else active,
+        link_next=law.ring_links(N, topology),
+        K_r=K_r,
+        adaptation_gain=gamma,
+        **GAINS,
+    ), r
+
+
+def test_inverse_of_2x2_stack():
+    rng = np.random.default_rng(0)
+    c = rng.normal(size=(7, 2, 2)) + 3 * np.eye(2)
+    np.testing.assert_allclose(
+        law.inverse(c) @ c, np.tile(np.eye(2), (7, 1, 1)), atol=1e-12
+    )
+
+
+def test_sync_errors_ring_sum_to_zero_and_chain_drops_the_last_link():
+    rng = np.random.default_rng(1)
+    z, z_dot = rng.normal(size=(N, 2)), rng.normal(size=(N, 2))
+    for topology in ("ring", "chain"):
+        links = law.ring_links(N, topology)
+        eps, s, _ = law.sync_errors(
+            z,
+            z_dot,
+            np.roll(z, -1, 0),
+            np.roll(z_dot, -1, 0),
+            np.roll(z, 1, 0),
+            np.roll(z_dot, 1, 0),
+            links,
+            np.roll(links, 1),
+        )
+        np.testing.assert_allclose(eps[0], z[0] - z[1])
+        np.testing.assert_allclose(s.sum(axis=0), 0.0, atol=1e-12)
+        if topology == "ring":
+            np.testing.assert_allclose(eps.sum(axis=0), 0.0, atol=1e-12)
+            np.testing.assert_allclose(s[1], 2 * z[1] - z[2] - z[0])
+        else:
+            np.testing.assert_array_equal(eps[-1], 0.0)
+            np.testing.assert_allclose(s[0], z[0] - z[1])
+            np.testing.assert_allclose(s[-1], z[-1] - z[-2])
+
+
+def test_ring_links_rejects_unknown_topology():
+    with pytest.raises(ValueError, match=r"controller.topology.*'star'"):
+        law.ring_links(3, "star")
+
+
+@pytest.mark.parametrize("coupling", ["inverse_shape", "curve_frame"])
+def test_u_dot_is_the_exact_derivative_of_u(coupling):
+    # acceleration = c^{-1}(u' - c' q') and r = u - c q', so
+    # acceleration = c^{-1} r' + q'' along any trajectory with w' = s.
+    formation = _formation(coupling)
+    t, h = 0.8, 1e-5
+    rng = np.random.default_rng(2)
+    w = 0.01 * rng.normal(size=(N, 2))
+
+    def at(s, w_s):
+        d_q, d_v, d_a = _deviation(s)
+        r = formation.reference(s)
+        return _control(formation, s, r.q_desired + d_q, r.v_desired + d_v, w_s), d_a
+
+    (terms, ref), d_a = at(t, w)
+    (plus, ref_p), _ = at(t + h, w + h * terms.integral_rate)
+    (minus, ref_m), _ = at(t - h, w - h * terms.integral_rate)
+    r_plus = law.matvec(ref_p.c, plus.rho)
+    r_minus = law.matvec(ref_m.c, minus.rho)
+    r_dot = (r_plus - r_minus) / (2 * h)
+    expected = law.matvec(law.inverse(ref.c), r_dot) + ref.a_desired + d_a
+    # force = M acceleration + K_r rho + c^T K_eps s (eq. 12).
+    feedforward = (
+        terms.force
+        - 120.0 * terms.rho
+        - 10.0 * law.transpose_matvec(ref.c, terms.integral_rate)
+    )
+    np.testing.assert_allclose(feedforward, 1.3 * expected, rtol=1e-6, atol=1e-5)
+
+
+def _fleet_rhs(formation, mass, t, x):
+    q, v, w = x[:, 0:2], x[:, 2:4], x[:, 4:6]
+    terms, _ = _control(formation, t, q, v, w, mass=mass)
+    return np.concatenate([v, terms.force / mass, terms.integral_rate], axis=1)
+
+
+def _rk4(formation, mass, x, t, dt):
+    k1 = _fleet_rhs(formation, mass, t, x)
+    k2 = _fleet_rhs(formation, mass, t + dt / 2, x + dt / 2 * k1)
+    k3 = _fleet_rhs(formation, mass, t + dt / 2, x + dt / 2 * k2)
+    k4 = _fleet_rhs(formation, mass, t + dt, x + dt * k3)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def test_lyapunov_function_decreases_along_the_closed_loop():
+    # Theorem 1 with the corrected V (EQUATIONS.md section 4), integrated
+    # here in plain NumPy (RK4) to test the law apart from Drake.
+    formation = _formation()
+    mass = np.repeat((0.5 + 0.3 * np.arange(N))[:, None], 2, axis=1)
+    r0 = formation.reference(0.0)
+    x = np.concatenate(
+        [r0.q_desired + 0.05, np.zeros((N, 2)), np.zeros((N, 2))], axis=1
+    )
+    dt, values = 1e-3, []
+    for k in range(1500):
+        t = k * dt
+        terms, _ = _control(formation, t, x[:, 0:2], x[:, 2:4], x[:, 4:6], mass=mass)
+        values.append(
+            law.lyapunov(
+                rho=terms.rho, mass=mass, eps=terms.sync_error, w=x[:, 4:6], **GAINS
+            )
+        )
+        x = _rk4(formation, mass, x, t, dt)
+    values = np.array(values)
+    assert values[0] > 1.0
+    assert np.max(np.diff(values)) < 1e-9 * values[0]
+    assert values[-1] < 1e-3 * values[0]
+
+
+def test_per_robot_control_matches_the_fleet_and_virtual_robots_are_zero():
+    formation = _formation()
+    rng = np.random.default_rng(3)
+    r = formation.reference(0.5)
+    q = r.q_desired + 0.1 * rng.normal(size=(N, 2))
+    v = r.v_desired + 0.1 * rng.normal(size=(N, 2))
+    w = 0.05 * rng.normal(size=(N, 2))
+    active = np.array([1.0, 1.0, 0.0, 1.0, 1.0])
+    fleet, _ = _control(formation, 0.5, q, v, w, active=active, topology="chain")
+    links = law.ring_links(N, "chain")
+    e, e_dot = r.q_desired - q, r.v_desired - v
+    z, z_dot = law.coupled_error(r.c, r.c_dot, e, e_dot)
+    for i in (0, 1, 3, 4):
+        nxt, prv = (i + 1) % N, (i - 1) % N
+        one = law.synchronous_control(
+            e=e[i],
+            e_dot=e_dot[i],
+            v_desired=r.v_desired[i],
+            a_desired=r.a_desired[i],
+            v=v[i],
+            c=r.c[i],
+            c_dot=r.c_dot[i],
+            c_ddot=r.c_ddot[i],
+            w=w[i],
+            mass_estimate=np.full(2, 1.3),
+            z_next=active[nxt] * z[nxt],
+            z_dot_next=active[nxt] * z_dot[nxt],
+            z_prev=active[prv] * z[prv],
+            z_dot_prev=active[prv] * z_dot[prv],
+            link_next=links[i],
+            link_prev=links[prv],
+            K_r=120.0,
+            adaptation_gain=0.0,
+            **GAINS,
+        )
+        for a, b in zip(one, fleet, strict=True):
+            np.testing.assert_allclose(a, b[i], rtol=1e-12, atol=1e-12)
+    # Robot 1's next neighbour (2) is virtual: eps_1 = c_1 e_1 - 0.
+    np.testing.assert_allclose(fleet.sync_error[1], z[1])
+
+
+def test_non_synchronous_baseline_ignores_the_neighbours():
+    formation = _formation()
+    r = formation.reference(0.3)
+    gains = dict(beta=0.0, Lambda=35.0, K_eps=0.0)
+
+    def forces(q):
+        return law.fleet_synchronous_control(
+            e=r.q_desired - q,
+            e_dot=np.zeros((N, 2)),
+            v_desired=r.v_desired,
+            a_desired=r.a_desired,
+            v=r.v_desired,
+            c=r.c,
+            c_dot=r.c_dot,
+            c_ddot=r.c_ddot,
+            w=np.zeros((N, 2)),
+            mass_estimate=np.ones((N, 2)),
+            active=np.ones(N),
+            link_next=np.ones(N),
+            K_r=120.0,
+            adaptation_gain=0.0,
+            **gains,
+        ).force
+
+    q = r.q_desired + 0.1
+    moved = q.copy()
+    moved[1] += 0.3
+    before, after = forces(q), forces(moved)
+    np.testing.assert_allclose(np.delete(after, 1, 0), np.delete(before, 1, 0))
+    assert not np.allclose(after[1], before[1])
+    gains.update(GAINS)
+    assert not np.allclose(np.delete(forces(moved), 1, 0), np.delete(forces(q), 1, 0))
+
+
+def test_adaptation_rate_is_elementwise_product():
+    np.testing.assert_allclose(
+        law.adaptation_rate(np.array([1.0, -2.0]), np.array([3.0, 0.5]), 0.1),
+        [0.3, -0.1],
+    )
+
+
+def test_heading_law_matches_atan2_derivatives():
+    # e(t) = [cos 0.3 t + 2, t^2]: theta_d = atan2(e_y, e_x).
+    def e_of(t):
+        return np.array([np.cos(0.3 * t) + 2, t**2])
+
+    t, h = 0.9, 1e-4
+    e = e_of(t)
+    e_dot = (e_of(t + h) - e_of(t - h)) / (2 * h)
+    e_ddot = (e_of(t + h) - 2 * e + e_of(t - h)) / h**2
+
+    def theta_d(s):
+        x = e_of(s)
+        return np.arctan2(x[1], x[0])
+
+    td_dot = (theta_d(t + h) - theta_d(t - h)) / (2 * h)
+    td_ddot = (theta_d(t + h) - 2 * theta_d(t) + theta_d(t - h)) / h**2
+    theta, omega = 0.2, -0.4
+    torque = law.heading_law(
+        e=e,
+        e_dot=e_dot,
+        e_ddot=e_ddot,
+        theta=theta,
+        omega=omega,
+        inertia=1.8,
+        k_p=10.0,
+        k_v=10.0,
+        deadband=1e-3,
+    )
+    expected = 1.8 * (td_ddot + 10 * (td_dot - omega) + 10 * (theta_d(t) - theta))
+    np.testing.assert_allclose(torque, expected, rtol=1e-5)
+
+
+def test_heading_dead_band_only_damps():
+    torque = law.heading_law(
+        e=np.array([1e-5, -2e-5]),
+        e_dot=np.array([3.0, 1.0]),
+        e_ddot=np.array([5.0, 5.0]),
+        theta=1.0,
+        omega=0.5,
+        inertia=2.0,
+        k_p=10.0,
+        k_v=4.0,
+        deadband=1e-3,
+    )
+    assert torque == pytest.approx(-2.0 * 4.0 * 0.5)
+    just_outside = law.heading_law(
+        e=np.array([1e-3, 0.0]),
+        e_dot=np.zeros(2),
+        e_ddot=np.zeros(2),
+        theta=0.5,
+        omega=0.0,
+        inertia=1.0,
+        k_p=10.0,
+        k_v=4.0,
+        deadband=1e-3,
+    )
+    assert just_outside == pytest.approx(10.0 * (0.0 - 0.5))
+
+
+def test_wrap_angle_range():
+    x = np.array([-np.pi, np.pi, 3 * np.pi, 0.1, -7.0])
+    w = law.wrap_angle(x)
+    assert np.all(w > -np.pi) and np.all(w <= np.pi)
+    np.testing.assert_allclose(np.cos(w), np.cos(x), atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "theta_deg", [0.0, 30.0, 44.9, 45.1, 89.999, 90.0, 135.0, 180.0, -60.0]
+)
+def test_wheel_map_inverts_the_body_wrench(theta_deg):
+    theta = np.radians(theta_deg)
+    geometry = dict(wheel_radius=0.0975, half_wheel_base=0.165)
+    wanted = np.array([2.0, -1.5])
+    tau = law.wheel_torques(wanted, 0.7, theta, **geometry)
+    assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) < 10)
+    force, torque = law.body_wrench(tau, theta, **geometry)
+    assert torque == pytest.approx(0.7)
+    # Eq. 47 keeps the x force where |cos| >= |sin|, eq. 48 the y force.
+    axis = 0 if abs(np.cos(theta)) >= abs(np.sin(theta)) else 1
+    assert force[axis] == pytest.approx(wanted[axis])
+    cross = np.cos(theta) * force[1] - np.sin(theta) * force[0]
+    assert cross == pytest.approx(0.0, abs=1e-12)
+
+
+def test_theorem1_margin_closed_forms():
+    # Orthonormal curve frame: (c^{-1})' c is skew, the margin is K_r itself.
+    r = _formation("curve_frame").reference(0.4)
+    np.testing.assert_allclose(
+        law.theorem1_margin(r.c, r.c_dot, 2.0, 5.0), 5.0, atol=1e-12
+    )
+    # Inverse shape: c^{-1} = A diagonal, margin = K_r - m max(A'/A).
+    r = _formation("inverse_shape").reference(0.4)
+    A = np.stack([1 / r.c[:, 0, 0], 1 / r.c[:, 1, 1]], axis=1)
+    A_dot = np.stack(
+        [-r.c_dot[:, 0, 0] / r.c[:, 0, 0] ** 2, -r.c_dot[:, 1, 1] / r.c[:, 1, 1] ** 2],
+        axis=1,
+    )
+    expected = 5.0 - 2.0 * np.max(A_dot / A, axis=1)
+    np.testing.assert_allclose(
+        law.theorem1_margin(r.c, r.c_dot, 2.0, 5.0), expected, rtol=1e-10
+    )
+
+
+def test_lyapunov_terms():
+    eps = np.array([[1.0, 0.0], [0.0, 2.0]])
+    v = law.lyapunov(
+        rho=np.zeros((2, 2)),
+        mass=np.ones((2, 2)),
+        eps=eps,
+        w=np.ones((2, 2)),
+        beta=2.0,
+        Lambda=3.0,
+        K_eps=0.5,
+    )
+    assert v == pytest.approx(0.5 * 0.5 * 5.0 + 0.5 * 3.0 * 2.0 * 0.5 * 4.0)
