@@ -107,12 +107,12 @@ def make_robot(scenario, i: int) -> Diagram:
             DifferentialDrivePlant(mass=mass, rotational_inertia=inertia, **geometry),
         )
         wheels = builder.AddNamedSystem("wheel_torque_map", WheelTorqueMap(**geometry))
-        builder.Connect(sync.get_force_output_port(), wheels.GetInputPort("force"))
+        builder.Connect(sync.get_force_output_port(), wheels.get_force_input_port())
         builder.Connect(
             heading.get_heading_torque_output_port(),
-            wheels.GetInputPort("heading_torque"),
+            wheels.get_heading_torque_input_port(),
         )
-        builder.Connect(plant.get_state_output_port(), wheels.GetInputPort("state"))
+        builder.Connect(plant.get_state_output_port(), wheels.get_state_input_port())
         builder.Connect(
             wheels.get_wheel_torques_output_port(), plant.get_wheel_torques_input_port()
         )

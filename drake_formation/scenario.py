@@ -113,7 +113,9 @@ class Formation:
         )
     )
     # Each robot's angle phi_i, deg, one schedule per robot;
-    # empty: 360 (i + 0.5) / count, which keeps every robot off the axes.
+    # empty: 360 (i + 0.5) / count: evenly spaced, off the axes when count is a
+    # multiple of 4 (other counts put a robot on an axis, which inverse_shape
+    # refuses).
     phase_deg: list[Schedule | float] = dataclasses.field(default_factory=list)
     # Centre x, m.
     center_x: Schedule | float = dataclasses.field(default_factory=Schedule)

@@ -9,6 +9,14 @@ from drake_formation.systems import layout
 
 MODES = ("continuous", "sampled")
 
+
+def _check_timing(mode, period):
+    if mode not in MODES:
+        raise ValueError(f"controller.mode must be one of {MODES}, got {mode!r}")
+    if mode == "sampled" and not period > 0.0:
+        raise ValueError(f"controller.period must be > 0, got {period!r}")
+
+
 # Sync controller parameter entries.
 _BETA, _LAMBDA, _K_EPS, _K_R, _GAMMA = range(5)
 # Sampled sync controller discrete state: the sample taken at t_k.
@@ -83,8 +91,7 @@ class SyncController(LeafSystem):
         initial_mass_estimate: float,
     ):
         super().__init__()
-        if mode not in MODES:
-            raise ValueError(f"controller.mode must be one of {MODES}, got {mode!r}")
+        _check_timing(mode, period)
         self._mode = mode
         self._period = period
         self._links = (float(link_next), float(link_prev))
@@ -109,7 +116,9 @@ class SyncController(LeafSystem):
         )
         mass0 = np.full(2, float(initial_mass_estimate))
         if mode == "continuous":
-            self.DeclareContinuousState(np.concatenate([np.zeros(2), mass0]))
+            self.DeclareContinuousState(
+                BasicVector(np.concatenate([np.zeros(2), mass0]))
+            )
             self._terms = self.DeclareCacheEntry(
                 "control_terms",
                 ValueProducer(allocate=Value(object()).Clone, calc=self._calc_terms),
@@ -186,14 +195,16 @@ class SyncController(LeafSystem):
         p = context.get_numeric_parameter(0).value()
         x = self._state_port.Eval(context)
         ref = self._reference_port.Eval(context)
+        ref_prev = self._prev_reference_port.Eval(context)
+        ref_next = self._next_reference_port.Eval(context)
         z_prev, z_dot_prev = _coupled_error(
-            self._prev_reference_port.Eval(context), self._prev_state_port.Eval(context)
+            ref_prev, self._prev_state_port.Eval(context)
         )
         z_next, z_dot_next = _coupled_error(
-            self._next_reference_port.Eval(context), self._next_state_port.Eval(context)
+            ref_next, self._next_state_port.Eval(context)
         )
-        active_prev = self._prev_reference_port.Eval(context)[layout.ACTIVE]
-        active_next = self._next_reference_port.Eval(context)[layout.ACTIVE]
+        active_prev = ref_prev[layout.ACTIVE]
+        active_next = ref_next[layout.ACTIVE]
         active = ref[layout.ACTIVE]
         terms = law.synchronous_control(
             e=active * (ref[layout.Q_DESIRED] - x[layout.POSITION]),
@@ -291,8 +302,7 @@ class HeadingController(LeafSystem):
         deadband: float,
     ):
         super().__init__()
-        if mode not in MODES:
-            raise ValueError(f"controller.mode must be one of {MODES}, got {mode!r}")
+        _check_timing(mode, period)
         self.DeclareNumericParameter(
             BasicVector([rotational_inertia, k_p, k_v, deadband])
         )

@@ -8,6 +8,7 @@ from drake_formation.systems.layout import STATE_SIZE, WRENCH_SIZE
 
 # Parameter vector entries.
 _MASS, _INERTIA, _WHEEL_RADIUS, _HALF_WHEEL_BASE = range(4)
+_PARAMETER_NAMES = ("mass", "rotational_inertia", "wheel_radius", "half_wheel_base")
 
 
 class _Plant(LeafSystem):
@@ -15,6 +16,9 @@ class _Plant(LeafSystem):
 
     def __init__(self, parameters):
         super().__init__()
+        for name, value in zip(_PARAMETER_NAMES, parameters, strict=False):
+            if not value > 0.0:
+                raise ValueError(f"robots.{name} must be > 0, got {value!r}")
         self.DeclareNumericParameter(BasicVector(np.asarray(parameters, dtype=float)))
         state_index = self.DeclareContinuousState(3, 3, 0)
         self._state_port = self.DeclareStateOutputPort("state", state_index)
@@ -173,6 +177,15 @@ class WheelTorqueMap(LeafSystem):
         self._torque_port = self.DeclareVectorInputPort("heading_torque", 1)
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._output_port = self.DeclareVectorOutputPort("wheel_torques", 2, self._calc)
+
+    def get_force_input_port(self):
+        return self._force_port
+
+    def get_heading_torque_input_port(self):
+        return self._torque_port
+
+    def get_state_input_port(self):
+        return self._state_port
 
     def get_wheel_torques_output_port(self):
         return self._output_port

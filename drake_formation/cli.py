@@ -1,0 +1,162 @@
+"""The ``drake-formation`` command: argument parsing and error reporting only.
+
+Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
+130 interrupted.
+"""
+
+import argparse
+import os
+import sys
+import time
+
+from drake_formation import metrics
+from drake_formation.formation import FormationError
+from drake_formation.scenario import (
+    ScenarioError,
+    list_bundled_scenarios,
+    list_scenarios,
+    load_scenario,
+)
+
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+class InputError(Exception):
+    """Bad input found by the command itself (e.g. an unwritable output)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line and exit 2."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="drake-formation",
+        description="Synchronized formation control of mobile robots "
+        "(Sun et al., IEEE T-RO 2009) in Drake.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    sim = commands.add_parser(
+        "simulate",
+        help="simulate a scenario and write its result (.npz)",
+        description="Simulate a scenario file or a bundled scenario, write the "
+        "result as .npz and print a summary of its errors.",
+    )
+    sim.add_argument(
+        "file",
+        nargs="?",
+        help="scenario YAML file; omitted: the bundled scenarios "
+        "(see `drake-formation list`)",
+    )
+    sim.add_argument(
+        "--scenario", metavar="NAME", help="which scenario of the file to run"
+    )
+    sim.add_argument(
+        "--set",
+        dest="overrides",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="override a field, e.g. --set controller.beta=0 (repeatable; "
+        "VALUE is YAML)",
+    )
+    sim.add_argument(
+        "--output",
+        metavar="PATH",
+        default="run.npz",
+        help="where to write the result (default: run.npz)",
+    )
+    sim.add_argument("--quiet", action="store_true", help="no progress line")
+
+    ls = commands.add_parser("list", help="list the scenarios of a file or bundled")
+    ls.add_argument("file", nargs="?", help="scenario YAML file; omitted: bundled")
+    return parser
+
+
+def _check_output(path: str) -> None:
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise InputError(f"--output folder does not exist: {folder}")
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"--output folder is not writable: {folder}")
+    if os.path.isdir(path):
+        raise InputError(f"--output is a folder, expected a file: {path}")
+    if not path.endswith(".npz"):
+        raise InputError(f"--output must end in .npz, got {path!r}")
+
+
+class _Progress:
+    """A one-line progress report on stderr: simulated time and wall time."""
+
+    def __init__(self, name: str, duration: float, enabled: bool):
+        self._name, self._duration = name, duration
+        self._enabled = enabled
+        self._tty = sys.stderr.isatty()
+        self._start = time.perf_counter()
+        self._last = -1.0
+
+    def __call__(self, t: float) -> None:
+        if not self._enabled or t <= 0.0:
+            return
+        now = time.perf_counter()
+        # On a terminal redraw often; in a log, write a line every 10 s.
+        interval = 0.2 if self._tty else 10.0
+        if now - self._last < interval and t < self._duration:
+            return
+        self._last = now
+        elapsed = now - self._start
+        fraction = t / self._duration if self._duration > 0 else 1.0
+        eta = elapsed / fraction * (1.0 - fraction) if fraction > 0 else float("nan")
+        line = (
+            f"{self._name}: {t:.2f} / {self._duration:g} s simulated, "
+            f"{elapsed:.1f} s elapsed, ~{eta:.0f} s left"
+        )
+        end = "\r" if self._tty and t < self._duration else "\n"
+        print(line.ljust(78), end=end, file=sys.stderr, flush=True)
+
+
+def _simulate(args) -> int:
+    from drake_formation.simulation import simulate
+
+    scenario = load_scenario(args.file, name=args.scenario, overrides=args.overrides)
+    _check_output(args.output)
+    name = args.scenario or (os.path.basename(args.file) if args.file else "scenario")
+    progress = _Progress(name, scenario.duration, enabled=not args.quiet)
+    result = simulate(scenario, progress=progress)
+    result.save(args.output)
+    print(metrics.format_summary(metrics.summary(result)))
+    print(f"wrote {args.output}")
+    return 0
+
+
+def _list(args) -> int:
+    names = list_scenarios(args.file) if args.file else list_bundled_scenarios()
+    print("\n".join(names))
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "simulate":
+            return _simulate(args)
+        return _list(args)
+    except (ScenarioError, FormationError, InputError) as error:
+        print(f"drake-formation: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as error:
+        # E.g. the output disappearing or filling up while being written.
+        print(f"drake-formation: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("\ndrake-formation: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

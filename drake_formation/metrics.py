@@ -1,0 +1,71 @@
+"""Pure functions of a Result: error norms, peaks, RMS values, settling."""
+
+import numpy as np
+
+
+def error_norms(errors) -> np.ndarray:
+    """Returns |x| over the last axis: (T, n, 2) errors -> (T, n)."""
+    return np.linalg.norm(errors, axis=-1)
+
+
+def peak(errors, active=None) -> float:
+    """Returns the largest |x| over all times and (active) robots."""
+    norms = error_norms(errors)
+    if active is not None:
+        norms = np.where(np.asarray(active) > 0, norms, 0.0)
+    return float(np.max(norms))
+
+
+def rms(errors, active=None) -> float:
+    """Returns the root mean square of |x| over times and (active) robots."""
+    norms2 = np.sum(np.asarray(errors) ** 2, axis=-1)
+    if active is None:
+        return float(np.sqrt(np.mean(norms2)))
+    weight = (np.asarray(active) > 0).astype(float)
+    return float(np.sqrt(np.sum(norms2 * weight) / max(np.sum(weight), 1.0)))
+
+
+def settling_time(t, errors, band: float, active=None) -> float:
+    """Returns the first time (s) after which every (active) robot's |x|
+    stays within ``band``; nan if it never does."""
+    norms = error_norms(errors)
+    if active is not None:
+        norms = np.where(np.asarray(active) > 0, norms, 0.0)
+    outside = np.max(norms, axis=-1) > band
+    if not np.any(outside):
+        return float(t[0])
+    last = int(np.nonzero(outside)[0][-1])
+    return float(t[last + 1]) if last + 1 < len(t) else float("nan")
+
+
+def summary(result) -> dict:
+    """Returns the headline figures of a run (m for errors, s for times).
+
+    Position errors are q_d - q; synchronization errors are eps_i (eq. 7),
+    in the coupling's units. Abandoned robots are left out from their
+    abandonment on.
+    """
+    active = result.active
+    return {
+        "max_position_error": peak(result.position_error, active),
+        "final_position_error": peak(result.position_error[-1:], active[-1:]),
+        "rms_position_error": rms(result.position_error, active),
+        "max_sync_error": peak(result.sync_error, active),
+        "final_sync_error": peak(result.sync_error[-1:], active[-1:]),
+        "rms_sync_error": rms(result.sync_error, active),
+        "duration": float(result.t[-1]),
+    }
+
+
+def format_summary(figures: dict) -> str:
+    """Returns a short human-readable table of :func:`summary`'s figures."""
+    return "\n".join(
+        [
+            f"{'':24}{'max':>12}{'rms':>12}{'final':>12}",
+            f"{'position error (m)':24}{figures['max_position_error']:12.4e}"
+            f"{figures['rms_position_error']:12.4e}"
+            f"{figures['final_position_error']:12.4e}",
+            f"{'sync error (eps)':24}{figures['max_sync_error']:12.4e}"
+            f"{figures['rms_sync_error']:12.4e}{figures['final_sync_error']:12.4e}",
+        ]
+    )

@@ -1,0 +1,228 @@
+import os
+
+import numpy as np
+import pytest
+
+from drake_formation import law, metrics
+from drake_formation.formation import FormationError
+from drake_formation.scenario import load_scenario
+from drake_formation.simulation import RESULT_ARRAYS, Result, simulate
+
+
+def test_result_arrays_shapes_and_round_trip(small_scenario, tmp_path):
+    result = simulate(small_scenario())
+    T, n = len(result.t), 4
+    assert T == 101 and result.t[-1] == pytest.approx(0.5)
+    for name in (
+        "q",
+        "v",
+        "q_desired",
+        "position_error",
+        "sync_error",
+        "force",
+        "mass_estimate",
+        "integral",
+    ):
+        assert getattr(result, name).shape == (T, n, 2), name
+    for name in ("theta", "omega", "heading_torque", "active", "actuator_gain"):
+        assert getattr(result, name).shape == (T, n), name
+    assert result.lyapunov.shape == (T,)
+    np.testing.assert_allclose(result.position_error, result.q_desired - result.q)
+    path = tmp_path / "run.npz"
+    result.save(path)
+    assert os.listdir(tmp_path) == ["run.npz"]  # no temporary file left behind
+    with np.load(path) as data:
+        assert set(RESULT_ARRAYS) | {"scenario"} <= set(data.files)
+    back = Result.load(path)
+    np.testing.assert_array_equal(back.sync_error, result.sync_error)
+    assert load_scenario(data=back.scenario) == small_scenario()
+
+
+def test_sampled_command_is_computed_from_the_state_at_each_sample(small_scenario):
+    # The force logged at t_k is the law at the logged state of t_k, times the
+    # actuator gain; at t = 0 the robots are at rest while the formation moves,
+    # so the very first command is already non-zero.
+    scenario = small_scenario()
+    result = simulate(scenario)
+    mass = np.ones((len(result.t), 4, 2))
+    from drake_formation.diagram import make_formation
+
+    formation = make_formation(scenario)
+    refs = [formation.reference(t) for t in result.t]
+    c = np.stack([r.c for r in refs])
+    terms = law.fleet_synchronous_control(
+        e=result.position_error,
+        e_dot=result.v_desired - result.v,
+        v_desired=result.v_desired,
+        a_desired=np.stack([r.a_desired for r in refs]),
+        v=result.v,
+        c=c,
+        c_dot=np.stack([r.c_dot for r in refs]),
+        c_ddot=np.stack([r.c_ddot for r in refs]),
+        w=result.integral,
+        mass_estimate=mass,
+        active=result.active,
+        link_next=np.ones(4),
+        beta=15.0,
+        Lambda=35.0,
+        K_eps=10.0,
+        K_r=120.0,
+        adaptation_gain=0.0,
+    )
+    np.testing.assert_allclose(result.force, terms.force, rtol=1e-9, atol=1e-9)
+    assert np.linalg.norm(result.force[0]) > 1.0
+    # w_{k+1} = w_k + h s_k.
+    np.testing.assert_allclose(
+        np.diff(result.integral, axis=0), 0.005 * terms.integral_rate[:-1], atol=1e-12
+    )
+
+
+def test_rk2_at_the_period_integrates_the_held_command_exactly(small_scenario):
+    result = simulate(small_scenario())
+    h = 0.005
+    v_next = result.v[:-1] + h * result.force[:-1] / 1.0
+    q_next = result.q[:-1] + h * result.v[:-1] + 0.5 * h**2 * result.force[:-1]
+    np.testing.assert_allclose(result.v[1:], v_next, atol=1e-12)
+    np.testing.assert_allclose(result.q[1:], q_next, atol=1e-12)
+
+
+def test_fault_and_abandonment(small_scenario):
+    result = simulate(
+        small_scenario(
+            "planner.faults=[{robot: 2, time: 0.05, actuator_gain: 0.1}]",
+            "planner.abandon=[{robot: 2, time: 0.25}]",
+        )
+    )
+    k_fault, k_abandon = 10, 50
+    assert result.actuator_gain[k_fault - 1, 2] == 1.0
+    assert result.actuator_gain[k_fault, 2] == pytest.approx(0.1)
+    np.testing.assert_array_equal(result.active[k_abandon - 1], [1, 1, 1, 1])
+    np.testing.assert_array_equal(result.active[k_abandon:, 2], 0.0)
+    np.testing.assert_array_equal(result.force[k_abandon:, 2], 0.0)
+    np.testing.assert_array_equal(result.heading_torque[k_abandon:, 2], 0.0)
+    assert np.all(result.force[k_abandon:, [0, 1, 3]] != 0.0)
+    # Robot 2 is virtual from 0.25 s: its neighbours see c_2 e_2 = 0, so the
+    # sync error eps_1 = c_1 e_1 - 0 and eps_2 = 0 - c_3 e_3.
+    from drake_formation.diagram import make_formation
+
+    formation = make_formation(small_scenario())
+    k = 80
+    r = formation.reference(result.t[k])
+    z = np.einsum("nij,nj->ni", r.c, result.position_error[k])
+    np.testing.assert_allclose(result.sync_error[k, 1], z[1], atol=1e-12)
+    np.testing.assert_allclose(result.sync_error[k, 2], -z[3], atol=1e-12)
+
+
+def test_singular_inverse_coupling_is_refused_before_simulating(small_scenario):
+    scenario = small_scenario("formation.phase_deg=[0, 100, 200, 300]")
+    with pytest.raises(FormationError, match=r"robot 0 is at 0 deg.*curve_frame"):
+        simulate(scenario)
+
+
+def test_curve_frame_runs_robots_on_the_axes(small_scenario):
+    result = simulate(
+        small_scenario(
+            "formation.phase_deg=[0, 90, 180, 270]", "formation.coupling=curve_frame"
+        )
+    )
+    assert np.all(np.isfinite(result.force))
+    assert metrics.peak(result.position_error) < 0.05
+
+
+def test_chain_topology_holds_the_last_link_at_zero(small_scenario):
+    result = simulate(small_scenario("controller.topology=chain"))
+    np.testing.assert_array_equal(result.sync_error[:, -1], 0.0)
+    assert np.any(result.sync_error[:, 0] != 0.0)
+
+
+def test_adaptive_law_moves_the_mass_estimate(small_scenario):
+    result = simulate(
+        small_scenario(
+            "controller.adaptation_gain=0.5", "controller.initial_mass_estimate=0.0"
+        )
+    )
+    np.testing.assert_array_equal(result.mass_estimate[0], 0.0)
+    assert np.all(np.abs(result.mass_estimate[-1]) > 1e-4)
+    fixed = simulate(small_scenario())
+    np.testing.assert_array_equal(fixed.mass_estimate, 1.0)
+
+
+def test_differential_drive_tracks_a_growing_rotating_triangle():
+    # Like the paper's first experiment (Section V-A): three wheeled robots on
+    # a circle growing from 2.4 m to 4.8 m while it turns by 120 degrees.
+    rational = "profile: rational"
+    phases = ", ".join(
+        f"{{initial: {d}, final: {d + 120}, {rational}}}" for d in (30, 150, 270)
+    )
+    scenario = load_scenario(
+        name="paper_sync",
+        overrides=[
+            "robots.count=3",
+            "robots.mass=1.8",
+            "robots.rotational_inertia=0.5",
+            "robots.drive=differential_drive",
+            "duration=20",
+            f"formation.a={{initial: 2.4, final: 4.8, {rational}}}",
+            f"formation.b={{initial: 2.4, final: 4.8, {rational}}}",
+            "formation.m=1.0",
+            f"formation.phase_deg=[{phases}]",
+            "formation.coupling=curve_frame",
+            "robots.initial_heading_deg=[120, 240, 0]",
+            "controller.period=0.2",
+            "log_period=0.2",
+            "controller.beta=1",
+            "controller.Lambda=2",
+            "controller.K_eps=5",
+            "controller.K_r=5",
+        ],
+    )
+    result = simulate(scenario)
+    errors = metrics.error_norms(result.position_error)
+    assert np.all(np.isfinite(result.force))
+    # Only the force along the heading reaches a differential-drive robot.
+    cross = (
+        np.cos(result.theta) * result.force[..., 1]
+        - np.sin(result.theta) * result.force[..., 0]
+    )
+    np.testing.assert_allclose(cross, 0.0, atol=1e-9)
+    assert errors.max() > 0.5  # the robots start at rest and fall behind ...
+    assert errors[-10:].max() < 0.1  # ... and catch up.
+
+
+@pytest.mark.slow
+def test_lyapunov_function_is_non_increasing_in_continuous_mode():
+    # Theorem 1 (V as corrected in EQUATIONS.md section 4): with the law
+    # evaluated continuously, known inertia and a tight integrator, V(t) of
+    # the paper scenario must not increase. The heading dead band is widened
+    # so that the (decoupled, irrelevant) heading loop of these point masses
+    # does not force tiny steps.
+    scenario = load_scenario(
+        name="paper_sync",
+        overrides=[
+            "duration=0.5",
+            "controller.mode=continuous",
+            "controller.heading_deadband=1",
+            "simulator_config.accuracy=1e-7",
+            "log_period=0.01",
+        ],
+    )
+    result = simulate(scenario)
+    V = result.lyapunov
+    assert V[0] > 1.0
+    assert np.max(np.diff(V)) <= 1e-9 * V[0]
+    assert V[-1] < 0.5 * V[0]
+
+
+@pytest.mark.slow
+def test_paper_sync_beats_nonsync_and_both_converge():
+    figures = {}
+    for name in ("paper_sync", "paper_nonsync"):
+        figures[name] = metrics.summary(simulate(load_scenario(name=name)))
+    sync, nonsync = figures["paper_sync"], figures["paper_nonsync"]
+    # Measured: max |eps| 8.25e-3 (sync) against 1.09e-2 (non-sync).
+    assert sync["max_sync_error"] == pytest.approx(8.25e-3, rel=0.02)
+    assert nonsync["max_sync_error"] == pytest.approx(1.09e-2, rel=0.02)
+    assert sync["max_sync_error"] < 0.8 * nonsync["max_sync_error"]
+    for figure in (sync, nonsync):
+        assert figure["final_position_error"] < 1e-6
+        assert figure["final_sync_error"] < 1e-6
