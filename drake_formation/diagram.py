@@ -2,13 +2,18 @@
 
 import dataclasses
 
+import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, TriggerType
 from pydrake.systems.primitives import Multiplexer, VectorLogSink
 
 from drake_formation import law
 from drake_formation.formation import SuperellipseFormation
 from drake_formation.systems import layout
-from drake_formation.systems.controllers import HeadingController, SyncController
+from drake_formation.systems.controllers import (
+    FleetSyncController,
+    HeadingController,
+    SyncController,
+)
 from drake_formation.systems.planner import Abandonment, Fault, FormationPlanner
 from drake_formation.systems.plant import (
     DifferentialDrivePlant,
@@ -59,34 +64,10 @@ def make_formation(scenario) -> SuperellipseFormation:
     )
 
 
-def make_robot(scenario, i: int) -> Diagram:
-    """Returns robot i's Diagram ``robot_<i>``: plant and its two controllers.
-
-    Exported inputs: ``reference``, ``neighbor_reference_prev``,
-    ``neighbor_reference_next``, ``neighbor_state_prev``,
-    ``neighbor_state_next``. Exported outputs: ``state`` and ``telemetry``
-    (state, applied wrench, integral, mass estimate; see TELEMETRY_FIELDS).
-    """
+def _add_vehicle(builder, scenario, sync, *, mass, inertia, count=1):
+    """Adds the plant and heading controller of one robot (or a fleet) that
+    ``sync`` drives, wires them and returns the plant."""
     robots, ctrl = scenario.robots, scenario.controller
-    mass = scenario.masses()[i]
-    inertia = scenario.rotational_inertias()[i]
-    links = law.ring_links(robots.count, ctrl.topology)
-    builder = DiagramBuilder()
-    sync = builder.AddNamedSystem(
-        "sync_controller",
-        SyncController(
-            mode=ctrl.mode,
-            period=ctrl.period,
-            link_next=links[i],
-            link_prev=links[i - 1],
-            beta=ctrl.beta,
-            Lambda=ctrl.Lambda,
-            K_eps=ctrl.K_eps,
-            K_r=scenario.K_r_values()[i],
-            adaptation_gain=ctrl.adaptation_gain,
-            initial_mass_estimate=scenario.initial_mass_estimates()[i],
-        ),
-    )
     heading = builder.AddNamedSystem(
         "heading_controller",
         HeadingController(
@@ -96,6 +77,7 @@ def make_robot(scenario, i: int) -> Diagram:
             k_p=ctrl.k_p,
             k_v=ctrl.k_v,
             deadband=ctrl.heading_deadband,
+            count=count,
         ),
     )
     if robots.drive == "differential_drive":
@@ -106,7 +88,9 @@ def make_robot(scenario, i: int) -> Diagram:
             "plant",
             DifferentialDrivePlant(mass=mass, rotational_inertia=inertia, **geometry),
         )
-        wheels = builder.AddNamedSystem("wheel_torque_map", WheelTorqueMap(**geometry))
+        wheels = builder.AddNamedSystem(
+            "wheel_torque_map", WheelTorqueMap(**geometry, count=count)
+        )
         builder.Connect(sync.get_force_output_port(), wheels.get_force_input_port())
         builder.Connect(
             heading.get_heading_torque_output_port(),
@@ -114,7 +98,8 @@ def make_robot(scenario, i: int) -> Diagram:
         )
         builder.Connect(plant.get_state_output_port(), wheels.get_state_input_port())
         builder.Connect(
-            wheels.get_wheel_torques_output_port(), plant.get_wheel_torques_input_port()
+            wheels.get_wheel_torques_output_port(),
+            plant.get_wheel_torques_input_port(),
         )
     else:
         plant = builder.AddNamedSystem(
@@ -132,7 +117,51 @@ def make_robot(scenario, i: int) -> Diagram:
     builder.Connect(
         sync.get_mass_estimate_output_port(), heading.get_mass_estimate_input_port()
     )
+    return plant, heading
 
+
+def _telemetry_ports(plant, sync):
+    return (
+        plant.get_state_output_port(),
+        plant.get_applied_wrench_output_port(),
+        sync.get_integral_output_port(),
+        sync.get_mass_estimate_output_port(),
+    )
+
+
+def make_robot(scenario, i: int) -> Diagram:
+    """Returns robot i's Diagram ``robot_<i>``: plant and its two controllers.
+
+    Exported inputs: ``reference``, ``neighbor_reference_prev``,
+    ``neighbor_reference_next``, ``neighbor_state_prev``,
+    ``neighbor_state_next``. Exported outputs: ``state`` and ``telemetry``
+    (state, applied wrench, integral, mass estimate; see TELEMETRY_FIELDS).
+    """
+    ctrl = scenario.controller
+    links = law.ring_links(scenario.robots.count, ctrl.topology)
+    builder = DiagramBuilder()
+    sync = builder.AddNamedSystem(
+        "sync_controller",
+        SyncController(
+            mode=ctrl.mode,
+            period=ctrl.period,
+            link_next=links[i],
+            link_prev=links[i - 1],
+            beta=ctrl.beta,
+            Lambda=ctrl.Lambda,
+            K_eps=ctrl.K_eps,
+            K_r=scenario.K_r_values()[i],
+            adaptation_gain=ctrl.adaptation_gain,
+            initial_mass_estimate=scenario.initial_mass_estimates()[i],
+        ),
+    )
+    plant, heading = _add_vehicle(
+        builder,
+        scenario,
+        sync,
+        mass=scenario.masses()[i],
+        inertia=scenario.rotational_inertias()[i],
+    )
     reference = builder.ExportInput(sync.get_reference_input_port(), "reference")
     builder.ConnectInput(reference, heading.get_reference_input_port())
     builder.ExportInput(
@@ -147,19 +176,12 @@ def make_robot(scenario, i: int) -> Diagram:
     builder.ExportInput(
         sync.get_neighbor_state_next_input_port(), "neighbor_state_next"
     )
-    builder.ExportOutput(state, "state")
+    builder.ExportOutput(plant.get_state_output_port(), "state")
 
     telemetry = builder.AddNamedSystem(
         "telemetry", Multiplexer([size for _, size in TELEMETRY_FIELDS])
     )
-    for k, port in enumerate(
-        (
-            state,
-            plant.get_applied_wrench_output_port(),
-            sync.get_integral_output_port(),
-            sync.get_mass_estimate_output_port(),
-        )
-    ):
+    for k, port in enumerate(_telemetry_ports(plant, sync)):
         builder.Connect(port, telemetry.get_input_port(k))
     builder.ExportOutput(telemetry.get_output_port(0), "telemetry")
     diagram = builder.Build()
@@ -169,67 +191,147 @@ def make_robot(scenario, i: int) -> Diagram:
 
 @dataclasses.dataclass
 class FormationDiagram:
-    """The built closed loop and the handles a simulation needs."""
+    """The built closed loop and the handles a simulation needs.
+
+    ``robots`` holds the per-robot sub-Diagrams (empty in the fleet build);
+    ``plants`` one plant per robot, or the one fleet plant; ``build`` says
+    which.
+    """
 
     diagram: Diagram
     planner: FormationPlanner
     robots: list
+    plants: list
     logger: VectorLogSink | None
+    build: str
+    count: int
+
+    def set_initial_state(self, root_context, positions, headings) -> None:
+        """Puts robots at rest at ``positions`` (n, 2) m and ``headings`` (n,)
+        rad in the diagram's root context."""
+        x = np.zeros((self.count, layout.STATE_SIZE))
+        x[:, layout.POSITION] = positions
+        x[:, layout.HEADING] = headings
+        rows = [x] if self.build == "fleet" else list(x[:, None, :])
+        for plant, block in zip(self.plants, rows, strict=True):
+            plant.GetMyMutableContextFromRoot(root_context).SetContinuousState(
+                block.ravel()
+            )
+
+    def telemetry(self, data) -> np.ndarray:
+        """Returns the logger's (T, width) samples as (T, n, TELEMETRY_SIZE)."""
+        data = np.asarray(data)
+        T, n = data.shape[0], self.count
+        if self.build != "fleet":
+            return data.reshape(T, n, TELEMETRY_SIZE)
+        # The fleet logger holds each field for all robots, field after field.
+        parts, start = [], 0
+        for _, size in TELEMETRY_FIELDS:
+            parts.append(data[:, start : start + size * n].reshape(T, n, size))
+            start += size * n
+        return np.concatenate(parts, axis=2)
+
+
+def _planner(scenario) -> FormationPlanner:
+    return FormationPlanner(
+        formation=make_formation(scenario),
+        faults=[
+            Fault(f.robot, f.time, f.actuator_gain) for f in scenario.planner.faults
+        ],
+        abandon=[Abandonment(a.robot, a.time) for a in scenario.planner.abandon],
+    )
+
+
+def _add_logger(builder, ports, sizes):
+    mux = builder.AddNamedSystem("telemetry", Multiplexer(list(sizes)))
+    for k, port in enumerate(ports):
+        builder.Connect(port, mux.get_input_port(k))
+    logger = builder.AddNamedSystem(
+        "logger", VectorLogSink(sum(sizes), {TriggerType.kForced})
+    )
+    builder.Connect(mux.get_output_port(0), logger.get_input_port())
+    return logger
 
 
 def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
     """Builds the closed loop of a scenario as one Diagram.
 
-    Robots are sub-Diagrams ``robot_<i>``; robot i's synchronous controller
-    reads robots i-1 and i+1 (modulo n; an open chain still wires them and
-    zeroes the missing link in the law) and the planner's references of all
-    three. With ``log``, every robot's telemetry goes through one Multiplexer
-    into a ``logger`` that publishes only when forced (the simulation forces
-    it at each log time, after the updates due then).
+    ``scenario.build == "per_robot"``: robots are sub-Diagrams ``robot_<i>``;
+    robot i's synchronous controller reads robots i-1 and i+1 (modulo n; an
+    open chain still wires them and zeroes the missing link in the law) and
+    the planner's references of all three. ``"fleet"``: one ``plant``, one
+    ``sync_controller`` and one ``heading_controller`` serve all robots with
+    the same law. With ``log``, telemetry goes through a Multiplexer into a
+    ``logger`` that publishes only when forced (the simulation forces it at
+    each log time, after the updates due then).
     """
+    if scenario.build == "fleet":
+        return _build_fleet(scenario, log=log)
     n = scenario.robots.count
     builder = DiagramBuilder()
-    planner = builder.AddNamedSystem(
-        "planner",
-        FormationPlanner(
-            formation=make_formation(scenario),
-            faults=[
-                Fault(f.robot, f.time, f.actuator_gain) for f in scenario.planner.faults
-            ],
-            abandon=[Abandonment(a.robot, a.time) for a in scenario.planner.abandon],
-        ),
-    )
+    planner = builder.AddNamedSystem("planner", _planner(scenario))
     robots = [builder.AddSystem(make_robot(scenario, i)) for i in range(n)]
     for i, robot in enumerate(robots):
         prev, next_ = (i - 1) % n, (i + 1) % n
-        builder.Connect(
-            planner.get_reference_output_port(i), robot.GetInputPort("reference")
-        )
-        builder.Connect(
-            planner.get_reference_output_port(prev),
-            robot.GetInputPort("neighbor_reference_prev"),
-        )
-        builder.Connect(
-            planner.get_reference_output_port(next_),
-            robot.GetInputPort("neighbor_reference_next"),
-        )
-        builder.Connect(
-            robots[prev].GetOutputPort("state"),
-            robot.GetInputPort("neighbor_state_prev"),
-        )
-        builder.Connect(
-            robots[next_].GetOutputPort("state"),
-            robot.GetInputPort("neighbor_state_next"),
-        )
+        for port, source in (
+            ("reference", planner.get_reference_output_port(i)),
+            ("neighbor_reference_prev", planner.get_reference_output_port(prev)),
+            ("neighbor_reference_next", planner.get_reference_output_port(next_)),
+            ("neighbor_state_prev", robots[prev].GetOutputPort("state")),
+            ("neighbor_state_next", robots[next_].GetOutputPort("state")),
+        ):
+            builder.Connect(source, robot.GetInputPort(port))
     logger = None
     if log:
-        mux = builder.AddNamedSystem("telemetry", Multiplexer([TELEMETRY_SIZE] * n))
-        for i, robot in enumerate(robots):
-            builder.Connect(robot.GetOutputPort("telemetry"), mux.get_input_port(i))
-        logger = builder.AddNamedSystem(
-            "logger", VectorLogSink(TELEMETRY_SIZE * n, {TriggerType.kForced})
+        logger = _add_logger(
+            builder,
+            [r.GetOutputPort("telemetry") for r in robots],
+            [TELEMETRY_SIZE] * n,
         )
-        builder.Connect(mux.get_output_port(0), logger.get_input_port())
     diagram = builder.Build()
     diagram.set_name("formation")
-    return FormationDiagram(diagram, planner, robots, logger)
+    plants = [r.GetSubsystemByName("plant") for r in robots]
+    return FormationDiagram(diagram, planner, robots, plants, logger, "per_robot", n)
+
+
+def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
+    n = scenario.robots.count
+    ctrl = scenario.controller
+    builder = DiagramBuilder()
+    planner = builder.AddNamedSystem("planner", _planner(scenario))
+    sync = builder.AddNamedSystem(
+        "sync_controller",
+        FleetSyncController(
+            count=n,
+            mode=ctrl.mode,
+            period=ctrl.period,
+            link_next=law.ring_links(n, ctrl.topology),
+            beta=ctrl.beta,
+            Lambda=ctrl.Lambda,
+            K_eps=ctrl.K_eps,
+            K_r=scenario.K_r_values(),
+            adaptation_gain=ctrl.adaptation_gain,
+            initial_mass_estimate=scenario.initial_mass_estimates(),
+        ),
+    )
+    plant, heading = _add_vehicle(
+        builder,
+        scenario,
+        sync,
+        mass=scenario.masses(),
+        inertia=scenario.rotational_inertias(),
+        count=n,
+    )
+    reference = planner.get_fleet_reference_output_port()
+    builder.Connect(reference, sync.get_reference_input_port())
+    builder.Connect(reference, heading.get_reference_input_port())
+    logger = None
+    if log:
+        logger = _add_logger(
+            builder,
+            _telemetry_ports(plant, sync),
+            [size * n for _, size in TELEMETRY_FIELDS],
+        )
+    diagram = builder.Build()
+    diagram.set_name("formation")
+    return FormationDiagram(diagram, planner, [], [plant], logger, "fleet", n)

@@ -49,6 +49,7 @@ from drake_formation.schedules import PROFILES, Schedule, degrees
 DRIVES = ("point_mass", "differential_drive")
 COUPLINGS = ("inverse_shape", "curve_frame")
 MODES = ("sampled", "continuous")
+BUILDS = ("per_robot", "fleet")
 TOPOLOGIES = ("ring", "chain")
 
 # Relative tolerance for "log_period is an integer multiple of period".
@@ -246,6 +247,10 @@ class Scenario:
     log_period: float = 0.005
     # Seed for Monte Carlo studies (reserved), non-negative integer.
     random_seed: int = 0
+    # How the diagram is built: per_robot (a sub-Diagram per robot, the
+    # readable form) or fleet (one system each for all plants, all sync
+    # controllers and all heading controllers; the same law, faster).
+    build: str = "per_robot"
 
     def __eq__(self, other):
         # SimulatorConfig compares by identity; compare its fields instead.
@@ -967,6 +972,7 @@ def validate(scenario: Scenario) -> None:
     _validate_planner(scenario.planner, count, duration)
     _validate_simulator_config(scenario.simulator_config)
     _check_positive("log_period", scenario.log_period)
+    _check_choice("build", scenario.build, BUILDS)
     if scenario.controller.mode == "sampled":
         period = scenario.controller.period
         ratio = round(scenario.log_period / period)

@@ -11,7 +11,6 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from drake_formation import law
 from drake_formation.diagram import (
-    TELEMETRY_SIZE,
     TELEMETRY_SLICES,
     build_diagram,
     make_formation,
@@ -123,7 +122,6 @@ def simulate(
     """
     check_scenario(scenario)
     built = build_diagram(scenario)
-    n = scenario.robots.count
     simulator = Simulator(built.diagram)
     ApplySimulatorConfig(scenario.simulator_config, simulator)
     context = simulator.get_mutable_context()
@@ -131,11 +129,7 @@ def simulate(
     q0 = scenario.initial_positions()
     if q0 is None:
         q0 = built.planner.fleet_reference(0.0)[:, layout.Q_DESIRED]
-    theta0 = scenario.initial_headings_rad()
-    for i, robot in enumerate(built.robots):
-        plant = robot.GetSubsystemByName("plant")
-        plant_context = plant.GetMyMutableContextFromRoot(context)
-        plant_context.SetContinuousState([q0[i][0], q0[i][1], theta0[i], 0.0, 0.0, 0.0])
+    built.set_initial_state(context, q0, scenario.initial_headings_rad())
     simulator.Initialize()
     times = _log_times(scenario.duration, scenario.log_period)
     for t in times:
@@ -145,7 +139,7 @@ def simulate(
         if progress is not None:
             progress(float(t))
     log = built.logger.FindLog(context)
-    data = np.array(log.data()).T.reshape(len(times), n, TELEMETRY_SIZE)
+    data = built.telemetry(np.array(log.data()).T)
     return analyze(scenario, np.array(log.sample_times()), data)
 
 

@@ -118,7 +118,7 @@ def test_subsystem_names(count):
 def test_default_paper_sync_has_twenty_robots():
     built = build_diagram(load_scenario(name="paper_sync"))
     assert len(built.robots) == 20
-    assert built.planner.num_output_ports() == 20
+    assert built.planner.num_output_ports() == 21  # reference_i and fleet_reference
 
 
 def test_no_logger_without_log():

@@ -779,10 +779,14 @@ def test_formation_planner_ports():
     _assert_ports(
         planner,
         {},
-        {f"reference_{i}": layout.REFERENCE_SIZE for i in range(3)},
+        {
+            **{f"reference_{i}": layout.REFERENCE_SIZE for i in range(3)},
+            "fleet_reference": 3 * layout.REFERENCE_SIZE,
+        },
     )
     for i in range(3):
         _assert_accessor(planner.get_reference_output_port(i), f"reference_{i}")
+    _assert_accessor(planner.get_fleet_reference_output_port(), "fleet_reference")
 
 
 @pytest.mark.parametrize("t", [0.0, 0.35, 2.0])

@@ -1,4 +1,12 @@
-"""A robot's synchronous translational controller and its heading controller."""
+"""Synchronous translational controllers and heading controllers.
+
+:class:`SyncController` is robot i's controller in the per-robot build; it
+reads its two ring neighbours. :class:`FleetSyncController` evaluates every
+robot's law at once for the ``fleet`` build. Both call the same NumPy law
+(:func:`drake_formation.law.synchronous_control`) and share the timing
+mechanism of :class:`_SyncControllerBase`. :class:`HeadingController`
+serves one robot or, with a ``count``, a whole fleet.
+"""
 
 import numpy as np
 from pydrake.common.value import Value
@@ -9,6 +17,9 @@ from drake_formation.systems import layout
 
 MODES = ("continuous", "sampled")
 
+# Numeric parameter entries of the sync controllers; K_r follows, per robot.
+_BETA, _LAMBDA, _K_EPS, _GAMMA, _K_R = range(5)
+
 
 def _check_timing(mode, period):
     if mode not in MODES:
@@ -17,26 +28,180 @@ def _check_timing(mode, period):
         raise ValueError(f"controller.period must be > 0, got {period!r}")
 
 
-# Sync controller parameter entries.
-_BETA, _LAMBDA, _K_EPS, _K_R, _GAMMA = range(5)
-# Sampled sync controller discrete state: the sample taken at t_k.
-_FORCE, _W, _S, _MASS, _MASS_RATE = (slice(2 * k, 2 * k + 2) for k in range(5))
-_SAMPLE_SIZE = 10
+def _fields(x, n):
+    """Splits a (n*20,) reference or (n*6,) state vector into (n, 20|6)."""
+    return x.reshape(n, -1)
+
+
+def _matrices(ref, part):
+    return ref[..., part].reshape((*ref.shape[:-1], 2, 2))
 
 
 def _coupled_error(reference, state):
-    """z = c e and z' of one robot from its reference and state vectors."""
-    e = reference[layout.Q_DESIRED] - state[layout.POSITION]
-    e_dot = reference[layout.V_DESIRED] - state[layout.VELOCITY]
+    """z = c e and z' of robots given their reference and state rows."""
+    e = reference[..., layout.Q_DESIRED] - state[..., layout.POSITION]
+    e_dot = reference[..., layout.V_DESIRED] - state[..., layout.VELOCITY]
     return law.coupled_error(
-        reference[layout.COUPLING].reshape(2, 2),
-        reference[layout.COUPLING_DOT].reshape(2, 2),
+        _matrices(reference, layout.COUPLING),
+        _matrices(reference, layout.COUPLING_DOT),
         e,
         e_dot,
     )
 
 
-class SyncController(LeafSystem):
+class _SyncControllerBase(LeafSystem):
+    """Timing, state and outputs shared by the synchronous controllers.
+
+    ``continuous``: the law is evaluated continuously; the integral w = int s
+    and the mass estimate are continuous states integrated by the simulator.
+    ``sampled``: a periodic discrete update at t_k = k h (k = 0 included)
+    computes the force from the inputs at t_k and holds it over
+    [t_k, t_k + h); w_{k+1} = w_k + h s_k and M hat likewise. The discrete
+    state is that sample: [force, w_k, s_k, M hat_k, M hat'_k], each block
+    2 per robot.
+
+    Subclasses declare the inputs and implement ``_evaluate``.
+    """
+
+    def __init__(
+        self,
+        *,
+        count,
+        mode,
+        period,
+        beta,
+        Lambda,
+        K_eps,
+        K_r,
+        adaptation_gain,
+        initial_mass_estimate,
+    ):
+        super().__init__()
+        _check_timing(mode, period)
+        self._count = n = count
+        self._mode = mode
+        self._period = period
+        K_r = np.broadcast_to(np.asarray(K_r, dtype=float), (n,))
+        self.DeclareNumericParameter(
+            BasicVector(np.concatenate([[beta, Lambda, K_eps, adaptation_gain], K_r]))
+        )
+        mass0 = np.repeat(
+            np.broadcast_to(np.asarray(initial_mass_estimate, dtype=float), (n,)), 2
+        )
+        self._blocks = [slice(2 * n * k, 2 * n * (k + 1)) for k in range(5)]
+        force, w, _, mass, _ = self._blocks
+        if mode == "continuous":
+            self.DeclareContinuousState(
+                BasicVector(np.concatenate([np.zeros(2 * n), mass0]))
+            )
+            self._terms = self.DeclareCacheEntry(
+                "control_terms",
+                ValueProducer(allocate=Value(object()).Clone, calc=self._calc_terms),
+                {self.all_sources_ticket()},
+            )
+            self._force_port = self.DeclareVectorOutputPort(
+                "force",
+                2 * n,
+                self._calc_continuous_force,
+                prerequisites_of_calc={self._terms.ticket()},
+            )
+            state_slice = self._continuous_slice_port
+            self._integral_port = state_slice("integral", slice(0, 2 * n))
+            self._mass_port = state_slice("mass_estimate", slice(2 * n, 4 * n))
+        else:
+            sample0 = np.zeros(10 * n)
+            sample0[mass] = mass0
+            self.DeclareDiscreteState(sample0)
+            self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+            self._force_port = self._discrete_slice_port("force", force)
+            self._integral_port = self._discrete_slice_port("integral", w)
+            self._mass_port = self._discrete_slice_port("mass_estimate", mass)
+
+    def _continuous_slice_port(self, name, index):
+        return self.DeclareVectorOutputPort(
+            name,
+            index.stop - index.start,
+            lambda c, o: o.SetFromVector(
+                c.get_continuous_state_vector().CopyToVector()[index]
+            ),
+            prerequisites_of_calc={self.xc_ticket()},
+        )
+
+    def _discrete_slice_port(self, name, index):
+        return self.DeclareVectorOutputPort(
+            name,
+            index.stop - index.start,
+            lambda c, o: o.SetFromVector(c.get_discrete_state_vector().value()[index]),
+            prerequisites_of_calc={self.xd_ticket()},
+        )
+
+    def get_force_output_port(self):
+        return self._force_port
+
+    def get_integral_output_port(self):
+        return self._integral_port
+
+    def get_mass_estimate_output_port(self):
+        return self._mass_port
+
+    def _gains(self, context):
+        p = context.get_numeric_parameter(0).value()
+        return dict(
+            beta=p[_BETA],
+            Lambda=p[_LAMBDA],
+            K_eps=p[_K_EPS],
+            adaptation_gain=p[_GAMMA],
+            K_r=p[_K_R:],
+        )
+
+    def _evaluate(self, context, w, mass_estimate):
+        """Returns (law.ControlTerms with (n, 2) arrays, actuator gains (n,))."""
+        raise NotImplementedError
+
+    # Continuous mode.
+    def _calc_terms(self, context, value):
+        xc = context.get_continuous_state_vector().CopyToVector()
+        n = self._count
+        value.set_value(
+            self._evaluate(
+                context, xc[0 : 2 * n].reshape(n, 2), xc[2 * n :].reshape(n, 2)
+            )
+        )
+
+    def _calc_continuous_force(self, context, output):
+        terms, gain = self._terms.Eval(context)
+        output.SetFromVector((gain[:, None] * terms.force).ravel())
+
+    def DoCalcTimeDerivatives(self, context, derivatives):
+        if self._mode != "continuous":
+            return  # Drake calls this for the empty state of a sampled system.
+        terms, _ = self._terms.Eval(context)
+        derivatives.get_mutable_vector().SetFromVector(
+            np.concatenate([terms.integral_rate.ravel(), terms.mass_rate.ravel()])
+        )
+
+    # Sampled mode.
+    def _update(self, context, discrete_state):
+        previous = context.get_discrete_state_vector().value()
+        _, w_block, s_block, mass_block, rate_block = self._blocks
+        h, n = self._period, self._count
+        w = previous[w_block] + h * previous[s_block]
+        mass = previous[mass_block] + h * previous[rate_block]
+        terms, gain = self._evaluate(context, w.reshape(n, 2), mass.reshape(n, 2))
+        discrete_state.get_mutable_vector().SetFromVector(
+            np.concatenate(
+                [
+                    (gain[:, None] * terms.force).ravel(),
+                    w,
+                    terms.integral_rate.ravel(),
+                    mass,
+                    terms.mass_rate.ravel(),
+                ]
+            )
+        )
+
+
+class SyncController(_SyncControllerBase):
     """Robot i's synchronous formation controller (eqs. 7-12; 28-29 adaptive).
 
     .. pydrake_system::
@@ -57,14 +222,9 @@ class SyncController(LeafSystem):
     Reads its own and its ring neighbours' (i-1, i+1) states and references
     (layouts in :mod:`drake_formation.systems.layout`) and outputs the force
     applied to the robot: the law's tau_q times the reference's actuator gain.
-    A neighbour whose reference says inactive is virtual (c e = 0, Remark 3).
-
-    ``continuous``: the law is evaluated continuously; the integral w = int s
-    and the mass estimate are continuous states integrated by the simulator.
-    ``sampled``: a periodic discrete update at t_k = k h (k = 0 included)
-    computes the force from the inputs at t_k and holds it over
-    [t_k, t_k + h); w_{k+1} = w_k + h s_k and M hat likewise. The discrete
-    state is that sample: [force, w_k, s_k, M hat_k, M hat'_k].
+    A neighbour whose reference says inactive is virtual (c e = 0, Remark 3);
+    an inactive robot computes its own law with its own c e = 0.
+    Timing (``continuous`` or ``sampled``): see :class:`_SyncControllerBase`.
 
     Args:
         mode: ``continuous`` or ``sampled``.
@@ -90,77 +250,32 @@ class SyncController(LeafSystem):
         adaptation_gain: float,
         initial_mass_estimate: float,
     ):
-        super().__init__()
-        _check_timing(mode, period)
-        self._mode = mode
-        self._period = period
+        super().__init__(
+            count=1,
+            mode=mode,
+            period=period,
+            beta=beta,
+            Lambda=Lambda,
+            K_eps=K_eps,
+            K_r=K_r,
+            adaptation_gain=adaptation_gain,
+            initial_mass_estimate=initial_mass_estimate,
+        )
         self._links = (float(link_next), float(link_prev))
-        self.DeclareNumericParameter(
-            BasicVector([beta, Lambda, K_eps, K_r, adaptation_gain])
-        )
-        self._state_port = self.DeclareVectorInputPort("state", layout.STATE_SIZE)
-        self._reference_port = self.DeclareVectorInputPort(
-            "reference", layout.REFERENCE_SIZE
-        )
+        state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
+        self._state_port = self.DeclareVectorInputPort("state", state)
+        self._reference_port = self.DeclareVectorInputPort("reference", reference)
         self._prev_state_port = self.DeclareVectorInputPort(
-            "neighbor_state_prev", layout.STATE_SIZE
+            "neighbor_state_prev", state
         )
         self._next_state_port = self.DeclareVectorInputPort(
-            "neighbor_state_next", layout.STATE_SIZE
+            "neighbor_state_next", state
         )
         self._prev_reference_port = self.DeclareVectorInputPort(
-            "neighbor_reference_prev", layout.REFERENCE_SIZE
+            "neighbor_reference_prev", reference
         )
         self._next_reference_port = self.DeclareVectorInputPort(
-            "neighbor_reference_next", layout.REFERENCE_SIZE
-        )
-        mass0 = np.full(2, float(initial_mass_estimate))
-        if mode == "continuous":
-            self.DeclareContinuousState(
-                BasicVector(np.concatenate([np.zeros(2), mass0]))
-            )
-            self._terms = self.DeclareCacheEntry(
-                "control_terms",
-                ValueProducer(allocate=Value(object()).Clone, calc=self._calc_terms),
-                {self.all_sources_ticket()},
-            )
-            self._force_port = self.DeclareVectorOutputPort(
-                "force",
-                2,
-                self._calc_continuous_force,
-                prerequisites_of_calc={self._terms.ticket()},
-            )
-            self._integral_port = self.DeclareVectorOutputPort(
-                "integral",
-                2,
-                lambda c, o: o.SetFromVector(
-                    c.get_continuous_state_vector().CopyToVector()[0:2]
-                ),
-                prerequisites_of_calc={self.xc_ticket()},
-            )
-            self._mass_port = self.DeclareVectorOutputPort(
-                "mass_estimate",
-                2,
-                lambda c, o: o.SetFromVector(
-                    c.get_continuous_state_vector().CopyToVector()[2:4]
-                ),
-                prerequisites_of_calc={self.xc_ticket()},
-            )
-        else:
-            sample0 = np.zeros(_SAMPLE_SIZE)
-            sample0[_MASS] = mass0
-            self.DeclareDiscreteState(sample0)
-            self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-            self._force_port = self._discrete_slice_port("force", _FORCE)
-            self._integral_port = self._discrete_slice_port("integral", _W)
-            self._mass_port = self._discrete_slice_port("mass_estimate", _MASS)
-
-    def _discrete_slice_port(self, name, index):
-        return self.DeclareVectorOutputPort(
-            name,
-            2,
-            lambda c, o: o.SetFromVector(c.get_discrete_state_vector().value()[index]),
-            prerequisites_of_calc={self.xd_ticket()},
+            "neighbor_reference_next", reference
         )
 
     def get_state_input_port(self):
@@ -181,18 +296,7 @@ class SyncController(LeafSystem):
     def get_neighbor_reference_next_input_port(self):
         return self._next_reference_port
 
-    def get_force_output_port(self):
-        return self._force_port
-
-    def get_integral_output_port(self):
-        return self._integral_port
-
-    def get_mass_estimate_output_port(self):
-        return self._mass_port
-
     def _evaluate(self, context, w, mass_estimate):
-        """Returns (law.ControlTerms, actuator gain) at the context's inputs."""
-        p = context.get_numeric_parameter(0).value()
         x = self._state_port.Eval(context)
         ref = self._reference_port.Eval(context)
         ref_prev = self._prev_reference_port.Eval(context)
@@ -203,8 +307,7 @@ class SyncController(LeafSystem):
         z_next, z_dot_next = _coupled_error(
             ref_next, self._next_state_port.Eval(context)
         )
-        active_prev = ref_prev[layout.ACTIVE]
-        active_next = ref_next[layout.ACTIVE]
+        active_prev, active_next = ref_prev[layout.ACTIVE], ref_next[layout.ACTIVE]
         active = ref[layout.ACTIVE]
         terms = law.synchronous_control(
             e=active * (ref[layout.Q_DESIRED] - x[layout.POSITION]),
@@ -212,58 +315,114 @@ class SyncController(LeafSystem):
             v_desired=ref[layout.V_DESIRED],
             a_desired=ref[layout.A_DESIRED],
             v=x[layout.VELOCITY],
-            c=ref[layout.COUPLING].reshape(2, 2),
-            c_dot=ref[layout.COUPLING_DOT].reshape(2, 2),
-            c_ddot=ref[layout.COUPLING_DDOT].reshape(2, 2),
-            w=w,
-            mass_estimate=mass_estimate,
+            c=_matrices(ref, layout.COUPLING),
+            c_dot=_matrices(ref, layout.COUPLING_DOT),
+            c_ddot=_matrices(ref, layout.COUPLING_DDOT),
+            w=w[0],
+            mass_estimate=mass_estimate[0],
             z_next=active_next * z_next,
             z_dot_next=active_next * z_dot_next,
             z_prev=active_prev * z_prev,
             z_dot_prev=active_prev * z_dot_prev,
             link_next=self._links[0],
             link_prev=self._links[1],
-            beta=p[_BETA],
-            Lambda=p[_LAMBDA],
-            K_eps=p[_K_EPS],
-            K_r=p[_K_R],
-            adaptation_gain=p[_GAMMA],
+            **self._gains(context),
         )
-        return terms, ref[layout.ACTUATOR_GAIN]
+        return law.ControlTerms(*(term[None, :] for term in terms)), ref[
+            [layout.ACTUATOR_GAIN]
+        ]
 
-    # Continuous mode.
-    def _calc_terms(self, context, value):
-        xc = context.get_continuous_state_vector().CopyToVector()
-        value.set_value(self._evaluate(context, xc[0:2], xc[2:4]))
 
-    def _calc_continuous_force(self, context, output):
-        terms, gain = self._terms.Eval(context)
-        output.SetFromVector(gain * terms.force)
+class FleetSyncController(_SyncControllerBase):
+    """Every robot's synchronous controller at once (the ``fleet`` build).
 
-    def DoCalcTimeDerivatives(self, context, derivatives):
-        if self._mode != "continuous":
-            return  # Drake calls this for the empty state of a sampled system.
-        terms, _ = self._terms.Eval(context)
-        derivatives.get_mutable_vector().SetFromVector(
-            np.concatenate([terms.integral_rate, terms.mass_rate])
+    .. pydrake_system::
+
+        name: FleetSyncController
+        input_ports:
+        - state
+        - reference
+        output_ports:
+        - force
+        - integral
+        - mass_estimate
+
+    ``state`` and ``reference`` are all robots' vectors one after the other
+    (n x 6 and n x 20); robot i's neighbours are i-1 and i+1 modulo n. The
+    law and its timing are those of :class:`SyncController`, robot by robot
+    (:func:`drake_formation.law.fleet_synchronous_control`).
+
+    Args:
+        count: n robots.
+        link_next: (n,) 1 where robot i is linked to i+1 (``law.ring_links``).
+        K_r, initial_mass_estimate: one number or one per robot.
+        Others: as for :class:`SyncController`.
+    """
+
+    def __init__(
+        self,
+        *,
+        count: int,
+        mode: str,
+        period: float,
+        link_next,
+        beta: float,
+        Lambda: float,
+        K_eps: float,
+        K_r,
+        adaptation_gain: float,
+        initial_mass_estimate,
+    ):
+        super().__init__(
+            count=count,
+            mode=mode,
+            period=period,
+            beta=beta,
+            Lambda=Lambda,
+            K_eps=K_eps,
+            K_r=K_r,
+            adaptation_gain=adaptation_gain,
+            initial_mass_estimate=initial_mass_estimate,
+        )
+        self._link_next = np.asarray(link_next, dtype=float)
+        self._state_port = self.DeclareVectorInputPort(
+            "state", layout.STATE_SIZE * count
+        )
+        self._reference_port = self.DeclareVectorInputPort(
+            "reference", layout.REFERENCE_SIZE * count
         )
 
-    # Sampled mode.
-    def _update(self, context, discrete_state):
-        previous = context.get_discrete_state_vector().value()
-        h = self._period
-        w = previous[_W] + h * previous[_S]
-        mass = previous[_MASS] + h * previous[_MASS_RATE]
-        terms, gain = self._evaluate(context, w, mass)
-        discrete_state.get_mutable_vector().SetFromVector(
-            np.concatenate(
-                [gain * terms.force, w, terms.integral_rate, mass, terms.mass_rate]
-            )
+    def get_state_input_port(self):
+        return self._state_port
+
+    def get_reference_input_port(self):
+        return self._reference_port
+
+    def _evaluate(self, context, w, mass_estimate):
+        n = self._count
+        x = _fields(self._state_port.Eval(context), n)
+        ref = _fields(self._reference_port.Eval(context), n)
+        v = x[:, layout.VELOCITY]
+        terms = law.fleet_synchronous_control(
+            e=ref[:, layout.Q_DESIRED] - x[:, layout.POSITION],
+            e_dot=ref[:, layout.V_DESIRED] - v,
+            v_desired=ref[:, layout.V_DESIRED],
+            a_desired=ref[:, layout.A_DESIRED],
+            v=v,
+            c=_matrices(ref, layout.COUPLING),
+            c_dot=_matrices(ref, layout.COUPLING_DOT),
+            c_ddot=_matrices(ref, layout.COUPLING_DDOT),
+            w=w,
+            mass_estimate=mass_estimate,
+            active=ref[:, layout.ACTIVE],
+            link_next=self._link_next,
+            **self._gains(context),
         )
+        return terms, ref[:, layout.ACTUATOR_GAIN]
 
 
 class HeadingController(LeafSystem):
-    """Robot i's heading controller (eq. 23) with its dead band.
+    """The heading controller (eq. 23) with its dead band, of one or n robots.
 
     .. pydrake_system::
 
@@ -276,7 +435,7 @@ class HeadingController(LeafSystem):
         output_ports:
         - heading_torque
 
-    Turns the robot toward its desired position, theta^d = atan2(e_y, e_x),
+    Turns each robot toward its desired position, theta^d = atan2(e_y, e_x),
     and outputs tau_theta times the reference's actuator gain. The desired
     heading's second derivative needs e'' = q^d'' - q''; q'' is taken as
     ``force`` / ``mass_estimate`` (zero where the estimate is not positive).
@@ -287,8 +446,9 @@ class HeadingController(LeafSystem):
 
     Args:
         mode, period: as for :class:`SyncController`.
-        rotational_inertia: I_i, kg m^2. k_p: 1/s^2. k_v: 1/s.
-        deadband: m.
+        rotational_inertia: I_i, kg m^2; one number, or one per robot.
+        k_p: 1/s^2. k_v: 1/s. deadband: m.
+        count: how many robots (1 per robot; n for a fleet).
     """
 
     def __init__(
@@ -296,32 +456,35 @@ class HeadingController(LeafSystem):
         *,
         mode: str,
         period: float,
-        rotational_inertia: float,
+        rotational_inertia,
         k_p: float,
         k_v: float,
         deadband: float,
+        count: int = 1,
     ):
         super().__init__()
         _check_timing(mode, period)
+        self._count = n = count
+        inertia = np.broadcast_to(np.asarray(rotational_inertia, dtype=float), (n,))
         self.DeclareNumericParameter(
-            BasicVector([rotational_inertia, k_p, k_v, deadband])
+            BasicVector(np.concatenate([[k_p, k_v, deadband], inertia]))
         )
-        self._state_port = self.DeclareVectorInputPort("state", layout.STATE_SIZE)
+        self._state_port = self.DeclareVectorInputPort("state", layout.STATE_SIZE * n)
         self._reference_port = self.DeclareVectorInputPort(
-            "reference", layout.REFERENCE_SIZE
+            "reference", layout.REFERENCE_SIZE * n
         )
-        self._force_port = self.DeclareVectorInputPort("force", 2)
-        self._mass_port = self.DeclareVectorInputPort("mass_estimate", 2)
+        self._force_port = self.DeclareVectorInputPort("force", 2 * n)
+        self._mass_port = self.DeclareVectorInputPort("mass_estimate", 2 * n)
         if mode == "continuous":
             self._torque_port = self.DeclareVectorOutputPort(
-                "heading_torque", 1, lambda c, o: o.SetFromVector([self._torque(c)])
+                "heading_torque", n, lambda c, o: o.SetFromVector(self._torque(c))
             )
         else:
-            index = self.DeclareDiscreteState(1)
+            index = self.DeclareDiscreteState(n)
             self.DeclarePeriodicDiscreteUpdateEvent(
                 period,
                 0.0,
-                lambda c, s: s.get_mutable_vector().SetFromVector([self._torque(c)]),
+                lambda c, s: s.get_mutable_vector().SetFromVector(self._torque(c)),
             )
             self._torque_port = self.DeclareStateOutputPort("heading_torque", index)
 
@@ -341,22 +504,23 @@ class HeadingController(LeafSystem):
         return self._torque_port
 
     def _torque(self, context):
+        n = self._count
         p = context.get_numeric_parameter(0).value()
-        x = self._state_port.Eval(context)
-        ref = self._reference_port.Eval(context)
+        x = _fields(self._state_port.Eval(context), n)
+        ref = _fields(self._reference_port.Eval(context), n)
         mass = self._mass_port.Eval(context)
         acceleration = np.divide(
-            self._force_port.Eval(context), mass, out=np.zeros(2), where=mass > 0.0
-        )
+            self._force_port.Eval(context), mass, out=np.zeros(2 * n), where=mass > 0.0
+        ).reshape(n, 2)
         torque = law.heading_law(
-            e=ref[layout.Q_DESIRED] - x[layout.POSITION],
-            e_dot=ref[layout.V_DESIRED] - x[layout.VELOCITY],
-            e_ddot=ref[layout.A_DESIRED] - acceleration,
-            theta=x[layout.HEADING],
-            omega=x[layout.HEADING_RATE],
-            inertia=p[0],
-            k_p=p[1],
-            k_v=p[2],
-            deadband=p[3],
+            e=ref[:, layout.Q_DESIRED] - x[:, layout.POSITION],
+            e_dot=ref[:, layout.V_DESIRED] - x[:, layout.VELOCITY],
+            e_ddot=ref[:, layout.A_DESIRED] - acceleration,
+            theta=x[:, layout.HEADING],
+            omega=x[:, layout.HEADING_RATE],
+            inertia=p[3:],
+            k_p=p[0],
+            k_v=p[1],
+            deadband=p[2],
         )
-        return ref[layout.ACTUATOR_GAIN] * float(torque)
+        return ref[:, layout.ACTUATOR_GAIN] * torque

@@ -55,12 +55,14 @@ class FormationPlanner(LeafSystem):
         - reference_0
         - ...
         - reference_{n-1}
+        - fleet_reference
 
     ``reference_i`` (20, layout in :mod:`drake_formation.systems.layout`) is
     robot i's q^d, q^d', q^d'', c, c', c'' from the formation, then
     ``active`` and ``actuator_gain`` from the scheduled faults and
     abandonments. All robots are evaluated together once per time (a cache
-    entry); each port slices its robot.
+    entry); each port slices its robot; ``fleet_reference`` is all of them,
+    robot after robot (n x 20), for the fleet build.
 
     Args:
         formation: the superellipse formation of all robots.
@@ -100,8 +102,20 @@ class FormationPlanner(LeafSystem):
             for i in range(self._count)
         ]
 
+        self._fleet_port = self.DeclareVectorOutputPort(
+            "fleet_reference",
+            layout.REFERENCE_SIZE * self._count,
+            lambda context, output: output.SetFromVector(
+                self._fleet.Eval(context).ravel()
+            ),
+            prerequisites_of_calc={self._fleet.ticket()},
+        )
+
     def get_reference_output_port(self, robot: int):
         return self._ports[robot]
+
+    def get_fleet_reference_output_port(self):
+        return self._fleet_port
 
     def fleet_reference(self, t: float) -> np.ndarray:
         """Returns (n, 20): every robot's reference vector at time t (s)."""

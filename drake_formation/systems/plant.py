@@ -1,4 +1,9 @@
-"""Robot plants: the point mass of eq. 1 and its differential-drive variant."""
+"""Robot plants: the point mass of eq. 1 and its differential-drive variant.
+
+Each plant models one robot, or with array parameters a whole fleet of n
+robots in one system (the ``fleet`` build); the vectors then hold the robots'
+blocks one after the other (state: n blocks of 6, force: n blocks of 2, ...).
+"""
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
@@ -6,25 +11,42 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from drake_formation import law
 from drake_formation.systems.layout import STATE_SIZE, WRENCH_SIZE
 
-# Parameter vector entries.
-_MASS, _INERTIA, _WHEEL_RADIUS, _HALF_WHEEL_BASE = range(4)
-_PARAMETER_NAMES = ("mass", "rotational_inertia", "wheel_radius", "half_wheel_base")
+
+def _positive(name, value):
+    value = np.atleast_1d(np.asarray(value, dtype=float))
+    bad = ~(value > 0.0)
+    if np.any(bad):
+        raise ValueError(f"robots.{name} must be > 0, got {value[bad][0]!r}")
+    return value
 
 
 class _Plant(LeafSystem):
-    """A planar rigid body M q'' = tau_q, I theta'' = tau_theta (eq. 1)."""
+    """Planar rigid bodies M q'' = tau_q, I theta'' = tau_theta (eq. 1).
 
-    def __init__(self, parameters):
+    Numeric parameters: [masses (n), rotational inertias (n), geometry...].
+    """
+
+    def __init__(self, mass, rotational_inertia, geometry=()):
         super().__init__()
-        for name, value in zip(_PARAMETER_NAMES, parameters, strict=False):
-            if not value > 0.0:
-                raise ValueError(f"robots.{name} must be > 0, got {value!r}")
-        self.DeclareNumericParameter(BasicVector(np.asarray(parameters, dtype=float)))
-        state_index = self.DeclareContinuousState(3, 3, 0)
+        mass = _positive("mass", mass)
+        inertia = _positive("rotational_inertia", rotational_inertia)
+        if mass.shape != inertia.shape:
+            raise ValueError(
+                f"robots.rotational_inertia has {inertia.size} entries, expected "
+                f"{mass.size} (one per mass)"
+            )
+        self._count = n = mass.size
+        self.DeclareNumericParameter(
+            BasicVector(np.concatenate([mass, inertia, np.asarray(geometry, float)]))
+        )
+        if n == 1:
+            state_index = self.DeclareContinuousState(3, 3, 0)
+        else:
+            state_index = self.DeclareContinuousState(STATE_SIZE * n)
         self._state_port = self.DeclareStateOutputPort("state", state_index)
         self._wrench_port = self.DeclareVectorOutputPort(
             "applied_wrench",
-            WRENCH_SIZE,
+            WRENCH_SIZE * n,
             self._calc_wrench,
             prerequisites_of_calc={
                 self.all_input_ports_ticket(),
@@ -33,39 +55,41 @@ class _Plant(LeafSystem):
             },
         )
 
+    @property
+    def count(self) -> int:
+        return self._count
+
     def get_state_output_port(self):
         return self._state_port
 
     def get_applied_wrench_output_port(self):
         return self._wrench_port
 
-    def _wrench(self, context, x):
+    def _wrench(self, context, x, p):
+        """Returns (n, 3): each robot's applied [tau_qx, tau_qy, tau_theta]."""
         raise NotImplementedError
 
     def _calc_wrench(self, context, output):
         x = context.get_continuous_state_vector().CopyToVector()
-        output.SetFromVector(self._wrench(context, x))
+        p = context.get_numeric_parameter(0).value()
+        output.SetFromVector(
+            self._wrench(context, x.reshape(-1, STATE_SIZE), p).ravel()
+        )
 
     def DoCalcTimeDerivatives(self, context, derivatives):
-        x = context.get_continuous_state_vector().CopyToVector()
+        n = self._count
+        x = context.get_continuous_state_vector().CopyToVector().reshape(n, STATE_SIZE)
         p = context.get_numeric_parameter(0).value()
-        wrench = self._wrench(context, x)
-        derivatives.get_mutable_vector().SetFromVector(
-            np.array(
-                [
-                    x[3],
-                    x[4],
-                    x[5],
-                    wrench[0] / p[_MASS],
-                    wrench[1] / p[_MASS],
-                    wrench[2] / p[_INERTIA],
-                ]
-            )
-        )
+        wrench = self._wrench(context, x, p)
+        xdot = np.empty((n, STATE_SIZE))
+        xdot[:, 0:3] = x[:, 3:6]
+        xdot[:, 3:5] = wrench[:, 0:2] / p[0:n, None]
+        xdot[:, 5] = wrench[:, 2] / p[n : 2 * n]
+        derivatives.get_mutable_vector().SetFromVector(xdot.ravel())
 
 
 class PointMassPlant(_Plant):
-    """A robot driven directly by a planar force and a heading torque (eq. 1).
+    """Robots driven directly by a planar force and a heading torque (eq. 1).
 
     .. pydrake_system::
 
@@ -77,18 +101,19 @@ class PointMassPlant(_Plant):
         - state
         - applied_wrench
 
-    ``state`` is [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s);
-    ``applied_wrench`` is [tau_qx, tau_qy, tau_theta] (N, N m) as applied.
+    ``state`` is [x, y, theta, x', y', theta'] per robot (m, rad, m/s,
+    rad/s); ``applied_wrench`` is [tau_qx, tau_qy, tau_theta] per robot
+    (N, N m) as applied.
 
     Args:
-        mass: m_i, kg (M_i = m_i I).
-        rotational_inertia: I_i, kg m^2.
+        mass: m_i, kg (M_i = m_i I); one number, or one per robot for a fleet.
+        rotational_inertia: I_i, kg m^2, shaped like ``mass``.
     """
 
-    def __init__(self, *, mass: float, rotational_inertia: float):
-        super().__init__([mass, rotational_inertia])
-        self._force_port = self.DeclareVectorInputPort("force", 2)
-        self._torque_port = self.DeclareVectorInputPort("heading_torque", 1)
+    def __init__(self, *, mass, rotational_inertia):
+        super().__init__(mass, rotational_inertia)
+        self._force_port = self.DeclareVectorInputPort("force", 2 * self.count)
+        self._torque_port = self.DeclareVectorInputPort("heading_torque", self.count)
 
     def get_force_input_port(self):
         return self._force_port
@@ -96,14 +121,15 @@ class PointMassPlant(_Plant):
     def get_heading_torque_input_port(self):
         return self._torque_port
 
-    def _wrench(self, context, x):
-        return np.concatenate(
-            [self._force_port.Eval(context), self._torque_port.Eval(context)]
-        )
+    def _wrench(self, context, x, p):
+        wrench = np.empty((self.count, 3))
+        wrench[:, 0:2] = self._force_port.Eval(context).reshape(-1, 2)
+        wrench[:, 2] = self._torque_port.Eval(context)
+        return wrench
 
 
 class DifferentialDrivePlant(_Plant):
-    """A robot driven by its two wheel torques (eqs. 1, 45, 46).
+    """Robots driven by their two wheel torques (eqs. 1, 45, 46).
 
     .. pydrake_system::
 
@@ -114,39 +140,35 @@ class DifferentialDrivePlant(_Plant):
         - state
         - applied_wrench
 
-    ``wheel_torques`` is [tau_l, tau_r] (N m). The force acts along the heading
-    only: tau_q = [cos theta, sin theta](tau_l + tau_r)/r (eq. 45),
-    tau_theta = (R/r)(tau_l - tau_r) (eq. 46). Translation otherwise obeys the
-    point-mass model of eq. 1, as in the paper.
+    ``wheel_torques`` is [tau_l, tau_r] per robot (N m). The force acts along
+    the heading only: tau_q = [cos theta, sin theta](tau_l + tau_r)/r
+    (eq. 45), tau_theta = (R/r)(tau_l - tau_r) (eq. 46). Translation
+    otherwise obeys the point-mass model of eq. 1, as in the paper.
 
     Args:
-        mass: kg. rotational_inertia: kg m^2.
-        wheel_radius: r, m. half_wheel_base: R, m.
+        mass: kg; rotational_inertia: kg m^2 (one number, or one per robot).
+        wheel_radius: r, m. half_wheel_base: R, m (shared by all robots).
     """
 
     def __init__(
-        self,
-        *,
-        mass: float,
-        rotational_inertia: float,
-        wheel_radius: float,
-        half_wheel_base: float,
+        self, *, mass, rotational_inertia, wheel_radius: float, half_wheel_base: float
     ):
-        super().__init__([mass, rotational_inertia, wheel_radius, half_wheel_base])
-        self._wheel_port = self.DeclareVectorInputPort("wheel_torques", 2)
+        _positive("wheel_radius", wheel_radius)
+        _positive("half_wheel_base", half_wheel_base)
+        super().__init__(mass, rotational_inertia, (wheel_radius, half_wheel_base))
+        self._wheel_port = self.DeclareVectorInputPort("wheel_torques", 2 * self.count)
 
     def get_wheel_torques_input_port(self):
         return self._wheel_port
 
-    def _wrench(self, context, x):
-        p = context.get_numeric_parameter(0).value()
+    def _wrench(self, context, x, p):
         force, torque = law.body_wrench(
-            self._wheel_port.Eval(context),
-            x[2],
-            wheel_radius=p[_WHEEL_RADIUS],
-            half_wheel_base=p[_HALF_WHEEL_BASE],
+            self._wheel_port.Eval(context).reshape(-1, 2),
+            x[:, 2],
+            wheel_radius=p[-2],
+            half_wheel_base=p[-1],
         )
-        return np.array([force[0], force[1], torque])
+        return np.column_stack([force, torque])
 
 
 class WheelTorqueMap(LeafSystem):
@@ -168,15 +190,18 @@ class WheelTorqueMap(LeafSystem):
 
     Args:
         wheel_radius: r, m. half_wheel_base: R, m.
+        count: how many robots (1 per robot; n for a fleet).
     """
 
-    def __init__(self, *, wheel_radius: float, half_wheel_base: float):
+    def __init__(self, *, wheel_radius: float, half_wheel_base: float, count: int = 1):
         super().__init__()
         self.DeclareNumericParameter(BasicVector([wheel_radius, half_wheel_base]))
-        self._force_port = self.DeclareVectorInputPort("force", 2)
-        self._torque_port = self.DeclareVectorInputPort("heading_torque", 1)
-        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
-        self._output_port = self.DeclareVectorOutputPort("wheel_torques", 2, self._calc)
+        self._force_port = self.DeclareVectorInputPort("force", 2 * count)
+        self._torque_port = self.DeclareVectorInputPort("heading_torque", count)
+        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * count)
+        self._output_port = self.DeclareVectorOutputPort(
+            "wheel_torques", 2 * count, self._calc
+        )
 
     def get_force_input_port(self):
         return self._force_port
@@ -192,13 +217,13 @@ class WheelTorqueMap(LeafSystem):
 
     def _calc(self, context, output):
         p = context.get_numeric_parameter(0).value()
-        theta = self._state_port.Eval(context)[2]
+        theta = self._state_port.Eval(context).reshape(-1, STATE_SIZE)[:, 2]
         output.SetFromVector(
             law.wheel_torques(
-                self._force_port.Eval(context),
-                self._torque_port.Eval(context)[0],
+                self._force_port.Eval(context).reshape(-1, 2),
+                self._torque_port.Eval(context),
                 theta,
                 wheel_radius=p[0],
                 half_wheel_base=p[1],
-            )
+            ).ravel()
         )

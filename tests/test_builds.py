@@ -1,0 +1,80 @@
+"""The per-robot and fleet builds run the same law: their results agree."""
+
+import numpy as np
+import pytest
+
+from drake_formation.diagram import build_diagram
+from drake_formation.scenario import list_bundled_scenarios, load_scenario
+from drake_formation.simulation import simulate
+
+COMPARED = (
+    "q",
+    "v",
+    "theta",
+    "omega",
+    "force",
+    "heading_torque",
+    "integral",
+    "mass_estimate",
+    "sync_error",
+    "lyapunov",
+)
+
+
+def _assert_same(scenario, atol=1e-9):
+    a = simulate(scenario)
+    b = simulate(load_scenario(data=_with_build(scenario, "fleet")))
+    for name in COMPARED:
+        np.testing.assert_allclose(
+            getattr(b, name), getattr(a, name), rtol=0, atol=atol, err_msg=name
+        )
+
+
+def _with_build(scenario, build):
+    from drake_formation.scenario import scenario_to_yaml
+
+    text = scenario_to_yaml(scenario)
+    return text.replace("build: per_robot", f"build: {build}")
+
+
+def test_fleet_diagram_has_one_system_each():
+    scenario = load_scenario(name="paper_sync", overrides=["build=fleet"])
+    built = build_diagram(scenario)
+    names = sorted(s.get_name() for s in built.diagram.GetSystems())
+    assert names == [
+        "heading_controller",
+        "logger",
+        "planner",
+        "plant",
+        "sync_controller",
+        "telemetry",
+    ]
+    assert built.plants[0].get_state_output_port().size() == 6 * 20
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["controller.mode=continuous", "duration=0.1"],
+        ["controller.topology=chain"],
+        ["controller.adaptation_gain=0.5", "controller.initial_mass_estimate=0.2"],
+        [
+            "planner.faults=[{robot: 1, time: 0.05, actuator_gain: 0.2}]",
+            "planner.abandon=[{robot: 2, time: 0.2}]",
+        ],
+        [
+            "robots.drive=differential_drive",
+            "formation.coupling=curve_frame",
+            "robots.initial_heading_deg=[0, 90, 180, 270]",
+        ],
+    ],
+)
+def test_builds_agree_on_small_runs(small_scenario, overrides):
+    _assert_same(small_scenario(*overrides))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list_bundled_scenarios())
+def test_builds_agree_on_every_bundled_scenario(name):
+    _assert_same(load_scenario(name=name))
