@@ -26,7 +26,7 @@ import numpy as np
 
 from drake_formation import jet
 from drake_formation.jet import Jet
-from drake_formation.schedules import Schedule
+from drake_formation.schedules import Schedule, ScheduleBank
 
 COUPLINGS = ("inverse_shape", "curve_frame")
 
@@ -82,8 +82,9 @@ class Reference:
         return Reference(**fields)
 
 
-def _schedule_jet(schedule: Schedule, t: float) -> Jet:
-    return Jet(*schedule.evaluate(t))
+def _put(out, index, value: Jet) -> None:
+    """Writes a jet's value and derivatives into out[0], out[1], out[2]."""
+    out[0][index], out[1][index], out[2][index] = value.v, value.d1, value.d2
 
 
 class SuperellipseFormation:
@@ -118,30 +119,32 @@ class SuperellipseFormation:
         self.center_y = center_y or Schedule()
         self.coupling = coupling
         self.count = len(self.phases)
+        self._phases = ScheduleBank(self.phases)
 
-    def _angles(self, t: float) -> Jet:
-        values = np.empty((3, self.count))
-        for i, phase in enumerate(self.phases):
-            values[:, i] = phase.evaluate(t)
-        return Jet(*values)
+    def reference(self, t) -> Reference:
+        """Returns every robot's desired trajectory and coupling at t (s).
 
-    def _shape(self, t: float):
-        """Returns the jets of a, b, m, cos phi, sin phi at time t."""
-        a, b, m = (_schedule_jet(s, t) for s in (self.a, self.b, self.m))
-        phi = self._angles(t)
-        return a, b, m, jet.cos(phi), jet.sin(phi)
-
-    def reference(self, t: float) -> Reference:
-        """Returns every robot's desired trajectory and coupling at t (s)."""
-        a, b, m, cos_phi, sin_phi = self._shape(t)
+        A scalar t gives arrays (n, 2) and (n, 2, 2); an array of times,
+        shape (T,), gives (T, n, 2) and (T, n, 2, 2).
+        """
+        t = np.asarray(t, dtype=float)
+        column = t[..., None]  # broadcasts the shared schedules over robots
+        a, b, m, cx, cy = (
+            Jet(*s.evaluate(column))
+            for s in (self.a, self.b, self.m, self.center_x, self.center_y)
+        )
+        phi = Jet(*self._phases.evaluate(t))
+        cos_phi, sin_phi = jet.cos(phi), jet.sin(phi)
         ax = jet.signed_power(cos_phi, m)
         ay = jet.signed_power(sin_phi, m)
-        qx = a * ax + _schedule_jet(self.center_x, t)
-        qy = b * ay + _schedule_jet(self.center_y, t)
-        q = np.stack([qx.stack(), qy.stack()], axis=-1)  # (3, n, 2)
+        shape = (3, *phi.v.shape)
+        q = np.empty((*shape, 2))
+        _put(q, (Ellipsis, 0), a * ax + cx)
+        _put(q, (Ellipsis, 1), b * ay + cy)
+        c = np.zeros((*shape, 2, 2))
         if self.coupling == "inverse_shape":
-            zero = Jet(np.zeros(self.count))
-            rows = ((ax.reciprocal(), zero), (zero, ay.reciprocal()))
+            _put(c, (Ellipsis, 0, 0), ax.reciprocal())
+            _put(c, (Ellipsis, 1, 1), ay.reciprocal())
         else:
             # The raw tangent d q^d / d phi scaled by |cos|^(1-m) |sin|^(1-m)
             # (a positive factor): smooth and non-zero for m < 2.
@@ -149,11 +152,10 @@ class SuperellipseFormation:
             ty = b * jet.signed_power(cos_phi, 2.0 - m)
             norm = jet.sqrt(tx * tx + ty * ty)
             tx, ty = tx / norm, ty / norm
-            rows = ((tx, ty), (ty, -1.0 * tx))
-        c = np.stack(
-            [np.stack([entry.stack() for entry in row], axis=-1) for row in rows],
-            axis=-2,
-        )  # (3, n, 2, 2)
+            _put(c, (Ellipsis, 0, 0), tx)
+            _put(c, (Ellipsis, 0, 1), ty)
+            _put(c, (Ellipsis, 1, 0), ty)
+            _put(c, (Ellipsis, 1, 1), -1.0 * tx)
         return Reference(q[0], q[1], q[2], c[0], c[1], c[2])
 
     def check(self, times, *, axis_tolerance_deg: float) -> None:

@@ -14,6 +14,7 @@ no Drake here.
 
 import dataclasses
 import math
+import typing
 
 import numpy as np
 
@@ -73,11 +74,17 @@ def evaluate_schedule(*, profile, initial, final, rate, t):
 
     Units: x in the scheduled quantity's unit, x' per second, x'' per second
     squared. See the module docstring for the profiles (eqs. 35, 39-43).
+    ``initial``, ``final`` and ``rate`` may be arrays that broadcast with t.
     """
     t = np.asarray(t, dtype=float)
-    delta = final - initial
-    if profile == "constant" or delta == 0.0:
-        return (np.full_like(t, initial), np.zeros_like(t), np.zeros_like(t))
+    delta = np.subtract(final, initial)
+    if profile == "constant" or np.all(delta == 0.0):
+        x = np.broadcast_to(initial, np.broadcast_shapes(t.shape, np.shape(initial)))
+        return (
+            np.array(x, dtype=float),
+            np.zeros_like(x, dtype=float),
+            np.zeros_like(x, dtype=float),
+        )
     if profile == "exponential":
         decay = np.exp(-rate * t)
         return (
@@ -91,16 +98,54 @@ def evaluate_schedule(*, profile, initial, final, rate, t):
     raise ValueError(f"profile must be one of {PROFILES}, got {profile!r}")
 
 
-def evaluate_schedules(schedules, t):
-    """Evaluates a sequence of schedules at one time t (s).
+class ScheduleBank:
+    """k schedules evaluated together: one NumPy call per profile in use.
 
-    Returns three float arrays of shape (len(schedules),): values, first and
-    second derivatives.
+    ``evaluate(t)`` returns (x, x', x'') of shape t.shape + (k,), equal to
+    evaluating each schedule on its own.
     """
-    out = np.empty((3, len(schedules)))
-    for k, schedule in enumerate(schedules):
-        out[:, k] = schedule.evaluate(t)
-    return out[0], out[1], out[2]
+
+    def __init__(self, schedules: typing.Sequence[Schedule]):
+        schedules = list(schedules)
+        self.count = len(schedules)
+        self._constant = np.array([s.initial for s in schedules], dtype=float)
+        self._groups = []
+        for profile in ("exponential", "rational"):
+            index = np.array(
+                [
+                    k
+                    for k, s in enumerate(schedules)
+                    if s.profile == profile and not s.is_constant()
+                ],
+                dtype=int,
+            )
+            if index.size:
+                picked = [schedules[k] for k in index]
+                self._groups.append(
+                    (
+                        profile,
+                        index,
+                        np.array([s.initial for s in picked]),
+                        np.array([s.final_value() for s in picked]),
+                        np.array([s.rate for s in picked]),
+                    )
+                )
+
+    def evaluate(self, t):
+        t = np.asarray(t, dtype=float)
+        shape = (*t.shape, self.count)
+        x = np.broadcast_to(self._constant, shape).copy()
+        d1, d2 = np.zeros(shape), np.zeros(shape)
+        for profile, index, initial, final, rate in self._groups:
+            values = evaluate_schedule(
+                profile=profile,
+                initial=initial,
+                final=final,
+                rate=rate,
+                t=t[..., None],
+            )
+            x[..., index], d1[..., index], d2[..., index] = values
+        return x, d1, d2
 
 
 def degrees(schedule: Schedule) -> Schedule:

@@ -157,9 +157,9 @@ def analyze(scenario, t, telemetry) -> Result:
     formation = make_formation(scenario)
     faults = [Fault(f.robot, f.time, f.actuator_gain) for f in scenario.planner.faults]
     abandon = [Abandonment(a.robot, a.time) for a in scenario.planner.abandon]
-    refs = [formation.reference(tk) for tk in t]
+    ref = formation.reference(t)
     stack = {
-        name: np.stack([getattr(r, name) for r in refs])
+        name: getattr(ref, name)
         for name in ("q_desired", "v_desired", "a_desired", "c", "c_dot", "c_ddot")
     }
     status = np.array([fleet_status(tk, n, faults, abandon) for tk in t])

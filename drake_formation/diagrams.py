@@ -1,0 +1,374 @@
+"""System diagrams of a scenario: DOT text (Graphviz) and SVG rendering.
+
+For a per-robot scenario (``build: per_robot``) three diagrams are drawn:
+
+- ``<name>``: the whole closed loop with every robot collapsed to one box
+  (``GetGraphvizString(max_depth=1)``), readable for 20 robots;
+- ``<name>_robot``: the inside of ``robot_0`` (plant, synchronous and heading
+  controllers, telemetry multiplexer);
+- ``<name>_full``: the closed loop at full depth, drawn for the scenario
+  itself if it has at most :data:`FULL_DEPTH_ROBOTS` robots, otherwise for its
+  3-robot variant (:func:`three_robot_variant`), as 20 expanded robots do not
+  fit on a page.
+
+A fleet scenario (``build: fleet``) has no sub-Diagrams; only ``<name>`` is
+drawn, and it is already at full depth.
+
+Drake numbers its graph nodes by system id, which depends on how many
+systems the process created before; :func:`normalize_dot` renumbers them in
+order of first appearance, so the same scenario gives the same text in any
+process. Functions here return text or bytes and print nothing; rendering
+needs Graphviz's ``dot`` program.
+"""
+
+import copy
+import dataclasses
+import os
+import re
+import shutil
+import tempfile
+
+import pydot
+
+from drake_formation.diagram import build_diagram
+from drake_formation.scenario import (
+    ScenarioError,
+    load_scenario,
+    load_scenarios,
+    validate,
+)
+from drake_formation.schedules import Schedule
+
+# Largest robot count drawn at full depth as is; larger scenarios are drawn
+# at full depth through their 3-robot variant.
+FULL_DEPTH_ROBOTS = 3
+# The 3-robot variant's constant angles, deg: evenly spaced and 15 deg or
+# more off the axes (the default 60, 180, 300 puts robot 1 on the x axis,
+# where the inverse_shape coupling is singular).
+VARIANT_PHASES_DEG = (15.0, 135.0, 255.0)
+# The Graphviz program that lays out and renders the diagrams.
+LAYOUT_PROGRAM = "dot"
+# First line of every DOT file written.
+HEADER = "// Written by `drake-formation diagram`; regenerate it, do not edit."
+
+# Graph, cluster, node and edge identifiers that carry a Drake system id:
+# `digraph _26`, `cluster26diagram`, `clusters7in`, `s7`, `s7in`, `s7out`.
+_ID = re.compile(r"(?<![\w.])(_|clusters|cluster|s)(\d+)(diagram|subsystems|in|out)?\b")
+# Lines that hold identifiers (the rest is label text, left alone).
+_STRUCTURAL = re.compile(r"^(digraph |subgraph |\S+ \[shape=|\S+ -> \S+)")
+_NODE = re.compile(r"^(\S+) \[shape=")
+_NAME = re.compile(r"^name=(.*)$")
+_EDGE = re.compile(r"^(\w+):\w+:e -> (\w+):\w+:w$")
+_ROBOT_NAME = re.compile(r"robot_\d+")
+# What a file name may hold; other characters of a scenario name become `_`.
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]")
+
+
+class GraphvizNotFoundError(Exception):
+    """Graphviz's layout program is not installed (not on PATH)."""
+
+
+class GraphvizError(Exception):
+    """Graphviz failed to render a diagram."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DiagramFile:
+    """One diagram to write: ``<stem>.dot`` holds ``dot``, ``<stem>.svg`` its
+    rendering."""
+
+    stem: str
+    dot: str
+    description: str
+
+
+def normalize_dot(text: str) -> str:
+    """Returns Drake's DOT text with system ids renumbered 1, 2, ... in order
+    of first appearance, so that it does not depend on process state.
+
+    Only identifier lines (graph, subgraph, node and edge statements) are
+    rewritten; labels are left as they are.
+    """
+    lines = text.splitlines()
+    numbers: dict[str, int] = {}
+
+    def renumber(match: re.Match) -> str:
+        prefix, number, suffix = match.groups()
+        new = numbers.setdefault(number, len(numbers) + 1)
+        return f"{prefix}{new}{suffix or ''}"
+
+    # Number the declarations first, then whatever only an edge names, so
+    # that the numbering follows the order of the systems in the diagram.
+    for declarations in (True, False):
+        for k, line in enumerate(lines):
+            if _STRUCTURAL.match(line) and (" -> " not in line) == declarations:
+                lines[k] = _ID.sub(renumber, line)
+    return "\n".join(lines) + "\n"
+
+
+def _node_names(text: str) -> dict[str, str]:
+    """Returns {node id: system name} of the node statements of DOT text."""
+    names, node = {}, None
+    for line in text.splitlines():
+        match = _NODE.match(line)
+        if match:
+            node = match.group(1)
+        elif line.startswith(("subgraph ", "label=")):
+            node = None  # a cluster's label names the cluster, not a node
+        elif node is not None and (match := _NAME.match(line)):
+            names[node] = match.group(1)
+            node = None
+    return names
+
+
+def _ring_layout(text: str) -> str:
+    """Returns DOT text whose robot-to-robot edges do not constrain the
+    ranking, so that ``dot`` stacks the robots in one column between the
+    planner and the telemetry instead of a staircase around the ring."""
+    robots = {
+        node for node, name in _node_names(text).items() if _ROBOT_NAME.fullmatch(name)
+    }
+    lines = text.splitlines()
+    for k, line in enumerate(lines):
+        match = _EDGE.match(line)
+        if match and match.group(1) in robots and match.group(2) in robots:
+            lines[k] = f"{line} [constraint=false]"
+    return "\n".join(lines) + "\n"
+
+
+def _with_header(text: str) -> str:
+    return f"{HEADER}\n{text}"
+
+
+def _per_robot(scenario):
+    """Returns the scenario drawn with robots as sub-Diagrams."""
+    return scenario.build != "fleet"
+
+
+def overview_dot(scenario) -> str:
+    """Returns the DOT text of the whole diagram, robots collapsed to one box
+    each (``max_depth=1``)."""
+    diagram = build_diagram(scenario).diagram
+    text = normalize_dot(diagram.GetGraphvizString(max_depth=1))
+    if _per_robot(scenario):
+        text = _ring_layout(text)
+    return _with_header(text)
+
+
+def robot_dot(scenario, robot: int = 0) -> str:
+    """Returns the DOT text of the inside of ``robot_<robot>``."""
+    if not _per_robot(scenario):
+        raise ScenarioError(
+            "build = fleet has no robot sub-Diagrams; use build = per_robot"
+        )
+    count = scenario.robots.count
+    if not (isinstance(robot, int) and 0 <= robot < count):
+        raise ValueError(f"robot must be in [0, {count}), got {robot!r}")
+    built = build_diagram(scenario)
+    return _with_header(normalize_dot(built.robots[robot].GetGraphvizString()))
+
+
+def three_robot_variant(scenario):
+    """Returns a copy of ``scenario`` with 3 robots: the first three robots'
+    values of every per-robot field, constant angles
+    :data:`VARIANT_PHASES_DEG` and the planner events of those robots.
+
+    The structure of the diagram (systems, ports, wiring) is that of the
+    scenario; only the ring is shorter.
+    """
+    n = FULL_DEPTH_ROBOTS
+    variant = copy.deepcopy(scenario)
+    robots, controller = variant.robots, variant.controller
+    robots.count = n
+    robots.mass = [float(m) for m in scenario.masses()[:n]]
+    robots.rotational_inertia = [float(i) for i in scenario.rotational_inertias()[:n]]
+    robots.initial_position = [list(p) for p in robots.initial_position[:n]]
+    if isinstance(robots.initial_heading_deg, list):
+        robots.initial_heading_deg = robots.initial_heading_deg[:n]
+    controller.K_r = [float(k) for k in scenario.K_r_values()[:n]]
+    if isinstance(controller.initial_mass_estimate, list):
+        controller.initial_mass_estimate = controller.initial_mass_estimate[:n]
+    variant.formation.phase_deg = [Schedule(initial=p) for p in VARIANT_PHASES_DEG]
+    variant.planner.faults = [f for f in variant.planner.faults if f.robot < n]
+    variant.planner.abandon = [a for a in variant.planner.abandon if a.robot < n]
+    try:
+        validate(variant)
+    except ScenarioError as error:
+        raise ScenarioError(
+            f"cannot make the {n}-robot variant for the full-depth diagram: {error}"
+        ) from error
+    return variant
+
+
+def full_depth_dot(scenario) -> str:
+    """Returns the DOT text of the whole diagram at full depth, of the
+    scenario if it has at most :data:`FULL_DEPTH_ROBOTS` robots, else of its
+    :func:`three_robot_variant`."""
+    if scenario.robots.count > FULL_DEPTH_ROBOTS:
+        scenario = three_robot_variant(scenario)
+    diagram = build_diagram(scenario).diagram
+    return _with_header(normalize_dot(diagram.GetGraphvizString()))
+
+
+def file_stem(name: str) -> str:
+    """Returns a scenario name made safe as a file name."""
+    stem = _UNSAFE.sub("_", name).lstrip(".")
+    return stem or "scenario"
+
+
+def diagram_files(name: str, scenario) -> list[DiagramFile]:
+    """Returns the diagrams of one scenario, named after ``name``."""
+    stem = file_stem(name)
+    n = scenario.robots.count
+    if not _per_robot(scenario):
+        return [
+            DiagramFile(
+                stem,
+                overview_dot(scenario),
+                f"{name}: the fleet build, {n} robots in each system",
+            )
+        ]
+    full = (
+        f"{n} robots"
+        if n <= FULL_DEPTH_ROBOTS
+        else f"its {FULL_DEPTH_ROBOTS}-robot variant"
+    )
+    return [
+        DiagramFile(stem, overview_dot(scenario), f"{name}: {n} robots collapsed"),
+        DiagramFile(f"{stem}_robot", robot_dot(scenario), f"{name}: robot_0 inside"),
+        DiagramFile(
+            f"{stem}_full", full_depth_dot(scenario), f"{name}: full depth, {full}"
+        ),
+    ]
+
+
+def select_scenarios(source=None, *, name=None, overrides=()) -> dict:
+    """Returns {name: Scenario} of what ``drake-formation diagram`` draws.
+
+    Args:
+        source: a scenario YAML file, a bundled scenario's name, or None for
+            every bundled scenario (or only ``name``). A value that names an
+            existing file, ends in ``.yaml``/``.yml`` or holds a path
+            separator is a file.
+        name: the scenario to take from the file (or the bundled one).
+        overrides: ``KEY=VALUE`` strings applied to each scenario.
+
+    The order is that of the file (bundled: of the bundled files).
+
+    Raises:
+        ScenarioError: one line naming the scenario, field or file.
+    """
+    overrides = list(overrides)
+    is_file = source is not None and (
+        os.path.exists(source)
+        or source.endswith((".yaml", ".yml"))
+        or os.sep in source
+        or (os.altsep is not None and os.altsep in source)
+    )
+    if source is not None and not is_file:
+        if name is not None:
+            raise ScenarioError(
+                f"give a bundled scenario either as SCENARIO ({source!r}) or "
+                f"with --scenario ({name!r}), not both"
+            )
+        name, source = source, None
+    if name is not None:
+        return {name: load_scenario(source, name=name, overrides=overrides)}
+    scenarios = load_scenarios(source, overrides=overrides)
+    if not scenarios:
+        where = source if source is not None else "the bundled files"
+        raise ScenarioError(f"{where} holds no scenarios")
+    return scenarios
+
+
+def distinct_diagram_files(scenarios: dict) -> tuple[list[DiagramFile], dict]:
+    """Returns (the files of every scenario whose diagrams differ from those
+    of every scenario before it, {skipped name: name whose diagrams it
+    shares}).
+
+    The drawings show structure, not gains, so scenarios that differ only
+    in numbers (e.g. paper_sync and paper_nonsync) share theirs.
+    """
+    files, skipped, seen = [], {}, {}
+    for name, scenario in scenarios.items():
+        mine = diagram_files(name, scenario)
+        key = tuple(f.dot for f in mine)
+        if key in seen:
+            skipped[name] = seen[key]
+            continue
+        seen[key] = name
+        files.extend(mine)
+    stems = [f.stem for f in files]
+    for stem in stems:
+        if stems.count(stem) > 1:
+            raise ScenarioError(f"two scenarios give the same file name {stem!r}")
+    return files, skipped
+
+
+def graphviz_missing_message(program: str = LAYOUT_PROGRAM) -> str:
+    """Returns the one-line message for a missing Graphviz program."""
+    return (
+        f"Graphviz's `{program}` program is not on PATH, so no .svg was written; "
+        f"install Graphviz (Debian/Ubuntu: `apt-get install graphviz`, or run "
+        f"`bash scripts/setup.sh` as root; macOS: `brew install graphviz`)"
+    )
+
+
+def graphviz_available(program: str = LAYOUT_PROGRAM) -> bool:
+    """Returns whether Graphviz's ``program`` is on PATH."""
+    return shutil.which(program) is not None
+
+
+def render_svg(dot: str, *, program: str = LAYOUT_PROGRAM) -> bytes:
+    """Returns the SVG rendering of DOT text by Graphviz's ``program``.
+
+    The text goes to Graphviz as it is (through a temporary file and
+    ``pydot.call_graphviz``), not parsed and rewritten by pydot.
+
+    Raises:
+        GraphvizNotFoundError: ``program`` is not installed.
+        GraphvizError: Graphviz failed; the message is its first error line.
+    """
+    if not graphviz_available(program):
+        raise GraphvizNotFoundError(graphviz_missing_message(program))
+    with tempfile.TemporaryDirectory() as folder:
+        path = os.path.join(folder, "diagram.dot")
+        with open(path, "w", encoding="utf-8") as file:
+            file.write(dot)
+        stdout, stderr, process = pydot.call_graphviz(
+            program=program, arguments=["-Tsvg", path], working_dir=folder
+        )
+    if process.returncode != 0:
+        lines = (stderr or b"").decode("utf-8", "replace").strip().splitlines()
+        detail = lines[0] if lines else f"exit code {process.returncode}"
+        raise GraphvizError(f"Graphviz `{program}` failed: {detail}")
+    return stdout
+
+
+def _file_mode(path: str) -> int:
+    """Returns the mode of the file at ``path``, or of a new file (0o666
+    less the umask) if there is none."""
+    try:
+        return os.stat(path).st_mode & 0o777
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
+def write_atomically(path: str, data: bytes) -> None:
+    """Writes ``data`` to ``path`` through a temporary file in the same folder
+    and ``os.replace``, so that ``path`` is never left half written."""
+    folder = os.path.dirname(os.path.abspath(path))
+    handle, temporary = tempfile.mkstemp(
+        dir=folder, prefix=f".{os.path.basename(path)}.", suffix=".tmp"
+    )
+    try:
+        with os.fdopen(handle, "wb") as file:
+            file.write(data)
+        os.chmod(temporary, _file_mode(path))
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.remove(temporary)
+        raise
