@@ -239,6 +239,11 @@ def _planner(scenario) -> FormationPlanner:
             Fault(f.robot, f.time, f.actuator_gain) for f in scenario.planner.faults
         ],
         abandon=[Abandonment(a.robot, a.time) for a in scenario.planner.abandon],
+        sample_period=(
+            scenario.controller.period
+            if scenario.controller.mode == "sampled"
+            else None
+        ),
     )
 
 

@@ -62,11 +62,14 @@ class Reference:
     c_ddot: np.ndarray
 
     def to_vectors(self) -> np.ndarray:
-        """Returns (n, REFERENCE_SIZE): each robot's reference vector."""
-        n = self.q_desired.shape[0]
+        """Returns (..., n, REFERENCE_SIZE): each robot's reference vector."""
+        lead = self.q_desired.shape[:-1]
         return np.concatenate(
-            [getattr(self, name).reshape(n, size) for name, size in REFERENCE_FIELDS],
-            axis=1,
+            [
+                getattr(self, name).reshape((*lead, size))
+                for name, size in REFERENCE_FIELDS
+            ],
+            axis=-1,
         )
 
     @staticmethod

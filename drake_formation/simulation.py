@@ -162,8 +162,7 @@ def analyze(scenario, t, telemetry) -> Result:
         name: getattr(ref, name)
         for name in ("q_desired", "v_desired", "a_desired", "c", "c_dot", "c_ddot")
     }
-    status = np.array([fleet_status(tk, n, faults, abandon) for tk in t])
-    active, gain = status[:, 0], status[:, 1]
+    active, gain = fleet_status(t, n, faults, abandon)
     x, wrench, w, mass_estimate = (
         telemetry[..., TELEMETRY_SLICES[name]]
         for name in ("state", "applied_wrench", "integral", "mass_estimate")
