@@ -317,6 +317,8 @@ def synchronous_control(
     K_eps,
     K_r,
     adaptation_gain,
+    z=None,
+    z_dot=None,
 ) -> ControlTerms:
     """Evaluates robot i's synchronous controller given its neighbours' c e.
 
@@ -324,9 +326,11 @@ def synchronous_control(
     velocity v, coupling c, c', c'', integral w, mass estimate) and the coupled
     errors z = c e, z' of robots i+1 and i-1 (zero for a virtual robot) give
     the force of eq. 12 (eq. 28), eps_i, s_i and M hat' (eq. 29).
-    The non-synchronous baseline is beta = K_eps = 0.
+    The non-synchronous baseline is beta = K_eps = 0. ``z``, ``z_dot``: the
+    robot's own c e and its rate, when the caller has them already.
     """
-    z, z_dot = coupled_error(c, c_dot, e, e_dot)
+    if z is None:
+        z, z_dot = coupled_error(c, c_dot, e, e_dot)
     eps, s, s_dot = sync_errors(
         z, z_dot, z_next, z_dot_next, z_prev, z_dot_prev, link_next, link_prev
     )
@@ -384,7 +388,7 @@ def fleet_synchronous_control(
     mask = np.asarray(active, dtype=float)[..., None]
     z, z_dot = coupled_error(c, c_dot, e, e_dot)
     z, z_dot = z * mask, z_dot * mask
-    link_prev = np.roll(link_next, 1)
+    link_prev = _shift(np.asarray(link_next, dtype=float)[..., None], 1)[..., 0]
     return synchronous_control(
         e=e * mask,
         e_dot=e_dot * mask,
@@ -396,10 +400,10 @@ def fleet_synchronous_control(
         c_ddot=c_ddot,
         w=w,
         mass_estimate=mass_estimate,
-        z_next=np.roll(z, -1, axis=-2),
-        z_dot_next=np.roll(z_dot, -1, axis=-2),
-        z_prev=np.roll(z, 1, axis=-2),
-        z_dot_prev=np.roll(z_dot, 1, axis=-2),
+        z_next=_shift(z, -1),
+        z_dot_next=_shift(z_dot, -1),
+        z_prev=_shift(z, 1),
+        z_dot_prev=_shift(z_dot, 1),
         link_next=link_next,
         link_prev=link_prev,
         beta=beta,
@@ -407,4 +411,13 @@ def fleet_synchronous_control(
         K_eps=K_eps,
         K_r=K_r,
         adaptation_gain=adaptation_gain,
+        z=z,
+        z_dot=z_dot,
     )
+
+
+def _shift(x, k):
+    """np.roll(x, k, axis=-2) for k = +-1, without np.roll's overhead."""
+    if k == 1:
+        return np.concatenate([x[..., -1:, :], x[..., :-1, :]], axis=-2)
+    return np.concatenate([x[..., 1:, :], x[..., :1, :]], axis=-2)
