@@ -3,7 +3,7 @@
 import dataclasses
 
 import numpy as np
-from pydrake.systems.framework import Diagram, DiagramBuilder, TriggerType
+from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Multiplexer, VectorLogSink
 
 from drake_formation import law
@@ -24,10 +24,13 @@ from drake_formation.systems.plant import (
 # What each robot's ``telemetry`` output carries, in order, with sizes.
 TELEMETRY_FIELDS = (
     ("state", layout.STATE_SIZE),
-    ("applied_wrench", layout.WRENCH_SIZE),
+    ("force", 2),  # the sync controller's command (times the actuator gain)
+    ("heading_torque", 1),  # the heading controller's command
     ("integral", 2),
     ("mass_estimate", 2),
 )
+# Fields held between samples in sampled mode (see simulation.simulate).
+HELD_FIELDS = ("force", "heading_torque", "integral", "mass_estimate")
 TELEMETRY_SIZE = sum(size for _, size in TELEMETRY_FIELDS)
 
 
@@ -120,10 +123,11 @@ def _add_vehicle(builder, scenario, sync, *, mass, inertia, count=1):
     return plant, heading
 
 
-def _telemetry_ports(plant, sync):
+def _telemetry_ports(plant, sync, heading):
     return (
         plant.get_state_output_port(),
-        plant.get_applied_wrench_output_port(),
+        sync.get_force_output_port(),
+        heading.get_heading_torque_output_port(),
         sync.get_integral_output_port(),
         sync.get_mass_estimate_output_port(),
     )
@@ -135,7 +139,7 @@ def make_robot(scenario, i: int) -> Diagram:
     Exported inputs: ``reference``, ``neighbor_reference_prev``,
     ``neighbor_reference_next``, ``neighbor_state_prev``,
     ``neighbor_state_next``. Exported outputs: ``state`` and ``telemetry``
-    (state, applied wrench, integral, mass estimate; see TELEMETRY_FIELDS).
+    (state, commands, integral, mass estimate; see TELEMETRY_FIELDS).
     """
     ctrl = scenario.controller
     links = law.ring_links(scenario.robots.count, ctrl.topology)
@@ -181,7 +185,7 @@ def make_robot(scenario, i: int) -> Diagram:
     telemetry = builder.AddNamedSystem(
         "telemetry", Multiplexer([size for _, size in TELEMETRY_FIELDS])
     )
-    for k, port in enumerate(_telemetry_ports(plant, sync)):
+    for k, port in enumerate(_telemetry_ports(plant, sync, heading)):
         builder.Connect(port, telemetry.get_input_port(k))
     builder.ExportOutput(telemetry.get_output_port(0), "telemetry")
     diagram = builder.Build()
@@ -247,12 +251,20 @@ def _planner(scenario) -> FormationPlanner:
     )
 
 
-def _add_logger(builder, ports, sizes):
+def logger_period(scenario) -> float:
+    """The logger's publish period, s: every control period when sampled
+    (the simulation needs each sample to align held commands), else
+    ``log_period``."""
+    ctrl = scenario.controller
+    return ctrl.period if ctrl.mode == "sampled" else scenario.log_period
+
+
+def _add_logger(builder, scenario, ports, sizes):
     mux = builder.AddNamedSystem("telemetry", Multiplexer(list(sizes)))
     for k, port in enumerate(ports):
         builder.Connect(port, mux.get_input_port(k))
     logger = builder.AddNamedSystem(
-        "logger", VectorLogSink(sum(sizes), {TriggerType.kForced})
+        "logger", VectorLogSink(sum(sizes), logger_period(scenario))
     )
     builder.Connect(mux.get_output_port(0), logger.get_input_port())
     return logger
@@ -267,8 +279,7 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
     the planner's references of all three. ``"fleet"``: one ``plant``, one
     ``sync_controller`` and one ``heading_controller`` serve all robots with
     the same law. With ``log``, telemetry goes through a Multiplexer into a
-    ``logger`` that publishes only when forced (the simulation forces it at
-    each log time, after the updates due then).
+    ``logger`` publishing every :func:`logger_period`.
     """
     if scenario.build == "fleet":
         return _build_fleet(scenario, log=log)
@@ -290,6 +301,7 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
     if log:
         logger = _add_logger(
             builder,
+            scenario,
             [r.GetOutputPort("telemetry") for r in robots],
             [TELEMETRY_SIZE] * n,
         )
@@ -334,7 +346,8 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
     if log:
         logger = _add_logger(
             builder,
-            _telemetry_ports(plant, sync),
+            scenario,
+            _telemetry_ports(plant, sync, heading),
             [size * n for _, size in TELEMETRY_FIELDS],
         )
     diagram = builder.Build()

@@ -11,8 +11,12 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from drake_formation import law
 from drake_formation.diagram import (
+    HELD_FIELDS,
+    TELEMETRY_FIELDS,
+    TELEMETRY_SIZE,
     TELEMETRY_SLICES,
     build_diagram,
+    logger_period,
     make_formation,
 )
 from drake_formation.systems import layout
@@ -89,11 +93,8 @@ class Result:
 
 
 def _log_times(duration: float, log_period: float) -> np.ndarray:
-    count = math.floor(duration / log_period + 1e-9)
-    times = log_period * np.arange(count + 1)
-    if duration - times[-1] > 1e-9 * max(1.0, duration):
-        times = np.append(times, duration)
-    return times
+    """The log times: every multiple of log_period up to duration, s."""
+    return log_period * np.arange(math.floor(duration / log_period + 1e-9) + 1)
 
 
 def check_scenario(scenario) -> None:
@@ -115,10 +116,10 @@ def simulate(
 
     The run is checked first (:func:`check_scenario`). Robots start at rest,
     at ``robots.initial_position`` or their desired position at t = 0.
-    Telemetry is logged at every multiple of ``log_period`` (and at
-    ``duration``) after the discrete updates due then, so ``force`` at t_k is
-    the force applied from t_k on. ``progress``, if given, is called with the
-    simulated time after each log time.
+    The Result holds every multiple of ``log_period`` up to ``duration``;
+    in sampled mode ``force`` and the other held values at t_k are those
+    computed at t_k and applied from t_k on. ``progress``, if given, is
+    called now and then with the simulated time (s).
     """
     check_scenario(scenario)
     built = build_diagram(scenario)
@@ -131,16 +132,31 @@ def simulate(
         q0 = built.planner.fleet_reference(0.0)[:, layout.Q_DESIRED]
     built.set_initial_state(context, q0, scenario.initial_headings_rad())
     simulator.Initialize()
-    times = _log_times(scenario.duration, scenario.log_period)
-    for t in times:
-        simulator.AdvanceTo(t)
-        simulator.AdvancePendingEvents()
-        built.diagram.ForcedPublish(context)
+    sampled = scenario.controller.mode == "sampled"
+    # A logger sample at t_k sees the state before the updates due at t_k,
+    # so the commands computed at t_k appear in the sample at t_k + h: run
+    # past the end to have them for the last log time (by 1.5 h, so that
+    # rounding of the sample times cannot drop that sample).
+    h = logger_period(scenario)
+    end = scenario.duration + (1.5 * h if sampled else 0.0)
+    chunks = max(1, min(100, round(end / h)))
+    for t in np.linspace(0.0, end, chunks + 1)[1:]:
+        simulator.AdvanceTo(float(t))
         if progress is not None:
-            progress(float(t))
+            progress(float(min(t, scenario.duration)))
     log = built.logger.FindLog(context)
     data = built.telemetry(np.array(log.data()).T)
-    return analyze(scenario, np.array(log.sample_times()), data)
+    sample_times = np.array(log.sample_times())
+    if sampled:
+        held = np.zeros(TELEMETRY_SIZE, dtype=bool)
+        for name in HELD_FIELDS:
+            held[TELEMETRY_SLICES[name]] = True
+        shifted = data[:-1].copy()
+        shifted[:, :, held] = data[1:, :, held]
+        data, sample_times = shifted, sample_times[:-1]
+    t = _log_times(scenario.duration, scenario.log_period)
+    rows = np.searchsorted(sample_times, t - 1e-9 * h)
+    return analyze(scenario, t, data[rows])
 
 
 def analyze(scenario, t, telemetry) -> Result:
@@ -163,11 +179,20 @@ def analyze(scenario, t, telemetry) -> Result:
         for name in ("q_desired", "v_desired", "a_desired", "c", "c_dot", "c_ddot")
     }
     active, gain = fleet_status(t, n, faults, abandon)
-    x, wrench, w, mass_estimate = (
-        telemetry[..., TELEMETRY_SLICES[name]]
-        for name in ("state", "applied_wrench", "integral", "mass_estimate")
+    x, force, heading_torque, w, mass_estimate = (
+        telemetry[..., TELEMETRY_SLICES[name]] for name, _ in TELEMETRY_FIELDS
     )
     q, v = x[..., layout.POSITION], x[..., layout.VELOCITY]
+    heading_torque = heading_torque[..., 0]
+    robots = scenario.robots
+    if robots.drive == "differential_drive":
+        # Only what the wheels deliver reaches the robot (eqs. 45-48).
+        geometry = dict(
+            wheel_radius=robots.wheel_radius, half_wheel_base=robots.half_wheel_base
+        )
+        theta = x[..., layout.HEADING]
+        wheels = law.wheel_torques(force, heading_torque, theta, **geometry)
+        force, heading_torque = law.body_wrench(wheels, theta, **geometry)
     e = stack["q_desired"] - q
     e_dot = stack["v_desired"] - v
     terms = law.fleet_synchronous_control(
@@ -213,8 +238,8 @@ def analyze(scenario, t, telemetry) -> Result:
         v_desired=stack["v_desired"],
         position_error=e,
         sync_error=terms.sync_error,
-        force=wrench[..., 0:2],
-        heading_torque=wrench[..., 2],
+        force=force,
+        heading_torque=heading_torque,
         integral=w,
         mass_estimate=mass_estimate,
         mass=mass,

@@ -173,9 +173,10 @@ def test_robot_internal_wiring(drive):
         ("heading_controller", "force"): ("sync_controller", "force"),
         ("heading_controller", "mass_estimate"): ("sync_controller", "mass_estimate"),
         ("telemetry", "u0"): ("plant", "state"),
-        ("telemetry", "u1"): ("plant", "applied_wrench"),
-        ("telemetry", "u2"): ("sync_controller", "integral"),
-        ("telemetry", "u3"): ("sync_controller", "mass_estimate"),
+        ("telemetry", "u1"): ("sync_controller", "force"),
+        ("telemetry", "u2"): ("heading_controller", "heading_torque"),
+        ("telemetry", "u3"): ("sync_controller", "integral"),
+        ("telemetry", "u4"): ("sync_controller", "mass_estimate"),
     }
     if drive == "differential_drive":
         expected |= {
