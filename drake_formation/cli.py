@@ -75,6 +75,40 @@ def _parser() -> argparse.ArgumentParser:
 
     ls = commands.add_parser("list", help="list the scenarios of a file or bundled")
     ls.add_argument("file", nargs="?", help="scenario YAML file; omitted: bundled")
+
+    dg = commands.add_parser(
+        "diagram",
+        help="draw a scenario's system diagrams (.dot and .svg)",
+        description="Write the system diagrams of a scenario as Graphviz .dot "
+        "and .svg: NAME (robots collapsed to one box each), NAME_robot "
+        "(robot_0 inside) and NAME_full (full depth; a 3-robot variant if the "
+        "scenario has more robots). Scenarios whose diagrams equal an earlier "
+        "one's are not written again. Rendering needs Graphviz's `dot`.",
+    )
+    dg.add_argument(
+        "source",
+        nargs="?",
+        metavar="SCENARIO",
+        help="a bundled scenario's name or a scenario YAML file; omitted: "
+        "every bundled scenario (see `drake-formation list`)",
+    )
+    dg.add_argument(
+        "--scenario", metavar="NAME", help="which scenario of the file to draw"
+    )
+    dg.add_argument(
+        "--set",
+        dest="overrides",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="override a field, e.g. --set robots.count=6 (repeatable; VALUE is YAML)",
+    )
+    dg.add_argument(
+        "--output-dir",
+        metavar="DIR",
+        default="diagrams",
+        help="folder to write into, created if its parent exists (default: diagrams)",
+    )
     return parser
 
 
@@ -140,11 +174,50 @@ def _list(args) -> int:
     return 0
 
 
+def _diagram(args) -> int:
+    from drake_formation import diagrams
+
+    scenarios = diagrams.select_scenarios(
+        args.source, name=args.scenario, overrides=args.overrides
+    )
+    files, shared = diagrams.distinct_diagram_files(scenarios)
+    folder = args.output_dir
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise InputError(f"--output-dir is not a folder: {folder}")
+    if not os.path.isdir(folder):
+        parent = os.path.dirname(os.path.abspath(folder))
+        if not os.path.isdir(parent):
+            raise InputError(f"--output-dir's parent folder does not exist: {parent}")
+        os.mkdir(folder)
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"--output-dir is not writable: {folder}")
+    for name, first in shared.items():
+        print(f"{name}: same diagrams as {first}, not written again")
+    # The .dot files first: they need no Graphviz.
+    for file in files:
+        path = os.path.join(folder, f"{file.stem}.dot")
+        diagrams.write_atomically(path, file.dot.encode("utf-8"))
+        print(f"wrote {path} ({file.description})")
+    if not diagrams.graphviz_available():
+        raise InputError(diagrams.graphviz_missing_message())
+    for file in files:
+        try:
+            svg = diagrams.render_svg(file.dot)
+        except (diagrams.GraphvizNotFoundError, diagrams.GraphvizError) as error:
+            raise InputError(str(error)) from error
+        path = os.path.join(folder, f"{file.stem}.svg")
+        diagrams.write_atomically(path, svg)
+        print(f"wrote {path} ({file.description})")
+    return 0
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "simulate":
             return _simulate(args)
+        if args.command == "diagram":
+            return _diagram(args)
         return _list(args)
     except (ScenarioError, FormationError, InputError) as error:
         print(f"drake-formation: error: {error}", file=sys.stderr)

@@ -15,10 +15,11 @@ A fleet scenario (``build: fleet``) has no sub-Diagrams; only ``<name>`` is
 drawn, and it is already at full depth.
 
 Drake numbers its graph nodes by system id, which depends on how many
-systems the process created before; :func:`normalize_dot` renumbers them in
-order of first appearance, so the same scenario gives the same text in any
-process. Functions here return text or bytes and print nothing; rendering
-needs Graphviz's ``dot`` program.
+systems the process created before, and lists edges in the order of the
+systems' memory addresses; :func:`normalize_dot` renumbers the ids in order
+of declaration and sorts the edges, so the same scenario gives the same text
+in any process. Functions here return text or bytes and print nothing;
+rendering needs Graphviz's ``dot`` program.
 """
 
 import copy
@@ -56,6 +57,7 @@ HEADER = "// Written by `drake-formation diagram`; regenerate it, do not edit."
 _ID = re.compile(r"(?<![\w.])(_|clusters|cluster|s)(\d+)(diagram|subsystems|in|out)?\b")
 # Lines that hold identifiers (the rest is label text, left alone).
 _STRUCTURAL = re.compile(r"^(digraph |subgraph |\S+ \[shape=|\S+ -> \S+)")
+_EDGE_STATEMENT = re.compile(r"^(\S+) -> (\S+)(.*)$")
 _NODE = re.compile(r"^(\S+) \[shape=")
 _NAME = re.compile(r"^name=(.*)$")
 _EDGE = re.compile(r"^(\w+):\w+:e -> (\w+):\w+:w$")
@@ -83,9 +85,13 @@ class DiagramFile:
 
 
 def normalize_dot(text: str) -> str:
-    """Returns Drake's DOT text with system ids renumbered 1, 2, ... in order
-    of first appearance, so that it does not depend on process state.
+    """Returns Drake's DOT text made independent of process state.
 
+    Drake names graph nodes by system id, which depends on how many systems
+    the process made before, and lists a diagram's edges in the order of the
+    systems' addresses in memory. Here the ids are renumbered 1, 2, ... in
+    order of declaration, and each run of edges of one kind (connections,
+    exported inputs, exported outputs) is sorted by destination, then source.
     Only identifier lines (graph, subgraph, node and edge statements) are
     rewritten; labels are left as they are.
     """
@@ -94,16 +100,56 @@ def normalize_dot(text: str) -> str:
 
     def renumber(match: re.Match) -> str:
         prefix, number, suffix = match.groups()
-        new = numbers.setdefault(number, len(numbers) + 1)
-        return f"{prefix}{new}{suffix or ''}"
+        return f"{prefix}{numbers[number]}{suffix or ''}"
 
-    # Number the declarations first, then whatever only an edge names, so
-    # that the numbering follows the order of the systems in the diagram.
-    for declarations in (True, False):
-        for k, line in enumerate(lines):
-            if _STRUCTURAL.match(line) and (" -> " not in line) == declarations:
-                lines[k] = _ID.sub(renumber, line)
+    edges = [k for k, line in enumerate(lines) if _EDGE_STATEMENT.match(line)]
+    declarations = [
+        k
+        for k, line in enumerate(lines)
+        if _STRUCTURAL.match(line) and not _EDGE_STATEMENT.match(line)
+    ]
+    # Ids in declaration order; any id that only an edge names comes after,
+    # in the order of the raw ids (the order the systems were made in).
+    for k in declarations:
+        for match in _ID.finditer(lines[k]):
+            numbers.setdefault(match.group(2), len(numbers) + 1)
+    rest = {m.group(2) for k in edges for m in _ID.finditer(lines[k])}
+    for number in sorted(rest - set(numbers), key=int):
+        numbers[number] = len(numbers) + 1
+    for k in declarations + edges:
+        lines[k] = _ID.sub(renumber, lines[k])
+    # Sort each run of consecutive edge lines of the same kind.
+    runs: list[list[int]] = []
+    for k in edges:
+        kind = _EDGE_STATEMENT.match(lines[k]).group(3)
+        last = runs[-1][-1] if runs else None
+        if (
+            last is not None
+            and last == k - 1
+            and _EDGE_STATEMENT.match(lines[last]).group(3) == kind
+        ):
+            runs[-1].append(k)
+        else:
+            runs.append([k])
+    for run in runs:
+        ordered = sorted((lines[k] for k in run), key=_edge_key)
+        for k, line in zip(run, ordered, strict=True):
+            lines[k] = line
     return "\n".join(lines) + "\n"
+
+
+def _natural(text: str) -> tuple:
+    """Returns a sort key that orders the numbers in ``text`` by value."""
+    return tuple(
+        (0, int(part), "") if part.isdigit() else (1, 0, part)
+        for part in re.split(r"(\d+)", text)
+        if part
+    )
+
+
+def _edge_key(line: str) -> tuple:
+    source, destination, rest = _EDGE_STATEMENT.match(line).groups()
+    return _natural(destination), _natural(source), rest
 
 
 def _node_names(text: str) -> dict[str, str]:
@@ -136,8 +182,13 @@ def _ring_layout(text: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _with_header(text: str) -> str:
-    return f"{HEADER}\n{text}"
+def _finish(text: str, name: str) -> str:
+    """Returns DOT text with the header line and the graph named ``name``
+    (the title of the SVG) instead of by number."""
+    first, rest = text.split("\n", 1)
+    if re.fullmatch(r"digraph _\d+ \{", first):
+        first = f'digraph "{name}" {{'
+    return f"{HEADER}\n{first}\n{rest}"
 
 
 def _per_robot(scenario):
@@ -152,7 +203,7 @@ def overview_dot(scenario) -> str:
     text = normalize_dot(diagram.GetGraphvizString(max_depth=1))
     if _per_robot(scenario):
         text = _ring_layout(text)
-    return _with_header(text)
+    return _finish(text, diagram.get_name())
 
 
 def robot_dot(scenario, robot: int = 0) -> str:
@@ -164,8 +215,8 @@ def robot_dot(scenario, robot: int = 0) -> str:
     count = scenario.robots.count
     if not (isinstance(robot, int) and 0 <= robot < count):
         raise ValueError(f"robot must be in [0, {count}), got {robot!r}")
-    built = build_diagram(scenario)
-    return _with_header(normalize_dot(built.robots[robot].GetGraphvizString()))
+    diagram = build_diagram(scenario).robots[robot]
+    return _finish(normalize_dot(diagram.GetGraphvizString()), diagram.get_name())
 
 
 def three_robot_variant(scenario):
@@ -207,7 +258,7 @@ def full_depth_dot(scenario) -> str:
     if scenario.robots.count > FULL_DEPTH_ROBOTS:
         scenario = three_robot_variant(scenario)
     diagram = build_diagram(scenario).diagram
-    return _with_header(normalize_dot(diagram.GetGraphvizString()))
+    return _finish(normalize_dot(diagram.GetGraphvizString()), diagram.get_name())
 
 
 def file_stem(name: str) -> str:
@@ -231,11 +282,11 @@ def diagram_files(name: str, scenario) -> list[DiagramFile]:
     full = (
         f"{n} robots"
         if n <= FULL_DEPTH_ROBOTS
-        else f"its {FULL_DEPTH_ROBOTS}-robot variant"
+        else f"{FULL_DEPTH_ROBOTS} of its {n} robots"
     )
     return [
-        DiagramFile(stem, overview_dot(scenario), f"{name}: {n} robots collapsed"),
-        DiagramFile(f"{stem}_robot", robot_dot(scenario), f"{name}: robot_0 inside"),
+        DiagramFile(stem, overview_dot(scenario), f"{name}: {n} robots, collapsed"),
+        DiagramFile(f"{stem}_robot", robot_dot(scenario), f"{name}: inside robot_0"),
         DiagramFile(
             f"{stem}_full", full_depth_dot(scenario), f"{name}: full depth, {full}"
         ),

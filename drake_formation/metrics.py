@@ -53,6 +53,7 @@ def summary(result) -> dict:
         "max_sync_error": peak(result.sync_error, active),
         "final_sync_error": peak(result.sync_error[-1:], active[-1:]),
         "rms_sync_error": rms(result.sync_error, active),
+        "theorem1_margin": float(np.min(result.theorem1_margin)),
         "duration": float(result.t[-1]),
     }
 
@@ -67,5 +68,8 @@ def format_summary(figures: dict) -> str:
             f"{figures['final_position_error']:12.4e}",
             f"{'sync error (eps)':24}{figures['max_sync_error']:12.4e}"
             f"{figures['rms_sync_error']:12.4e}{figures['final_sync_error']:12.4e}",
+            f"Theorem 1 margin min eig(K_r - M (c^-1)' c) = "
+            f"{figures['theorem1_margin']:.4g} N s/m"
+            + ("" if figures["theorem1_margin"] >= 0 else "  (< 0: not guaranteed)"),
         ]
     )

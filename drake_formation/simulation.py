@@ -41,6 +41,7 @@ RESULT_ARRAYS = {
     "active": "(T, n) 1 active, 0 abandoned",
     "actuator_gain": "(T, n)",
     "lyapunov": "(T,) V of Theorem 1",
+    "theorem1_margin": "(T, n) N s/m, min eig of sym(K_r - M (c^-1)' c); >= 0 needed",
 }
 
 
@@ -65,6 +66,7 @@ class Result:
     active: np.ndarray
     actuator_gain: np.ndarray
     lyapunov: np.ndarray
+    theorem1_margin: np.ndarray
     scenario: str = ""
 
     def save(self, path) -> None:
@@ -246,5 +248,8 @@ def analyze(scenario, t, telemetry) -> Result:
         active=active,
         actuator_gain=gain,
         lyapunov=lyapunov,
+        theorem1_margin=law.theorem1_margin(
+            stack["c"], stack["c_dot"], mass, scenario.K_r_values()
+        ),
         scenario=scenario_to_yaml(scenario),
     )
