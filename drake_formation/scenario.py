@@ -36,6 +36,12 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from pydrake.common.schema import (
+    Deterministic,
+    Gaussian,
+    Uniform,
+    UniformDiscrete,
+)
 from pydrake.common.yaml import (
     yaml_dump,
     yaml_dump_typed,
@@ -194,6 +200,52 @@ class Planner:
     abandon: list[Abandon] = dataclasses.field(default_factory=list)
 
 
+# A number, or a pydrake schema distribution written with its YAML tag:
+# !Deterministic {value}, !Gaussian {mean, stddev}, !Uniform {min, max},
+# !UniformDiscrete {values}. A bare number is deterministic.
+Distribution = float | Deterministic | Gaussian | Uniform | UniformDiscrete
+DISTRIBUTIONS = (Deterministic, Gaussian, Uniform, UniformDiscrete)
+
+
+@dataclasses.dataclass
+class ControllerUncertainty:
+    """Controller gains drawn once per Monte Carlo sample (null: the gain in
+    ``controller``)."""
+
+    beta: Distribution | None = None  # 1/s
+    Lambda: Distribution | None = None  # 1/s
+    K_eps: Distribution | None = None  # N/m
+    K_r: Distribution | None = None  # N s/m, all robots
+    k_p: Distribution | None = None  # 1/s^2
+    k_v: Distribution | None = None  # 1/s
+    adaptation_gain: Distribution | None = None
+
+
+@dataclasses.dataclass
+class Uncertainty:
+    """What a Monte Carlo study draws for each sample (drake_formation.montecarlo).
+
+    Per-robot quantities are drawn independently for every robot. A plain
+    simulation ignores this section.
+    """
+
+    # True mass = robots.mass x this factor, per robot; the controller keeps
+    # the nominal mass (unless adaptive or initial_mass_estimate says else).
+    mass_scale: Distribution = 1.0
+    # True rotational inertia = robots.rotational_inertia x this, per robot.
+    rotational_inertia_scale: Distribution = 1.0
+    # Offset added to each robot's initial x and y (each drawn), m.
+    initial_position_offset: Distribution = 0.0
+    # Offset added to each robot's initial heading, deg.
+    initial_heading_offset_deg: Distribution = 0.0
+    # Each robot's actuator gain from t = 0 (scheduled faults still apply).
+    actuator_gain: Distribution = 1.0
+    # Controller gains.
+    controller: ControllerUncertainty = dataclasses.field(
+        default_factory=ControllerUncertainty
+    )
+
+
 def default_simulator_config(*, mode: str, period: float) -> SimulatorConfig:
     """Returns the SimulatorConfig used when the scenario does not say.
 
@@ -238,6 +290,8 @@ class Scenario:
     controller: Controller = dataclasses.field(default_factory=Controller)
     # Faults and abandonment (robot indices, times in s).
     planner: Planner = dataclasses.field(default_factory=Planner)
+    # What Monte Carlo studies draw per sample (ignored by a plain run).
+    uncertainty: Uncertainty = dataclasses.field(default_factory=Uncertainty)
     # Integrator settings (pydrake SimulatorConfig; step sizes in s). Unwritten
     # fields take the defaults of `default_simulator_config` for the mode.
     simulator_config: SimulatorConfig = dataclasses.field(
@@ -364,9 +418,15 @@ def _is_number(value) -> bool:
 
 
 def _plain(value):
-    """Returns ``value`` with SimulatorConfig replaced by its field values."""
-    if isinstance(value, SimulatorConfig):
-        return tuple(getattr(value, f.name) for f in SimulatorConfig.__fields__)
+    """Returns ``value`` comparable by ==: bound Drake structs (SimulatorConfig,
+    distributions) and dataclasses holding them become tuples of fields."""
+    if isinstance(value, (SimulatorConfig, *DISTRIBUTIONS)):
+        fields = type(value).__fields__
+        return (type(value).__name__, *(_plain(getattr(value, f.name)) for f in fields))
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return tuple(_plain(getattr(value, f.name)) for f in dataclasses.fields(value))
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
     return value
 
 
@@ -436,11 +496,20 @@ def _describe(schema) -> str:
         return " or ".join(_describe(alt) for alt in typing.get_args(schema))
     if schema is Schedule:
         return "a schedule mapping {initial, final, profile, rate}"
+    if schema in DISTRIBUTIONS:
+        return f"!{schema.__name__} {{{', '.join(f.name for f in schema.__fields__)}}}"
     return "a mapping"
+
+
+def _tag(value):
+    """Returns a raw mapping's YAML tag without the '!', or None."""
+    return value.get("_tag", "!")[1:] or None if isinstance(value, dict) else None
 
 
 def _shape_matches(schema, value) -> bool:
     """Returns whether ``value`` has the YAML shape of ``schema``."""
+    if isinstance(value, dict) and _tag(value) is not None:
+        return getattr(schema, "__name__", None) == _tag(value)
     if schema is float:
         return _is_number(value) or (
             isinstance(value, str) and _EXPONENT_NUMBER.fullmatch(value) is not None
@@ -491,7 +560,11 @@ def _check_raw(value, schema, path: str):
     if fields is None:
         raise NotImplementedError(f"unsupported schema type {schema!r} at {where}")
     result = {}
+    if "_tag" in value:
+        result["_tag"] = value["_tag"]
     for key, item in value.items():
+        if key == "_tag":
+            continue
         if key not in fields:
             raise ScenarioError(
                 f"unknown key {_join(path, key)!r}{_suggestion(path, key, fields)}"
@@ -764,8 +837,35 @@ def scenario_to_yaml(scenario: Scenario, name: str | None = None) -> str:
     text = yaml_dump_typed(scenario, schema=Scenario, child_name=name)
     # yaml_dump_typed tags numbers of `list[float] | float` fields as
     # `!!float '0.1'`; re-emit the same data untagged and compact.
-    plain = yaml_load_data(text, private=True)
-    return yaml.safe_dump(plain, sort_keys=False, default_flow_style=None)
+    plain = _tagged(yaml_load_data(text, private=True))
+    return yaml.dump(plain, Dumper=_TagDumper, sort_keys=False, default_flow_style=None)
+
+
+class _Tagged(dict):
+    """A mapping written with a YAML tag (a schema distribution)."""
+
+    def __init__(self, tag, items):
+        super().__init__(items)
+        self.tag = tag
+
+
+class _TagDumper(yaml.SafeDumper):
+    pass
+
+
+_TagDumper.add_representer(
+    _Tagged, lambda dumper, data: dumper.represent_mapping(data.tag, dict(data))
+)
+
+
+def _tagged(value):
+    """Turns yaml_load_data's {'_tag': ...} mappings back into tagged ones."""
+    if isinstance(value, dict):
+        items = {k: _tagged(v) for k, v in value.items() if k != "_tag"}
+        return _Tagged(value["_tag"], items) if "_tag" in value else items
+    if isinstance(value, list):
+        return [_tagged(v) for v in value]
+    return value
 
 
 # ---------------------------------------------------------------------------

@@ -1,6 +1,7 @@
 """Tests of drake_formation.scenario: loading, overrides, defaults, errors."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -358,3 +359,40 @@ def test_bad_input(text, expected):
 def test_invalid_yaml():
     with pytest.raises(ScenarioError, match="invalid YAML"):
         load_scenario(data="duration: [1, 2")
+
+
+def test_uncertainty_distributions_load_round_trip_and_compare():
+    from pydrake.common.schema import Gaussian, Uniform
+
+    scenario = load_scenario(
+        name="paper_sync",
+        overrides=[
+            "uncertainty.mass_scale=!Uniform {min: 0.8, max: 1.2}",
+            "uncertainty.controller.beta=!Gaussian {mean: 15, stddev: 1}",
+            "uncertainty.initial_position_offset=0.01",
+        ],
+    )
+    u = scenario.uncertainty
+    assert isinstance(u.mass_scale, Uniform) and u.mass_scale.max == 1.2
+    assert isinstance(u.controller.beta, Gaussian) and u.controller.beta.stddev == 1
+    assert u.initial_position_offset == 0.01 and u.controller.Lambda is None
+    text = scenario_to_yaml(scenario)
+    assert "!Uniform" in text
+    assert load_scenario(data=text) == scenario
+    assert load_scenario(name="paper_sync") != scenario
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        (
+            "uncertainty.mass_scale=!Uniform {min: 0.8, maxx: 1.2}",
+            "unknown key 'uncertainty.mass_scale.maxx'",
+        ),
+        ("uncertainty.mass_scale=!Bogus {a: 1}", "uncertainty.mass_scale must be"),
+        ("uncertainty.actuator_gain=fast", "uncertainty.actuator_gain must be"),
+    ],
+)
+def test_bad_distributions_name_the_field(override, message):
+    with pytest.raises(ScenarioError, match=re.escape(message)):
+        load_scenario(name="paper_sync", overrides=[override])
