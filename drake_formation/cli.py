@@ -11,11 +11,13 @@ import time
 
 from drake_formation import metrics
 from drake_formation.formation import FormationError
+from drake_formation.montecarlo import StudyError
 from drake_formation.scenario import (
     ScenarioError,
     list_bundled_scenarios,
     list_scenarios,
     load_scenario,
+    select_scenarios,
 )
 
 EXIT_BAD_INPUT = 2
@@ -109,6 +111,79 @@ def _parser() -> argparse.ArgumentParser:
         default="diagrams",
         help="folder to write into, created if its parent exists (default: diagrams)",
     )
+    mc = commands.add_parser(
+        "montecarlo",
+        help="run a Monte Carlo study on Dask (local cluster or a scheduler)",
+        description="Draw --samples scenarios from SCENARIO's uncertainty "
+        "section, simulate each (and the --compare variant on the same draws) "
+        "in Dask worker processes, append one row per sample to a Parquet "
+        "dataset in DIR/results as samples finish, and write a summary "
+        "(DIR/summary.json, summary.md, plots/).",
+    )
+    mc.add_argument(
+        "source",
+        metavar="SCENARIO",
+        help="a bundled scenario's name or a scenario YAML file",
+    )
+    mc.add_argument("--scenario", metavar="NAME", help="which scenario of the file")
+    mc.add_argument(
+        "--set",
+        dest="overrides",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="override a field of the base scenario",
+    )
+    mc.add_argument("--samples", type=int, required=True, metavar="N")
+    mc.add_argument(
+        "--output",
+        required=True,
+        metavar="DIR",
+        help="study folder (created if its parent exists)",
+    )
+    mc.add_argument(
+        "--compare",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="overrides of a variant run on the same draws, e.g. "
+        "--compare controller.beta=0 controller.K_eps=0",
+    )
+    mc.add_argument(
+        "--workers",
+        type=int,
+        metavar="K",
+        help="local worker processes (default: one per core)",
+    )
+    mc.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786",
+    )
+    mc.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the study in DIR, skipping finished samples",
+    )
+    mc.add_argument(
+        "--build",
+        choices=("fleet", "per_robot"),
+        default="fleet",
+        help="diagram build of every sample (default: fleet)",
+    )
+    mc.add_argument(
+        "--band",
+        type=float,
+        default=1e-3,
+        metavar="M",
+        help="settling and convergence band, m (default: 0.001)",
+    )
+    mc.add_argument(
+        "--serial",
+        action="store_true",
+        help="run in this process, without Dask (for debugging)",
+    )
+    mc.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
 
@@ -177,7 +252,7 @@ def _list(args) -> int:
 def _diagram(args) -> int:
     from drake_formation import diagrams
 
-    scenarios = diagrams.select_scenarios(
+    scenarios = select_scenarios(
         args.source, name=args.scenario, overrides=args.overrides
     )
     files, shared = diagrams.distinct_diagram_files(scenarios)
@@ -211,6 +286,93 @@ def _diagram(args) -> int:
     return 0
 
 
+def _montecarlo(args) -> int:
+    from drake_formation import montecarlo
+
+    scenarios = select_scenarios(
+        args.source, name=args.scenario, overrides=args.overrides
+    )
+    if len(scenarios) != 1:
+        raise InputError(
+            f"{args.source} holds several scenarios "
+            f"({', '.join(scenarios)}); choose one with --scenario"
+        )
+    (scenario,) = scenarios.values()
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}")
+    if not args.band > 0:
+        raise InputError(f"--band must be > 0, got {args.band}")
+    folder = args.output
+    parent = os.path.dirname(os.path.abspath(folder))
+    if not os.path.isdir(parent):
+        raise InputError(f"--output's parent folder does not exist: {parent}")
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise InputError(f"--output is not a folder: {folder}")
+    study = montecarlo.make_study(
+        scenario,
+        samples=args.samples,
+        compare=args.compare,
+        build=args.build,
+        band=args.band,
+    )
+    bar = _StudyProgress(enabled=not args.quiet)
+    try:
+        if args.serial:
+            montecarlo.run_serial(study, folder, resume=args.resume, on_row=bar)
+        else:
+            montecarlo.run_study(
+                study,
+                folder,
+                resume=args.resume,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                on_row=bar,
+            )
+    except KeyboardInterrupt:
+        bar.close()
+        print(
+            f"drake-formation: interrupted; finished samples are in {folder}; "
+            "run again with --resume to continue",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    bar.close()
+    _, markdown = montecarlo.write_summary(folder)
+    print(markdown)
+    print(f"wrote {os.path.join(folder, 'summary.md')}, summary.json, plots/")
+    return 0
+
+
+class _StudyProgress:
+    """A tqdm bar on stderr: samples done, failed, time left."""
+
+    def __init__(self, enabled: bool):
+        self._enabled = enabled
+        self._bar = None
+        self._failed = 0
+
+    def __call__(self, row, done, total):
+        if not self._enabled:
+            return
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(
+                total=total,
+                initial=done - 1,
+                unit="sample",
+                file=sys.stderr,
+                dynamic_ncols=True,
+            )
+        self._failed += row.get("status") != "ok"
+        self._bar.set_postfix(failed=self._failed, refresh=False)
+        self._bar.update(1)
+
+    def close(self):
+        if self._bar is not None:
+            self._bar.close()
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
@@ -218,8 +380,10 @@ def main(argv=None) -> int:
             return _simulate(args)
         if args.command == "diagram":
             return _diagram(args)
+        if args.command == "montecarlo":
+            return _montecarlo(args)
         return _list(args)
-    except (ScenarioError, FormationError, InputError) as error:
+    except (ScenarioError, FormationError, InputError, StudyError) as error:
         print(f"drake-formation: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except OSError as error:

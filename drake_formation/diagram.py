@@ -67,16 +67,17 @@ def make_formation(scenario) -> SuperellipseFormation:
     )
 
 
-def _add_vehicle(builder, scenario, sync, *, mass, inertia, count=1):
-    """Adds the plant and heading controller of one robot (or a fleet) that
-    ``sync`` drives, wires them and returns the plant."""
+def _add_vehicle(builder, scenario, sync, *, mass, inertia, inertia_estimate, count=1):
+    """Adds the plant (true mass and inertia) and the heading controller (its
+    inertia estimate) of one robot or a fleet that ``sync`` drives, wires
+    them and returns both."""
     robots, ctrl = scenario.robots, scenario.controller
     heading = builder.AddNamedSystem(
         "heading_controller",
         HeadingController(
             mode=ctrl.mode,
             period=ctrl.period,
-            rotational_inertia=inertia,
+            rotational_inertia=inertia_estimate,
             k_p=ctrl.k_p,
             k_v=ctrl.k_v,
             deadband=ctrl.heading_deadband,
@@ -165,6 +166,7 @@ def make_robot(scenario, i: int) -> Diagram:
         sync,
         mass=scenario.masses()[i],
         inertia=scenario.rotational_inertias()[i],
+        inertia_estimate=scenario.rotational_inertia_estimates()[i],
     )
     reference = builder.ExportInput(sync.get_reference_input_port(), "reference")
     builder.ConnectInput(reference, heading.get_reference_input_port())
@@ -337,6 +339,7 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
         sync,
         mass=scenario.masses(),
         inertia=scenario.rotational_inertias(),
+        inertia_estimate=scenario.rotational_inertia_estimates(),
         count=n,
     )
     reference = planner.get_fleet_reference_output_port()

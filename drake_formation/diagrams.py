@@ -34,8 +34,6 @@ import pydot
 from drake_formation.diagram import build_diagram
 from drake_formation.scenario import (
     ScenarioError,
-    load_scenario,
-    load_scenarios,
     validate,
 )
 from drake_formation.schedules import Schedule
@@ -291,45 +289,6 @@ def diagram_files(name: str, scenario) -> list[DiagramFile]:
             f"{stem}_full", full_depth_dot(scenario), f"{name}: full depth, {full}"
         ),
     ]
-
-
-def select_scenarios(source=None, *, name=None, overrides=()) -> dict:
-    """Returns {name: Scenario} of what ``drake-formation diagram`` draws.
-
-    Args:
-        source: a scenario YAML file, a bundled scenario's name, or None for
-            every bundled scenario (or only ``name``). A value that names an
-            existing file, ends in ``.yaml``/``.yml`` or holds a path
-            separator is a file.
-        name: the scenario to take from the file (or the bundled one).
-        overrides: ``KEY=VALUE`` strings applied to each scenario.
-
-    The order is that of the file (bundled: of the bundled files).
-
-    Raises:
-        ScenarioError: one line naming the scenario, field or file.
-    """
-    overrides = list(overrides)
-    is_file = source is not None and (
-        os.path.exists(source)
-        or source.endswith((".yaml", ".yml"))
-        or os.sep in source
-        or (os.altsep is not None and os.altsep in source)
-    )
-    if source is not None and not is_file:
-        if name is not None:
-            raise ScenarioError(
-                f"give a bundled scenario either as SCENARIO ({source!r}) or "
-                f"with --scenario ({name!r}), not both"
-            )
-        name, source = source, None
-    if name is not None:
-        return {name: load_scenario(source, name=name, overrides=overrides)}
-    scenarios = load_scenarios(source, overrides=overrides)
-    if not scenarios:
-        where = source if source is not None else "the bundled files"
-        raise ScenarioError(f"{where} holds no scenarios")
-    return scenarios
 
 
 def distinct_diagram_files(scenarios: dict) -> tuple[list[DiagramFile], dict]:

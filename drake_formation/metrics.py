@@ -73,3 +73,41 @@ def format_summary(figures: dict) -> str:
             + ("" if figures["theorem1_margin"] >= 0 else "  (< 0: not guaranteed)"),
         ]
     )
+
+
+def min_distance(q, active=None) -> float:
+    """Returns the smallest distance (m) between any two (active) robots
+    over all times; q is (T, n, 2)."""
+    q = np.asarray(q)
+    n = q.shape[1]
+    if n < 2:
+        return float("inf")
+    i, j = np.triu_indices(n, k=1)
+    best = np.inf
+    # Chunks of times keep the (T, pairs) array small for large fleets.
+    step = max(1, 2_000_000 // len(i))
+    for start in range(0, q.shape[0], step):
+        block = q[start : start + step]
+        d = np.linalg.norm(block[:, i] - block[:, j], axis=-1)
+        if active is not None:
+            a = np.asarray(active)[start : start + step] > 0
+            d = np.where(a[:, i] & a[:, j], d, np.inf)
+        best = min(best, float(np.min(d)))
+    return best
+
+
+def sample_metrics(result, band: float) -> dict:
+    """Returns one Monte Carlo sample's figures: max, RMS and final position
+    and sync errors, the settling time of the position error within
+    ``band`` (m; nan if it never settles), the minimum distance between
+    robots (m), and whether it converged (final errors within ``band``)."""
+    figures = summary(result)
+    figures.pop("duration")
+    figures["settling_time"] = settling_time(
+        result.t, result.position_error, band, result.active
+    )
+    figures["min_distance"] = min_distance(result.q, result.active)
+    figures["converged"] = bool(
+        figures["final_position_error"] <= band and figures["final_sync_error"] <= band
+    )
+    return figures

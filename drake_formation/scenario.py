@@ -164,6 +164,11 @@ class Controller:
     # Initial mass estimate, kg; one number or one per robot;
     # empty: the true mass.
     initial_mass_estimate: list[float] | float = dataclasses.field(default_factory=list)
+    # The rotational inertia the heading controller uses, kg m^2; one number
+    # or one per robot; empty: the true inertia.
+    rotational_inertia_estimate: list[float] | float = dataclasses.field(
+        default_factory=list
+    )
 
 
 @dataclasses.dataclass
@@ -340,6 +345,18 @@ class Scenario:
         if _is_sequence(value) and len(value) == 0:
             return self.masses()
         return _per_robot("controller.initial_mass_estimate", value, self.robots.count)
+
+    def rotational_inertia_estimates(self) -> np.ndarray:
+        """Returns the inertia each heading controller uses (kg m^2), (n,).
+
+        An empty ``controller.rotational_inertia_estimate`` means the true ones.
+        """
+        value = self.controller.rotational_inertia_estimate
+        if _is_sequence(value) and len(value) == 0:
+            return self.rotational_inertias()
+        return _per_robot(
+            "controller.rotational_inertia_estimate", value, self.robots.count
+        )
 
     def initial_headings_rad(self) -> np.ndarray:
         """Returns each robot's initial heading theta_i(0) (rad), shape (n,)."""
@@ -1015,6 +1032,13 @@ def _validate_controller(controller: Controller, count: int, duration) -> None:
         allow_empty=True,
     ):
         _check_nonnegative(path, value)
+    for path, value in _entries(
+        "controller.rotational_inertia_estimate",
+        controller.rotational_inertia_estimate,
+        count,
+        allow_empty=True,
+    ):
+        _check_positive(path, value)
 
 
 def _check_time(path: str, value, duration) -> None:
@@ -1108,3 +1132,42 @@ __all__ = [
     "scenario_to_yaml",
     "validate",
 ]
+
+
+def select_scenarios(source=None, *, name=None, overrides=()) -> dict:
+    """Returns {name: Scenario} that a command's SCENARIO argument names.
+
+    Args:
+        source: a scenario YAML file, a bundled scenario's name, or None for
+            every bundled scenario (or only ``name``). A value that names an
+            existing file, ends in ``.yaml``/``.yml`` or holds a path
+            separator is a file.
+        name: the scenario to take from the file (or the bundled one).
+        overrides: ``KEY=VALUE`` strings applied to each scenario.
+
+    The order is that of the file (bundled: of the bundled files).
+
+    Raises:
+        ScenarioError: one line naming the scenario, field or file.
+    """
+    overrides = list(overrides)
+    is_file = source is not None and (
+        os.path.exists(source)
+        or source.endswith((".yaml", ".yml"))
+        or os.sep in source
+        or (os.altsep is not None and os.altsep in source)
+    )
+    if source is not None and not is_file:
+        if name is not None:
+            raise ScenarioError(
+                f"give a bundled scenario either as SCENARIO ({source!r}) or "
+                f"with --scenario ({name!r}), not both"
+            )
+        name, source = source, None
+    if name is not None:
+        return {name: load_scenario(source, name=name, overrides=overrides)}
+    scenarios = load_scenarios(source, overrides=overrides)
+    if not scenarios:
+        where = source if source is not None else "the bundled files"
+        raise ScenarioError(f"{where} holds no scenarios")
+    return scenarios

@@ -11,7 +11,7 @@ import pytest
 from pydrake.systems.primitives import ConstantVectorSource
 
 from drake_formation import cli, diagrams
-from drake_formation.scenario import ScenarioError, load_scenario
+from drake_formation.scenario import ScenarioError, load_scenario, select_scenarios
 
 REPO = Path(__file__).resolve().parents[1]
 COMMITTED = REPO / "diagrams"
@@ -47,14 +47,14 @@ def _require_dot():
 @pytest.fixture(scope="module")
 def bundled_files():
     """The files `drake-formation diagram` writes for the bundled scenarios."""
-    files, shared = diagrams.distinct_diagram_files(diagrams.select_scenarios())
+    files, shared = diagrams.distinct_diagram_files(select_scenarios())
     return files, shared
 
 
 def test_dot_text_is_the_same_when_made_again_in_one_process(bundled_files):
     # Systems made in between shift Drake's system ids and memory addresses.
     keep = [ConstantVectorSource([1.0]) for _ in range(17)]
-    again, _ = diagrams.distinct_diagram_files(diagrams.select_scenarios())
+    again, _ = diagrams.distinct_diagram_files(select_scenarios())
     assert keep
     first, _ = bundled_files
     assert [f.stem for f in again] == [f.stem for f in first]

@@ -1,0 +1,592 @@
+"""Monte Carlo studies: randomized runs through Drake's Simulator on Dask.
+
+A study draws ``samples`` scenarios from a base scenario's ``uncertainty``
+section, simulates each (and each ``--compare`` variant on the same draws,
+so that variants are paired) in Dask worker processes, and appends one row
+per finished sample to a Parquet dataset. Every sample is drawn from a
+generator seeded by (``random_seed``, sample index): any sample can be re-run
+alone (:func:`run_sample`) and gives the same numbers.
+
+Layout of a study folder::
+
+    study.yaml            the base scenario, variants, samples (for --resume)
+    results/              Parquet dataset: one file per finished sample
+    summary.json, summary.md, plots/*.png    written by :func:`summarize`
+"""
+
+import contextlib
+import dataclasses
+import json
+import logging
+import math
+import os
+import tempfile
+import time
+import traceback
+import typing
+
+import numpy as np
+
+from drake_formation import metrics
+from drake_formation.scenario import (
+    ControllerUncertainty,
+    Fault,
+    ScenarioError,
+    Uncertainty,
+    load_scenario,
+    scenario_to_yaml,
+    validate,
+)
+
+BASELINE = "baseline"
+METRICS = (
+    "max_position_error",
+    "rms_position_error",
+    "final_position_error",
+    "max_sync_error",
+    "rms_sync_error",
+    "final_sync_error",
+    "settling_time",
+    "min_distance",
+)
+PER_ROBOT_DRAWS = (
+    "mass_scale",
+    "rotational_inertia_scale",
+    "initial_heading_offset_deg",
+    "actuator_gain",
+)
+GAIN_DRAWS = tuple(f.name for f in dataclasses.fields(ControllerUncertainty))
+
+
+class StudyError(ValueError):
+    """A study that cannot be run or resumed as asked (one line)."""
+
+
+def sample_seed(random_seed: int, index: int) -> int:
+    """Returns the generator seed of sample ``index`` (a 32-bit integer)."""
+    sequence = np.random.SeedSequence([int(random_seed), int(index)])
+    return int(sequence.generate_state(1, dtype=np.uint32)[0])
+
+
+def _draw(distribution, generator) -> float:
+    if isinstance(distribution, int | float):
+        return float(distribution)
+    return float(distribution.Sample(generator))
+
+
+def sample_scenario(scenario, index: int):
+    """Returns (the concrete scenario of sample ``index``, what was drawn).
+
+    Draws, in this order and per robot where it applies: mass scale,
+    rotational inertia scale, initial x and y offsets, initial heading
+    offset, actuator gain; then each controller gain of
+    ``uncertainty.controller`` that is set. The controller keeps the nominal
+    mass and inertia (unless the scenario sets their estimates). The result
+    has no uncertainty left; ScenarioError if a draw is invalid (e.g. a mass
+    of zero).
+    """
+    from pydrake.common import RandomGenerator
+
+    from drake_formation.diagram import make_formation
+
+    u = scenario.uncertainty
+    n = scenario.robots.count
+    seed = sample_seed(scenario.random_seed, index)
+    generator = RandomGenerator(seed)
+
+    def per_robot(distribution, size=n):
+        return [_draw(distribution, generator) for _ in range(size)]
+
+    drawn = {
+        "mass_scale": per_robot(u.mass_scale),
+        "rotational_inertia_scale": per_robot(u.rotational_inertia_scale),
+        "initial_position_offset": per_robot(u.initial_position_offset, 2 * n),
+        "initial_heading_offset_deg": per_robot(u.initial_heading_offset_deg),
+        "actuator_gain": per_robot(u.actuator_gain),
+    }
+    gains = {}
+    for name in GAIN_DRAWS:
+        distribution = getattr(u.controller, name)
+        if distribution is not None:
+            gains[name] = _draw(distribution, generator)
+
+    out = dataclasses.replace(
+        scenario,
+        robots=dataclasses.replace(scenario.robots),
+        controller=dataclasses.replace(scenario.controller, **gains),
+        planner=dataclasses.replace(scenario.planner),
+        uncertainty=Uncertainty(),
+    )
+    if not (
+        isinstance(scenario.controller.initial_mass_estimate, list)
+        and scenario.controller.initial_mass_estimate
+    ):
+        out.controller.initial_mass_estimate = (
+            scenario.initial_mass_estimates().tolist()
+        )
+    if not (
+        isinstance(scenario.controller.rotational_inertia_estimate, list)
+        and scenario.controller.rotational_inertia_estimate
+    ):
+        out.controller.rotational_inertia_estimate = (
+            scenario.rotational_inertia_estimates().tolist()
+        )
+    out.robots.mass = (scenario.masses() * drawn["mass_scale"]).tolist()
+    out.robots.rotational_inertia = (
+        scenario.rotational_inertias() * drawn["rotational_inertia_scale"]
+    ).tolist()
+    q0 = scenario.initial_positions()
+    if q0 is None:
+        q0 = make_formation(scenario).reference(0.0).q_desired
+    offset = np.reshape(drawn["initial_position_offset"], (n, 2))
+    out.robots.initial_position = (q0 + offset).tolist()
+    out.robots.initial_heading_deg = (
+        np.degrees(scenario.initial_headings_rad())
+        + drawn["initial_heading_offset_deg"]
+    ).tolist()
+    if any(g != 1.0 for g in drawn["actuator_gain"]):
+        out.planner.faults = [
+            Fault(robot=i, time=0.0, actuator_gain=g)
+            for i, g in enumerate(drawn["actuator_gain"])
+        ] + list(scenario.planner.faults)
+    drawn.update(gains)
+    validate(out)
+    return out, {"seed": seed, **drawn}
+
+
+@dataclasses.dataclass
+class Study:
+    """What a study runs: the base scenario (YAML text), the variants and
+    their overrides, the number of samples, the build and the settling band
+    (m)."""
+
+    scenario: str
+    samples: int
+    variants: dict = dataclasses.field(default_factory=lambda: {BASELINE: []})
+    build: str = "fleet"
+    band: float = 1e-3
+
+    def jobs(self, skip=frozenset()):
+        """Yields each (variant, index) job not in ``skip``, sample by sample."""
+        for index in range(self.samples):
+            for variant, overrides in self.variants.items():
+                if (variant, index) not in skip:
+                    yield {
+                        "scenario": self.scenario,
+                        "variant": variant,
+                        "overrides": list(overrides),
+                        "index": index,
+                        "build": self.build,
+                        "band": self.band,
+                    }
+
+
+def run_sample(job: dict) -> dict:
+    """Runs one sample in this process and returns its result row.
+
+    ``job`` is a plain dict (see :meth:`Study.jobs`), so a Dask worker can
+    receive it. Never raises for a failing sample: the row then has
+    ``status`` "failed" and the one-line ``error``.
+    """
+    from drake_formation.simulation import simulate
+
+    start = time.perf_counter()
+    row = {
+        "variant": job["variant"],
+        "sample": int(job["index"]),
+        "seed": -1,
+        "status": "ok",
+        "error": "",
+    }
+    try:
+        base = load_scenario(
+            data=job["scenario"], overrides=[*job["overrides"], f"build={job['build']}"]
+        )
+        row["seed"] = sample_seed(base.random_seed, job["index"])
+        scenario, drawn = sample_scenario(base, job["index"])
+        row.update({f"drawn_{k}": v for k, v in drawn.items() if k != "seed"})
+        result = simulate(scenario)
+        row.update(metrics.sample_metrics(result, job["band"]))
+    except Exception as error:  # recorded, the study goes on
+        row["status"] = "failed"
+        row["error"] = " ".join(f"{type(error).__name__}: {error}".split())[:500]
+        if not isinstance(error, ScenarioError | ValueError):
+            row["error"] += " | " + traceback.format_exc(limit=1).splitlines()[-1]
+    row["wall_time"] = time.perf_counter() - start
+    return row
+
+
+def _schema(n: int):
+    import pyarrow as pa
+
+    floats = pa.list_(pa.float64())
+    fields = [
+        ("variant", pa.string()),
+        ("sample", pa.int64()),
+        ("seed", pa.int64()),
+        ("status", pa.string()),
+        ("error", pa.string()),
+        *(
+            (f"drawn_{k}", floats)
+            for k in (*PER_ROBOT_DRAWS, "initial_position_offset")
+        ),
+        *((f"drawn_{k}", pa.float64()) for k in GAIN_DRAWS),
+        *((k, pa.float64()) for k in METRICS),
+        ("theorem1_margin", pa.float64()),
+        ("converged", pa.bool_()),
+        ("wall_time", pa.float64()),
+    ]
+    return pa.schema(fields)
+
+
+def _write_row(folder: str, row: dict, schema) -> None:
+    """Writes one row as its own Parquet file, atomically."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    full = {name: row.get(name) for name in schema.names}
+    for name in schema.names:
+        if (
+            full[name] is None
+            and name.startswith("drawn_")
+            and pa.types.is_list(schema.field(name).type)
+        ):
+            full[name] = []
+        elif full[name] is None and pa.types.is_floating(schema.field(name).type):
+            full[name] = math.nan
+    table = pa.Table.from_pylist([full], schema=schema)
+    final = os.path.join(folder, f"{row['variant']}-{row['sample']:07d}.parquet")
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".parquet")
+    os.close(fd)
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, final)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def read_results(folder: str):
+    """Returns the study's rows as a pandas DataFrame (empty if none)."""
+    import pandas as pd
+
+    results = os.path.join(folder, "results")
+    files = (
+        sorted(
+            f
+            for f in os.listdir(results)
+            if f.endswith(".parquet") and not f.startswith(".")
+        )
+        if os.path.isdir(results)
+        else []
+    )
+    if not files:
+        return pd.DataFrame()
+    return pd.read_parquet([os.path.join(results, f) for f in files])
+
+
+def _prepare(study: Study, folder: str, resume: bool) -> set:
+    """Creates or checks the study folder; returns the (variant, index) done."""
+    from pydrake.common.yaml import yaml_dump
+
+    path = os.path.join(folder, "study.yaml")
+    record = dataclasses.asdict(study)
+    if os.path.exists(path):
+        if not resume:
+            raise StudyError(
+                f"--output {folder} already holds a study; use --resume to "
+                "continue it or choose another folder"
+            )
+        from pydrake.common.yaml import yaml_load_data
+
+        with open(path) as f:
+            old = yaml_load_data(f.read())
+        for key in ("scenario", "variants", "build", "band"):
+            if old.get(key) != record[key]:
+                raise StudyError(
+                    f"--resume: the {key} differ from those of the study in {folder}; "
+                    "resume with the same scenario and options"
+                )
+    elif resume and os.path.isdir(folder) and os.listdir(folder):
+        raise StudyError(f"--resume: {folder} holds no study.yaml")
+    os.makedirs(os.path.join(folder, "results"), exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(yaml_dump(record))
+    os.replace(tmp, path)
+    done = read_results(folder)
+    if done.empty:
+        return set()
+    return set(zip(done["variant"], done["sample"].astype(int), strict=True))
+
+
+def make_study(
+    scenario, *, samples: int, compare=(), build: str = "fleet", band: float = 1e-3
+) -> Study:
+    """Returns a Study of ``scenario`` with a baseline and, if ``compare``
+    overrides are given, one variant named after them."""
+    if samples < 1:
+        raise StudyError(f"--samples must be >= 1, got {samples}")
+    variants = {BASELINE: []}
+    if compare:
+        variants[" ".join(compare)] = list(compare)
+        # Fail now, not in every worker, if an override is malformed.
+        load_scenario(data=scenario_to_yaml(scenario), overrides=list(compare))
+    return Study(
+        scenario=scenario_to_yaml(scenario),
+        samples=int(samples),
+        variants=variants,
+        build=build,
+        band=float(band),
+    )
+
+
+@contextlib.contextmanager
+def dask_client(*, workers: int | None = None, scheduler: str | None = None):
+    """Yields a Dask Client: on an existing scheduler (``tcp://HOST:PORT``),
+    or on an embedded LocalCluster of ``workers`` processes (default: one
+    per core), one thread each (Python systems hold the GIL)."""
+    from dask.distributed import Client, LocalCluster
+
+    # Closing a cluster makes the client log benign connection errors.
+    quiet = logging.getLogger("distributed")
+    level = quiet.level
+    quiet.setLevel(logging.CRITICAL)
+    try:
+        yield from _client(Client, LocalCluster, workers, scheduler)
+    finally:
+        quiet.setLevel(level)
+
+
+def _client(Client, LocalCluster, workers, scheduler):
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout=10)
+        except OSError as error:
+            raise StudyError(
+                f"--scheduler {scheduler}: cannot connect ({error})"
+            ) from error
+        with client:
+            yield client
+        return
+    cluster = LocalCluster(
+        n_workers=workers or os.cpu_count() or 1,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    with cluster, Client(cluster) as client:
+        yield client
+
+
+def run_study(
+    study: Study,
+    folder: str,
+    *,
+    resume: bool = False,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    on_row: typing.Callable[[dict, int, int], None] | None = None,
+) -> int:
+    """Runs every pending sample of ``study`` on Dask, appending rows to
+    ``folder``/results as they finish. Returns the number of rows written.
+
+    ``on_row(row, done, total)`` is called after each row is saved. A
+    KeyboardInterrupt cancels what is pending; what finished is kept.
+    """
+    from dask.distributed import as_completed
+
+    done = _prepare(study, folder, resume)
+    jobs = list(study.jobs(skip=done))
+    total = study.samples * len(study.variants)
+    schema = _schema(load_scenario(data=study.scenario).robots.count)
+    results = os.path.join(folder, "results")
+    written = 0
+    if not jobs:
+        return 0
+    with dask_client(workers=workers, scheduler=scheduler) as client:
+        futures = [client.submit(run_sample, job, pure=False) for job in jobs]
+        keys = {f.key: job for f, job in zip(futures, jobs, strict=True)}
+        try:
+            for future in as_completed(futures):
+                try:
+                    row = future.result()
+                except Exception as error:  # e.g. a worker died
+                    job = keys[future.key]
+                    row = {
+                        "variant": job["variant"],
+                        "sample": job["index"],
+                        "status": "failed",
+                        "error": f"{type(error).__name__}: {error}"[:500],
+                    }
+                _write_row(results, row, schema)
+                written += 1
+                if on_row is not None:
+                    on_row(row, len(done) + written, total)
+        finally:
+            client.cancel(futures)
+    return written
+
+
+def run_serial(study: Study, folder: str, *, resume: bool = False, on_row=None) -> int:
+    """Runs the study in this process (no Dask); same rows as run_study."""
+    done = _prepare(study, folder, resume)
+    schema = _schema(load_scenario(data=study.scenario).robots.count)
+    total = study.samples * len(study.variants)
+    written = 0
+    for job in study.jobs(skip=done):
+        row = run_sample(job)
+        _write_row(os.path.join(folder, "results"), row, schema)
+        written += 1
+        if on_row is not None:
+            on_row(row, len(done) + written, total)
+    return written
+
+
+def _statistics(values) -> dict:
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return {"count": 0}
+    mean = float(np.mean(values))
+    std = float(np.std(values, ddof=1)) if values.size > 1 else 0.0
+    half = 1.96 * std / math.sqrt(values.size)
+    q05, q50, q95 = (float(x) for x in np.quantile(values, [0.05, 0.5, 0.95]))
+    return {
+        "count": int(values.size),
+        "mean": mean,
+        "std": std,
+        "ci95": [mean - half, mean + half],
+        "q05": q05,
+        "median": q50,
+        "q95": q95,
+        "min": float(np.min(values)),
+        "max": float(np.max(values)),
+    }
+
+
+def summarize(frame) -> dict:
+    """Returns the study summary: per variant, each metric's mean, std,
+    quantiles and 95% confidence interval of the mean (normal approximation),
+    failures and convergence rate; and per variant against the baseline the
+    paired differences (variant - baseline, same samples)."""
+    out = {"variants": {}, "paired_differences": {}}
+    if frame.empty:
+        return out
+    ok = frame[frame["status"] == "ok"]
+    for variant, rows in frame.groupby("variant", sort=False):
+        good = ok[ok["variant"] == variant]
+        out["variants"][variant] = {
+            "samples": len(rows),
+            "failed": int((rows["status"] != "ok").sum()),
+            "converged": float(good["converged"].mean()) if len(good) else math.nan,
+            "metrics": {m: _statistics(good[m]) for m in METRICS},
+        }
+    base = ok[ok["variant"] == BASELINE].set_index("sample")
+    for variant in out["variants"]:
+        if variant == BASELINE:
+            continue
+        other = ok[ok["variant"] == variant].set_index("sample")
+        common = base.index.intersection(other.index)
+        out["paired_differences"][variant] = {
+            m: _statistics(other.loc[common, m] - base.loc[common, m]) for m in METRICS
+        }
+    return out
+
+
+def summary_markdown(summary: dict) -> str:
+    """Returns the summary as Markdown tables."""
+    lines = []
+    for variant, data in summary["variants"].items():
+        lines += [
+            f"### {variant}",
+            "",
+            f"{data['samples']} samples, {data['failed']} failed, "
+            f"converged: {data['converged']:.0%}",
+            "",
+            "| metric | mean | 95% CI | q05 | median | q95 |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
+        for name, s in data["metrics"].items():
+            if s["count"]:
+                lines.append(
+                    f"| {name} | {s['mean']:.4g} | [{s['ci95'][0]:.4g}, "
+                    f"{s['ci95'][1]:.4g}] | {s['q05']:.4g} | "
+                    f"{s['median']:.4g} | {s['q95']:.4g} |"
+                )
+        lines.append("")
+    for variant, data in summary["paired_differences"].items():
+        lines += [
+            f"### {variant} - {BASELINE} (paired)",
+            "",
+            "| metric | mean difference | 95% CI | samples |",
+            "| --- | --- | --- | --- |",
+        ]
+        for name, s in data.items():
+            if s["count"]:
+                lines.append(
+                    f"| {name} | {s['mean']:.4g} | [{s['ci95'][0]:.4g}, "
+                    f"{s['ci95'][1]:.4g}] | {s['count']} |"
+                )
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_summary(folder: str) -> tuple[dict, str]:
+    """Reads the study's rows, writes summary.json, summary.md and
+    plots/*.png (histograms and box plots per metric), and returns the
+    summary and its Markdown."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    frame = read_results(folder)
+    summary = summarize(frame)
+    markdown = summary_markdown(summary)
+    _atomic_text(os.path.join(folder, "summary.json"), json.dumps(summary, indent=2))
+    _atomic_text(os.path.join(folder, "summary.md"), markdown)
+    if frame.empty:
+        return summary, markdown
+    plots = os.path.join(folder, "plots")
+    os.makedirs(plots, exist_ok=True)
+    ok = frame[frame["status"] == "ok"]
+    variants = list(summary["variants"])
+    for name in METRICS:
+        data = [ok.loc[ok["variant"] == v, name].dropna().to_numpy() for v in variants]
+        if not any(len(d) for d in data):
+            continue
+        fig, (hist, box) = plt.subplots(1, 2, figsize=(10, 3.6))
+        for v, d in zip(variants, data, strict=True):
+            hist.hist(d, bins=20, alpha=0.6, label=v)
+        hist.set_xlabel(_label(name))
+        hist.set_ylabel("samples")
+        hist.legend(fontsize="small")
+        box.boxplot([d for d in data], tick_labels=variants)
+        box.set_ylabel(_label(name))
+        fig.tight_layout()
+        path = os.path.join(plots, f"{name}.png")
+        fig.savefig(path + ".tmp.png", dpi=100)
+        os.replace(path + ".tmp.png", path)
+        plt.close(fig)
+    return summary, markdown
+
+
+def _label(name: str) -> str:
+    unit = (
+        "s"
+        if name == "settling_time"
+        else "m"
+        if "position" in name or name == "min_distance"
+        else "coupled units"
+    )
+    return f"{name.replace('_', ' ')} ({unit})"
+
+
+def _atomic_text(path: str, text: str) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)

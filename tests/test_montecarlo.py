@@ -1,0 +1,300 @@
+"""Monte Carlo studies: sampling, rows, Dask (embedded and a real scheduler),
+interruption and resumption, failures, summaries."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from drake_formation import montecarlo as mc
+from drake_formation.scenario import ScenarioError, load_scenario
+
+STUDY = """
+small:
+  duration: 0.3
+  robots: {count: 4, mass: [1.0, 1.2, 1.4, 1.6]}
+  random_seed: 7
+  uncertainty:
+    mass_scale: !Uniform {min: 0.8, max: 1.2}
+    initial_position_offset: !Gaussian {mean: 0.0, stddev: 0.01}
+    initial_heading_offset_deg: !Uniform {min: -5, max: 5}
+    actuator_gain: !Uniform {min: 0.9, max: 1.0}
+    controller:
+      beta: !Uniform {min: 10, max: 20}
+"""
+COMPARED = [
+    c
+    for c in ("variant", "sample", "seed", "status", "error", *mc.METRICS, "converged")
+]
+
+
+def _scenario(text=STUDY):
+    return load_scenario(data=text)
+
+
+def _rows(folder):
+    frame = mc.read_results(str(folder))
+    return frame.sort_values(["variant", "sample"]).reset_index(drop=True)
+
+
+def test_samples_are_reproducible_and_concrete():
+    scenario = _scenario()
+    a, drawn_a = mc.sample_scenario(scenario, 3)
+    b, drawn_b = mc.sample_scenario(scenario, 3)
+    c, _ = mc.sample_scenario(scenario, 4)
+    assert a == b and drawn_a == drawn_b
+    assert a != c
+    nominal = np.array([1.0, 1.2, 1.4, 1.6])
+    np.testing.assert_allclose(a.masses(), nominal * drawn_a["mass_scale"])
+    # The controller keeps the nominal masses.
+    np.testing.assert_allclose(a.initial_mass_estimates(), nominal)
+    assert 10 <= a.controller.beta <= 20 and a.controller.beta == drawn_a["beta"]
+    assert [f.time for f in a.planner.faults] == [0.0] * 4
+    np.testing.assert_allclose(
+        [f.actuator_gain for f in a.planner.faults], drawn_a["actuator_gain"]
+    )
+    assert drawn_a["seed"] == mc.sample_seed(7, 3)
+    assert load_scenario(data=mc.scenario_to_yaml(a)).uncertainty == mc.Uncertainty()
+
+
+def test_invalid_draw_raises_a_scenario_error():
+    scenario = _scenario(
+        STUDY.replace(
+            "!Uniform {min: 0.8, max: 1.2}", "!UniformDiscrete {values: [0.0]}"
+        )
+    )
+    with pytest.raises(ScenarioError, match=r"robots.mass\[0\] must be > 0"):
+        mc.sample_scenario(scenario, 0)
+
+
+def test_embedded_cluster_matches_a_serial_run(tmp_path):
+    study = mc.make_study(_scenario(), samples=4, compare=["controller.K_eps=0"])
+    mc.run_study(study, str(tmp_path / "dask"), workers=2)
+    mc.run_serial(study, str(tmp_path / "serial"))
+    dask_rows, serial_rows = _rows(tmp_path / "dask"), _rows(tmp_path / "serial")
+    assert len(dask_rows) == 8 and (dask_rows["status"] == "ok").all()
+    pd.testing.assert_frame_equal(dask_rows[COMPARED], serial_rows[COMPARED])
+    # Paired: the variant ran on the same draws as the baseline.
+    base = dask_rows[dask_rows["variant"] == "baseline"].reset_index(drop=True)
+    other = dask_rows[dask_rows["variant"] == "controller.K_eps=0"].reset_index(
+        drop=True
+    )
+    for column in ("seed", "drawn_mass_scale", "drawn_beta"):
+        assert list(map(str, base[column])) == list(map(str, other[column]))
+    # One sample re-run alone reproduces its row exactly.
+    job = next(j for j in study.jobs() if j["index"] == 2)
+    row = mc.run_sample(job)
+    stored = base.iloc[2]
+    for name in mc.METRICS:
+        assert row[name] == stored[name], name
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.cluster
+def test_a_real_dask_scheduler_gives_the_same_rows(tmp_path):
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    dask = [sys.executable, "-m", "distributed.cli"]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    processes = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "distributed.cli.dask_scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--no-dashboard",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+        )
+    ]
+    del dask
+    try:
+        from dask.distributed import Client
+
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                client = Client(address, timeout=2)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+        for _ in range(2):
+            processes.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-m",
+                        "distributed.cli.dask_worker",
+                        address,
+                        "--nthreads",
+                        "1",
+                        "--no-dashboard",
+                    ],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    env=env,
+                )
+            )
+        client.wait_for_workers(2, timeout=60)
+        assert len(client.scheduler_info()["workers"]) == 2
+        client.close()
+        study = mc.make_study(_scenario(), samples=3)
+        mc.run_study(study, str(tmp_path / "remote"), scheduler=address)
+        mc.run_serial(study, str(tmp_path / "serial"))
+        pd.testing.assert_frame_equal(
+            _rows(tmp_path / "remote")[COMPARED], _rows(tmp_path / "serial")[COMPARED]
+        )
+    finally:
+        for process in reversed(processes):
+            process.terminate()
+        for process in processes:
+            process.wait(timeout=30)
+
+
+def _command(*argv):
+    return [sys.executable, "-m", "drake_formation.cli", "montecarlo", *argv]
+
+
+@pytest.mark.cluster
+def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
+    scenario = tmp_path / "study.yaml"
+    scenario.write_text(STUDY.replace("duration: 0.3", "duration: 1.0"))
+    folder = tmp_path / "out"
+    argv = [
+        str(scenario),
+        "--samples",
+        "12",
+        "--output",
+        str(folder),
+        "--workers",
+        "1",
+        "--quiet",
+    ]
+    process = subprocess.Popen(
+        _command(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    results = folder / "results"
+    deadline = time.monotonic() + 120
+    while not (results.is_dir() and len(list(results.glob("*.parquet"))) >= 2):
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert "--resume" in err and "Traceback" not in err
+    partial = len(mc.read_results(str(folder)))
+    assert 2 <= partial < 12
+    again = subprocess.run(
+        _command(*argv, "--resume"),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert again.returncode == 0, again.stderr
+    rows = mc.read_results(str(folder))
+    assert sorted(rows["sample"]) == list(range(12))
+    assert (rows["status"] == "ok").all()
+
+
+def test_failed_samples_are_recorded_and_the_study_completes(tmp_path):
+    text = STUDY.replace(
+        "!Uniform {min: 0.8, max: 1.2}",
+        "!UniformDiscrete {values: [1, 1, 1, 1, 1, 1, 1, 0]}",
+    )
+    study = mc.make_study(_scenario(text), samples=6)
+    mc.run_serial(study, str(tmp_path))
+    rows = _rows(tmp_path)
+    failed = rows[rows["status"] == "failed"]
+    assert len(rows) == 6 and 0 < len(failed) < 6
+    assert failed["error"].str.contains("robots.mass").all()
+    assert failed["max_sync_error"].isna().all()
+    summary, markdown = mc.write_summary(str(tmp_path))
+    assert summary["variants"]["baseline"]["failed"] == len(failed)
+    assert (tmp_path / "summary.json").exists() and "failed" in markdown
+
+
+def test_summary_statistics_and_paired_differences():
+    rng = np.random.default_rng(0)
+    base = rng.normal(1.0, 0.1, 50)
+    frame = pd.DataFrame(
+        {
+            "variant": ["baseline"] * 50 + ["v"] * 50,
+            "sample": list(range(50)) * 2,
+            "status": "ok",
+            "converged": True,
+            **{m: np.concatenate([base, base + 0.5]) for m in mc.METRICS},
+        }
+    )
+    summary = mc.summarize(frame)
+    stats = summary["variants"]["baseline"]["metrics"]["max_sync_error"]
+    assert stats["mean"] == pytest.approx(np.mean(base))
+    half = 1.96 * np.std(base, ddof=1) / np.sqrt(50)
+    assert stats["ci95"] == pytest.approx([np.mean(base) - half, np.mean(base) + half])
+    diff = summary["paired_differences"]["v"]["max_sync_error"]
+    assert diff["mean"] == pytest.approx(0.5) and diff["std"] == pytest.approx(
+        0.0, abs=1e-12
+    )
+
+
+def test_bad_study_input_is_one_line(tmp_path, capsys):
+    from drake_formation import cli
+
+    for argv, message in [
+        (
+            ["paper_sync", "--samples", "0", "--output", str(tmp_path / "a")],
+            "--samples must be >= 1",
+        ),
+        (
+            ["paper_sync", "--samples", "2", "--output", "/no/such/dir/x"],
+            "/no/such/dir",
+        ),
+        (
+            [
+                "paper_sync",
+                "--samples",
+                "2",
+                "--output",
+                str(tmp_path / "b"),
+                "--compare",
+                "controller.betta=0",
+            ],
+            "controller.betta",
+        ),
+        (
+            [
+                "paper_sync",
+                "--samples",
+                "2",
+                "--output",
+                str(tmp_path / "c"),
+                "--scheduler",
+                "tcp://127.0.0.1:1",
+            ],
+            "--scheduler",
+        ),
+    ]:
+        code = cli.main(["montecarlo", *argv])
+        err = capsys.readouterr().err
+        assert code == 2, argv
+        assert message in err and len(err.strip().splitlines()) == 1, err
