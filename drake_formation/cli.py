@@ -111,6 +111,24 @@ def _parser() -> argparse.ArgumentParser:
         default="diagrams",
         help="folder to write into, created if its parent exists (default: diagrams)",
     )
+    an = commands.add_parser(
+        "animate",
+        help="animate a result: self-contained HTML (Meshcat) and a GIF",
+        description="Write a Meshcat animation of RUN.npz as one self-contained "
+        "HTML file and a top-down GIF, next to RUN.npz unless --html/--gif say.",
+    )
+    an.add_argument("run", metavar="RUN.npz", help="a result written by simulate")
+    an.add_argument("--html", metavar="PATH", help="HTML output (default RUN.html)")
+    an.add_argument("--gif", metavar="PATH", help="GIF output (default RUN.gif)")
+    an.add_argument("--no-html", action="store_true", help="skip the HTML")
+    an.add_argument("--no-gif", action="store_true", help="skip the GIF")
+    an.add_argument(
+        "--fps",
+        type=float,
+        default=20.0,
+        help="frames per simulated second (default 20)",
+    )
+
     mc = commands.add_parser(
         "montecarlo",
         help="run a Monte Carlo study on Dask (local cluster or a scheduler)",
@@ -286,6 +304,39 @@ def _diagram(args) -> int:
     return 0
 
 
+def _animate(args) -> int:
+    from drake_formation import animation
+    from drake_formation.simulation import Result
+
+    if not os.path.isfile(args.run):
+        raise InputError(f"RUN.npz not found: {args.run}")
+    if not args.fps > 0:
+        raise InputError(f"--fps must be > 0, got {args.fps}")
+    try:
+        result = Result.load(args.run)
+    except (OSError, KeyError, ValueError) as error:
+        raise InputError(f"cannot read {args.run} as a result: {error}") from error
+    stem = os.path.splitext(args.run)[0]
+    outputs = []
+    if not args.no_html:
+        outputs.append((animation.animate_html, args.html or stem + ".html"))
+    if not args.no_gif:
+        outputs.append((animation.animate_gif, args.gif or stem + ".gif"))
+    for _, path in outputs:
+        _check_folder(path, "--html/--gif")
+    for write, path in outputs:
+        print(f"wrote {write(result, path, fps=args.fps)}")
+    return 0
+
+
+def _check_folder(path: str, option: str) -> None:
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise InputError(f"{option} folder does not exist: {folder}")
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"{option} folder is not writable: {folder}")
+
+
 def _montecarlo(args) -> int:
     from drake_formation import montecarlo
 
@@ -382,6 +433,8 @@ def main(argv=None) -> int:
             return _diagram(args)
         if args.command == "montecarlo":
             return _montecarlo(args)
+        if args.command == "animate":
+            return _animate(args)
         return _list(args)
     except (ScenarioError, FormationError, InputError, StudyError) as error:
         print(f"drake-formation: error: {error}", file=sys.stderr)

@@ -20,7 +20,9 @@ import json
 import logging
 import math
 import os
+import signal
 import tempfile
+import threading
 import time
 import traceback
 import typing
@@ -370,13 +372,21 @@ def _client(Client, LocalCluster, workers, scheduler):
         with client:
             yield client
         return
-    cluster = LocalCluster(
-        n_workers=workers or os.cpu_count() or 1,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-    )
+    # Ctrl-C reaches the whole process group; the worker processes inherit an
+    # ignored SIGINT, so that only this process stops and shuts them down.
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        cluster = LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.CRITICAL,
+        )
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
     with cluster, Client(cluster) as client:
         yield client
 
