@@ -168,3 +168,40 @@ def test_console_script_exits_2_without_traceback(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith("drake-formation: error: controller.mode")
     assert "Traceback" not in proc.stderr
+
+
+def test_animate_writes_html_and_gif(capsys, tmp_path):
+    run = tmp_path / "run.npz"
+    assert (
+        cli.main(
+            [
+                "simulate",
+                "--scenario",
+                "paper_sync",
+                *SMALL,
+                "--output",
+                str(run),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    code, out, err = _run(capsys, "animate", str(run), "--fps", "10")
+    assert code == 0, err
+    assert (tmp_path / "run.html").stat().st_size > 100_000
+    assert (tmp_path / "run.gif").read_bytes()[:4] == b"GIF8"
+    assert "run.html" in out and "run.gif" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["/no/run.npz"], "RUN.npz not found"),
+        (["README.md"], "cannot read README.md as a result"),
+    ],
+)
+def test_animate_bad_input(capsys, argv, message):
+    os.chdir(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    code, _, err = _run(capsys, "animate", *argv)
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
