@@ -20,6 +20,7 @@ from drake_formation.systems.plant import (
     PointMassPlant,
     WheelTorqueMap,
 )
+from drake_formation.systems.sensors import MeasurementNoise
 
 # What each robot's ``telemetry`` output carries, in order, with sizes.
 TELEMETRY_FIELDS = (
@@ -50,6 +51,7 @@ ROBOT_INPUTS = (
     "neighbor_reference_next",
     "neighbor_state_prev",
     "neighbor_state_next",
+    "measurement_noise",
 )
 
 
@@ -182,6 +184,10 @@ def make_robot(scenario, i: int) -> Diagram:
     builder.ExportInput(
         sync.get_neighbor_state_next_input_port(), "neighbor_state_next"
     )
+    noise = builder.ExportInput(
+        sync.get_measurement_noise_input_port(), "measurement_noise"
+    )
+    builder.ConnectInput(noise, heading.get_measurement_noise_input_port())
     builder.ExportOutput(plant.get_state_output_port(), "state")
 
     telemetry = builder.AddNamedSystem(
@@ -261,6 +267,17 @@ def logger_period(scenario) -> float:
     return ctrl.period if ctrl.mode == "sampled" else scenario.log_period
 
 
+def _sensors(scenario) -> MeasurementNoise:
+    m = scenario.measurement
+    return MeasurementNoise(
+        count=scenario.robots.count,
+        period=scenario.controller.period,
+        position_noise=m.position_noise,
+        velocity_noise=m.velocity_noise,
+        seed=scenario.random_seed,
+    )
+
+
 def _add_logger(builder, scenario, ports, sizes):
     mux = builder.AddNamedSystem("telemetry", Multiplexer(list(sizes)))
     for k, port in enumerate(ports):
@@ -288,6 +305,7 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
     n = scenario.robots.count
     builder = DiagramBuilder()
     planner = builder.AddNamedSystem("planner", _planner(scenario))
+    sensors = builder.AddNamedSystem("sensors", _sensors(scenario))
     robots = [builder.AddSystem(make_robot(scenario, i)) for i in range(n)]
     for i, robot in enumerate(robots):
         prev, next_ = (i - 1) % n, (i + 1) % n
@@ -297,6 +315,7 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
             ("neighbor_reference_next", planner.get_reference_output_port(next_)),
             ("neighbor_state_prev", robots[prev].GetOutputPort("state")),
             ("neighbor_state_next", robots[next_].GetOutputPort("state")),
+            ("measurement_noise", sensors.get_noise_output_port(i)),
         ):
             builder.Connect(source, robot.GetInputPort(port))
     logger = None
@@ -345,6 +364,10 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
     reference = planner.get_fleet_reference_output_port()
     builder.Connect(reference, sync.get_reference_input_port())
     builder.Connect(reference, heading.get_reference_input_port())
+    sensors = builder.AddNamedSystem("sensors", _sensors(scenario))
+    noise = sensors.get_fleet_noise_output_port()
+    builder.Connect(noise, sync.get_measurement_noise_input_port())
+    builder.Connect(noise, heading.get_measurement_noise_input_port())
     logger = None
     if log:
         logger = _add_logger(

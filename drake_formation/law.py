@@ -388,7 +388,7 @@ def fleet_synchronous_control(
     mask = np.asarray(active, dtype=float)[..., None]
     z, z_dot = coupled_error(c, c_dot, e, e_dot)
     z, z_dot = z * mask, z_dot * mask
-    link_prev = _shift(np.asarray(link_next, dtype=float)[..., None], 1)[..., 0]
+    link_prev = ring_shift(np.asarray(link_next, dtype=float)[..., None], 1)[..., 0]
     return synchronous_control(
         e=e * mask,
         e_dot=e_dot * mask,
@@ -400,10 +400,10 @@ def fleet_synchronous_control(
         c_ddot=c_ddot,
         w=w,
         mass_estimate=mass_estimate,
-        z_next=_shift(z, -1),
-        z_dot_next=_shift(z_dot, -1),
-        z_prev=_shift(z, 1),
-        z_dot_prev=_shift(z_dot, 1),
+        z_next=ring_shift(z, -1),
+        z_dot_next=ring_shift(z_dot, -1),
+        z_prev=ring_shift(z, 1),
+        z_dot_prev=ring_shift(z_dot, 1),
         link_next=link_next,
         link_prev=link_prev,
         beta=beta,
@@ -416,8 +416,9 @@ def fleet_synchronous_control(
     )
 
 
-def _shift(x, k):
-    """np.roll(x, k, axis=-2) for k = +-1, without np.roll's overhead."""
+def ring_shift(x, k):
+    """np.roll(x, k, axis=-2) for k = +-1 (robot i gets robot i-k's row),
+    without np.roll's overhead."""
     if k == 1:
         return np.concatenate([x[..., -1:, :], x[..., :-1, :]], axis=-2)
     return np.concatenate([x[..., 1:, :], x[..., :1, :]], axis=-2)

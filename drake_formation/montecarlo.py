@@ -84,8 +84,9 @@ def sample_scenario(scenario, index: int):
     offset, actuator gain; then each controller gain of
     ``uncertainty.controller`` that is set. The controller keeps the nominal
     mass and inertia (unless the scenario sets their estimates). The result
-    has no uncertainty left; ScenarioError if a draw is invalid (e.g. a mass
-    of zero).
+    has no uncertainty left and takes the sample's seed as its
+    ``random_seed`` (so ``measurement`` noise differs between samples);
+    ScenarioError if a draw is invalid (e.g. a mass of zero).
     """
     from pydrake.common import RandomGenerator
 
@@ -118,6 +119,8 @@ def sample_scenario(scenario, index: int):
         controller=dataclasses.replace(scenario.controller, **gains),
         planner=dataclasses.replace(scenario.planner),
         uncertainty=Uncertainty(),
+        # Each sample's measurement noise is its own realization.
+        random_seed=seed,
     )
     if not (
         isinstance(scenario.controller.initial_mass_estimate, list)

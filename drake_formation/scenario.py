@@ -227,6 +227,21 @@ class ControllerUncertainty:
 
 
 @dataclasses.dataclass
+class Measurement:
+    """What each robot reads of itself and of its two ring neighbours.
+
+    Every reading (own and neighbours' positions and velocities, each robot
+    separately) gets independent Gaussian noise at every control sample,
+    drawn from a generator seeded by ``random_seed``. Sampled mode only.
+    """
+
+    # Standard deviation of the noise on each position coordinate read, m.
+    position_noise: float = 0.0
+    # Standard deviation of the noise on each velocity coordinate read, m/s.
+    velocity_noise: float = 0.0
+
+
+@dataclasses.dataclass
 class Uncertainty:
     """What a Monte Carlo study draws for each sample (drake_formation.montecarlo).
 
@@ -297,6 +312,8 @@ class Scenario:
     planner: Planner = dataclasses.field(default_factory=Planner)
     # What Monte Carlo studies draw per sample (ignored by a plain run).
     uncertainty: Uncertainty = dataclasses.field(default_factory=Uncertainty)
+    # Measurement noise on what the controllers read.
+    measurement: Measurement = dataclasses.field(default_factory=Measurement)
     # Integrator settings (pydrake SimulatorConfig; step sizes in s). Unwritten
     # fields take the defaults of `default_simulator_config` for the mode.
     simulator_config: SimulatorConfig = dataclasses.field(
@@ -1097,6 +1114,20 @@ def validate(scenario: Scenario) -> None:
     _validate_simulator_config(scenario.simulator_config)
     _check_positive("log_period", scenario.log_period)
     _check_choice("build", scenario.build, BUILDS)
+    _check_nonnegative(
+        "measurement.position_noise", scenario.measurement.position_noise
+    )
+    _check_nonnegative(
+        "measurement.velocity_noise", scenario.measurement.velocity_noise
+    )
+    noisy = scenario.measurement.position_noise > 0 or (
+        scenario.measurement.velocity_noise > 0
+    )
+    if noisy and scenario.controller.mode != "sampled":
+        raise ScenarioError(
+            "measurement noise needs controller.mode: sampled (noise is drawn "
+            f"per control sample), got {scenario.controller.mode!r}"
+        )
     if scenario.controller.mode == "sampled":
         period = scenario.controller.period
         ratio = round(scenario.log_period / period)

@@ -46,6 +46,7 @@ def test_fleet_diagram_has_one_system_each():
         "logger",
         "planner",
         "plant",
+        "sensors",
         "sync_controller",
         "telemetry",
     ]
@@ -68,6 +69,7 @@ def test_fleet_diagram_has_one_system_each():
             "formation.coupling=curve_frame",
             "robots.initial_heading_deg=[0, 90, 180, 270]",
         ],
+        ["measurement.position_noise=0.002", "measurement.velocity_noise=0.01"],
     ],
 )
 def test_builds_agree_on_small_runs(small_scenario, overrides):

@@ -25,6 +25,7 @@ from drake_formation.systems.plant import (
     PointMassPlant,
     WheelTorqueMap,
 )
+from drake_formation.systems.sensors import NOISE_SIZE
 
 # Forces of O(10^2) N computed by the same NumPy law in two arrangements.
 ATOL = 1e-9
@@ -71,6 +72,7 @@ def _ring_connections(n):
         )
         expected[(robot, "neighbor_state_prev")] = (f"robot_{prev}", "state")
         expected[(robot, "neighbor_state_next")] = (f"robot_{next_}", "state")
+        expected[(robot, "measurement_noise")] = ("sensors", f"noise_{i}")
         expected[("telemetry", f"u{i}")] = (robot, "telemetry")
     expected[("logger", "data")] = ("telemetry", "y0")
     return expected
@@ -107,7 +109,9 @@ def test_subsystem_names(count):
     built = build_diagram(_scenario(count))
     names = [system.get_name() for system in built.diagram.GetSystems()]
     robots = [f"robot_{i}" for i in range(count)]
-    assert sorted(names) == sorted(["planner", *robots, "telemetry", "logger"])
+    assert sorted(names) == sorted(
+        ["planner", "sensors", *robots, "telemetry", "logger"]
+    )
     assert [robot.get_name() for robot in built.robots] == robots
     assert isinstance(built.planner, FormationPlanner)
     assert built.diagram.GetSubsystemByName("planner") is built.planner
@@ -124,7 +128,7 @@ def test_default_paper_sync_has_twenty_robots():
 def test_no_logger_without_log():
     built = build_diagram(_scenario(3), log=False)
     names = {system.get_name() for system in built.diagram.GetSystems()}
-    assert names == {"planner", "robot_0", "robot_1", "robot_2"}
+    assert names == {"planner", "sensors", "robot_0", "robot_1", "robot_2"}
     assert built.logger is None
 
 
@@ -153,7 +157,13 @@ def test_robot_subdiagram(drive, plant_type):
         ]
         assert inputs == list(ROBOT_INPUTS)
         for name in ROBOT_INPUTS:
-            size = layout.STATE_SIZE if "state" in name else layout.REFERENCE_SIZE
+            size = (
+                NOISE_SIZE
+                if name == "measurement_noise"
+                else layout.STATE_SIZE
+                if "state" in name
+                else layout.REFERENCE_SIZE
+            )
             assert robot.GetInputPort(name).size() == size, name
         outputs = [
             robot.get_output_port(k).get_name() for k in range(robot.num_output_ports())
@@ -206,8 +216,12 @@ def test_robot_internal_wiring(drive):
         ("heading_controller", "reference"),
         ("sync_controller", "reference"),
     ]
-    for name in ROBOT_INPUTS[1:]:
+    for name in ROBOT_INPUTS[1:-1]:
         assert exported(name) == [("sync_controller", name)]
+    assert exported("measurement_noise") == [
+        ("heading_controller", "measurement_noise"),
+        ("sync_controller", "measurement_noise"),
+    ]
     for name, source in (
         ("state", ("plant", "state")),
         ("telemetry", ("telemetry", "y0")),

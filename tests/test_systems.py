@@ -118,6 +118,7 @@ def _fix_sync_inputs(system, context, x, refs, i=1):
     system.get_neighbor_state_next_input_port().FixValue(context, x[next_])
     system.get_neighbor_reference_prev_input_port().FixValue(context, refs[prev])
     system.get_neighbor_reference_next_input_port().FixValue(context, refs[next_])
+    system.get_measurement_noise_input_port().FixValue(context, np.zeros(12))
 
 
 def _expected_terms(x, refs, *, w, mass, i=1, link_next=1.0, link_prev=1.0):
@@ -364,6 +365,7 @@ SYNC_INPUTS = {
     "neighbor_state_next": layout.STATE_SIZE,
     "neighbor_reference_prev": layout.REFERENCE_SIZE,
     "neighbor_reference_next": layout.REFERENCE_SIZE,
+    "measurement_noise": 12,
 }
 SYNC_OUTPUTS = {"force": 2, "integral": 2, "mass_estimate": 2}
 
@@ -382,6 +384,7 @@ def test_sync_controller_ports(mode):
     _assert_accessor(
         sync.get_neighbor_reference_next_input_port(), "neighbor_reference_next"
     )
+    _assert_accessor(sync.get_measurement_noise_input_port(), "measurement_noise")
     _assert_accessor(sync.get_force_output_port(), "force")
     _assert_accessor(sync.get_integral_output_port(), "integral")
     _assert_accessor(sync.get_mass_estimate_output_port(), "mass_estimate")
@@ -633,6 +636,7 @@ def _heading_context(system, x, ref, force, mass):
     system.get_reference_input_port().FixValue(context, ref)
     system.get_force_input_port().FixValue(context, force)
     system.get_mass_estimate_input_port().FixValue(context, mass)
+    system.get_measurement_noise_input_port().FixValue(context, np.zeros(12))
     return context
 
 
@@ -660,9 +664,11 @@ def test_heading_controller_ports(mode):
             "reference": layout.REFERENCE_SIZE,
             "force": 2,
             "mass_estimate": 2,
+            "measurement_noise": 12,
         },
         {"heading_torque": 1},
     )
+    _assert_accessor(heading.get_measurement_noise_input_port(), "measurement_noise")
     _assert_accessor(heading.get_state_input_port(), "state")
     _assert_accessor(heading.get_reference_input_port(), "reference")
     _assert_accessor(heading.get_force_input_port(), "force")
@@ -755,6 +761,7 @@ def test_heading_controller_sampled_holds_the_torque():
         (heading.get_reference_input_port(), refs[1]),
         (heading.get_force_input_port(), force),
         (heading.get_mass_estimate_input_port(), mass),
+        (heading.get_measurement_noise_input_port(), np.zeros(12)),
     ):
         port.FixValue(context, value)
     assert heading.get_heading_torque_output_port().Eval(context)[0] == 0.0
@@ -869,6 +876,9 @@ def test_formation_planner_feeds_a_sync_controller():
     diagram.GetInputPort("state").FixValue(context, x[1])
     diagram.GetInputPort("neighbor_state_prev").FixValue(context, x[0])
     diagram.GetInputPort("neighbor_state_next").FixValue(context, x[2])
+    sync.get_measurement_noise_input_port().FixValue(
+        sync.GetMyMutableContextFromRoot(context), np.zeros(12)
+    )
     sync.GetMyMutableContextFromRoot(context).SetContinuousState(
         np.concatenate([W0, MASS0])
     )

@@ -13,7 +13,7 @@ from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from drake_formation import law
-from drake_formation.systems import layout
+from drake_formation.systems import layout, sensors
 
 MODES = ("continuous", "sampled")
 
@@ -46,6 +46,60 @@ def _coupled_error(reference, state):
         _matrices(reference, layout.COUPLING_DOT),
         e,
         e_dot,
+    )
+
+
+def _read(state, noise):
+    """A state reading: ``state`` (..., 6) with ``noise`` (..., 4) added to
+    its position and velocity."""
+    reading = np.array(state, dtype=float)
+    reading[..., layout.POSITION] += noise[..., 0:2]
+    reading[..., layout.VELOCITY] += noise[..., 2:4]
+    return reading
+
+
+def _control(
+    ref,
+    x,
+    ref_prev,
+    x_prev,
+    ref_next,
+    x_next,
+    w,
+    mass_estimate,
+    link_next,
+    link_prev,
+    gains,
+):
+    """The law at one robot's (or every robot's) readings of itself and of
+    its neighbours i-1 and i+1: vectors (..., 20) and (..., 6).
+
+    A neighbour whose reference says inactive is virtual (c e = 0, Remark 3);
+    an inactive robot computes its own law with its own c e = 0.
+    """
+    active = ref[..., layout.ACTIVE, None]
+    z_prev, z_dot_prev = _coupled_error(ref_prev, x_prev)
+    z_next, z_dot_next = _coupled_error(ref_next, x_next)
+    active_prev = ref_prev[..., layout.ACTIVE, None]
+    active_next = ref_next[..., layout.ACTIVE, None]
+    return law.synchronous_control(
+        e=active * (ref[..., layout.Q_DESIRED] - x[..., layout.POSITION]),
+        e_dot=active * (ref[..., layout.V_DESIRED] - x[..., layout.VELOCITY]),
+        v_desired=ref[..., layout.V_DESIRED],
+        a_desired=ref[..., layout.A_DESIRED],
+        v=x[..., layout.VELOCITY],
+        c=_matrices(ref, layout.COUPLING),
+        c_dot=_matrices(ref, layout.COUPLING_DOT),
+        c_ddot=_matrices(ref, layout.COUPLING_DDOT),
+        w=w,
+        mass_estimate=mass_estimate,
+        z_next=active_next * z_next,
+        z_dot_next=active_next * z_dot_next,
+        z_prev=active_prev * z_prev,
+        z_dot_prev=active_prev * z_dot_prev,
+        link_next=link_next,
+        link_prev=link_prev,
+        **gains,
     )
 
 
@@ -214,13 +268,16 @@ class SyncController(_SyncControllerBase):
         - neighbor_state_next
         - neighbor_reference_prev
         - neighbor_reference_next
+        - measurement_noise
         output_ports:
         - force
         - integral
         - mass_estimate
 
     Reads its own and its ring neighbours' (i-1, i+1) states and references
-    (layouts in :mod:`drake_formation.systems.layout`) and outputs the force
+    (layouts in :mod:`drake_formation.systems.layout`), each reading plus
+    its ``measurement_noise`` (:mod:`drake_formation.systems.sensors`), and
+    outputs the force
     applied to the robot: the law's tau_q times the reference's actuator gain.
     A neighbour whose reference says inactive is virtual (c e = 0, Remark 3);
     an inactive robot computes its own law with its own c e = 0.
@@ -277,12 +334,18 @@ class SyncController(_SyncControllerBase):
         self._next_reference_port = self.DeclareVectorInputPort(
             "neighbor_reference_next", reference
         )
+        self._noise_port = self.DeclareVectorInputPort(
+            "measurement_noise", sensors.NOISE_SIZE
+        )
 
     def get_state_input_port(self):
         return self._state_port
 
     def get_reference_input_port(self):
         return self._reference_port
+
+    def get_measurement_noise_input_port(self):
+        return self._noise_port
 
     def get_neighbor_state_prev_input_port(self):
         return self._prev_state_port
@@ -297,40 +360,23 @@ class SyncController(_SyncControllerBase):
         return self._next_reference_port
 
     def _evaluate(self, context, w, mass_estimate):
-        x = self._state_port.Eval(context)
+        noise = self._noise_port.Eval(context)
         ref = self._reference_port.Eval(context)
-        ref_prev = self._prev_reference_port.Eval(context)
-        ref_next = self._next_reference_port.Eval(context)
-        z_prev, z_dot_prev = _coupled_error(
-            ref_prev, self._prev_state_port.Eval(context)
+        terms = _control(
+            ref,
+            _read(self._state_port.Eval(context), noise[sensors.SELF]),
+            self._prev_reference_port.Eval(context),
+            _read(self._prev_state_port.Eval(context), noise[sensors.PREV]),
+            self._next_reference_port.Eval(context),
+            _read(self._next_state_port.Eval(context), noise[sensors.NEXT]),
+            w[0],
+            mass_estimate[0],
+            self._links[0],
+            self._links[1],
+            self._gains(context),
         )
-        z_next, z_dot_next = _coupled_error(
-            ref_next, self._next_state_port.Eval(context)
-        )
-        active_prev, active_next = ref_prev[layout.ACTIVE], ref_next[layout.ACTIVE]
-        active = ref[layout.ACTIVE]
-        terms = law.synchronous_control(
-            e=active * (ref[layout.Q_DESIRED] - x[layout.POSITION]),
-            e_dot=active * (ref[layout.V_DESIRED] - x[layout.VELOCITY]),
-            v_desired=ref[layout.V_DESIRED],
-            a_desired=ref[layout.A_DESIRED],
-            v=x[layout.VELOCITY],
-            c=_matrices(ref, layout.COUPLING),
-            c_dot=_matrices(ref, layout.COUPLING_DOT),
-            c_ddot=_matrices(ref, layout.COUPLING_DDOT),
-            w=w[0],
-            mass_estimate=mass_estimate[0],
-            z_next=active_next * z_next,
-            z_dot_next=active_next * z_dot_next,
-            z_prev=active_prev * z_prev,
-            z_dot_prev=active_prev * z_dot_prev,
-            link_next=self._links[0],
-            link_prev=self._links[1],
-            **self._gains(context),
-        )
-        return law.ControlTerms(*(term[None, :] for term in terms)), ref[
-            [layout.ACTUATOR_GAIN]
-        ]
+        gain = ref[[layout.ACTUATOR_GAIN]]
+        return law.ControlTerms(*(term[None, :] for term in terms)), gain
 
 
 class FleetSyncController(_SyncControllerBase):
@@ -342,6 +388,7 @@ class FleetSyncController(_SyncControllerBase):
         input_ports:
         - state
         - reference
+        - measurement_noise
         output_ports:
         - force
         - integral
@@ -385,11 +432,15 @@ class FleetSyncController(_SyncControllerBase):
             initial_mass_estimate=initial_mass_estimate,
         )
         self._link_next = np.asarray(link_next, dtype=float)
+        self._link_prev = np.roll(self._link_next, 1)
         self._state_port = self.DeclareVectorInputPort(
             "state", layout.STATE_SIZE * count
         )
         self._reference_port = self.DeclareVectorInputPort(
             "reference", layout.REFERENCE_SIZE * count
+        )
+        self._noise_port = self.DeclareVectorInputPort(
+            "measurement_noise", sensors.NOISE_SIZE * count
         )
 
     def get_state_input_port(self):
@@ -398,25 +449,26 @@ class FleetSyncController(_SyncControllerBase):
     def get_reference_input_port(self):
         return self._reference_port
 
+    def get_measurement_noise_input_port(self):
+        return self._noise_port
+
     def _evaluate(self, context, w, mass_estimate):
         n = self._count
         x = _fields(self._state_port.Eval(context), n)
         ref = _fields(self._reference_port.Eval(context), n)
-        v = x[:, layout.VELOCITY]
-        terms = law.fleet_synchronous_control(
-            e=ref[:, layout.Q_DESIRED] - x[:, layout.POSITION],
-            e_dot=ref[:, layout.V_DESIRED] - v,
-            v_desired=ref[:, layout.V_DESIRED],
-            a_desired=ref[:, layout.A_DESIRED],
-            v=v,
-            c=_matrices(ref, layout.COUPLING),
-            c_dot=_matrices(ref, layout.COUPLING_DOT),
-            c_ddot=_matrices(ref, layout.COUPLING_DDOT),
-            w=w,
-            mass_estimate=mass_estimate,
-            active=ref[:, layout.ACTIVE],
-            link_next=self._link_next,
-            **self._gains(context),
+        noise = _fields(self._noise_port.Eval(context), n)
+        terms = _control(
+            ref,
+            _read(x, noise[:, sensors.SELF]),
+            law.ring_shift(ref, 1),
+            _read(law.ring_shift(x, 1), noise[:, sensors.PREV]),
+            law.ring_shift(ref, -1),
+            _read(law.ring_shift(x, -1), noise[:, sensors.NEXT]),
+            w,
+            mass_estimate,
+            self._link_next,
+            self._link_prev,
+            self._gains(context),
         )
         return terms, ref[:, layout.ACTUATOR_GAIN]
 
@@ -432,6 +484,7 @@ class HeadingController(LeafSystem):
         - reference
         - force
         - mass_estimate
+        - measurement_noise
         output_ports:
         - heading_torque
 
@@ -475,6 +528,9 @@ class HeadingController(LeafSystem):
         )
         self._force_port = self.DeclareVectorInputPort("force", 2 * n)
         self._mass_port = self.DeclareVectorInputPort("mass_estimate", 2 * n)
+        self._noise_port = self.DeclareVectorInputPort(
+            "measurement_noise", sensors.NOISE_SIZE * n
+        )
         if mode == "continuous":
             self._torque_port = self.DeclareVectorOutputPort(
                 "heading_torque", n, lambda c, o: o.SetFromVector(self._torque(c))
@@ -500,13 +556,17 @@ class HeadingController(LeafSystem):
     def get_mass_estimate_input_port(self):
         return self._mass_port
 
+    def get_measurement_noise_input_port(self):
+        return self._noise_port
+
     def get_heading_torque_output_port(self):
         return self._torque_port
 
     def _torque(self, context):
         n = self._count
         p = context.get_numeric_parameter(0).value()
-        x = _fields(self._state_port.Eval(context), n)
+        noise = _fields(self._noise_port.Eval(context), n)
+        x = _read(_fields(self._state_port.Eval(context), n), noise[:, sensors.SELF])
         ref = _fields(self._reference_port.Eval(context), n)
         mass = self._mass_port.Eval(context)
         acceleration = np.divide(

@@ -1,0 +1,91 @@
+"""Measurement noise on what each robot reads of itself and its neighbours."""
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+# Each robot's noise vector: own position (2, m) and velocity (2, m/s), then
+# those it reads of robot i-1, then of robot i+1.
+NOISE_SIZE = 12
+SELF, PREV, NEXT = slice(0, 4), slice(4, 8), slice(8, 12)
+# Control samples whose noise is drawn together.
+BLOCK = 256
+
+
+class MeasurementNoise(LeafSystem):
+    """Seeded Gaussian noise on every robot's readings, per control sample.
+
+    .. pydrake_system::
+
+        name: MeasurementNoise
+        output_ports:
+        - noise_0
+        - ...
+        - noise_{n-1}
+        - fleet_noise
+
+    ``noise_i`` (12) is what robot i adds to its own position and velocity
+    and to those of robots i-1 and i+1 when it reads them at the sample
+    t_k = k h; ``fleet_noise`` is all of them (n x 12). The noise is a pure
+    function of k and ``seed``: samples are drawn BLOCK at a time from
+    ``numpy.random.default_rng([seed, block])`` and memoized, so every
+    Context and both builds see the same numbers.
+
+    Args:
+        count: n robots. period: h, s.
+        position_noise: standard deviation on each position coordinate, m.
+        velocity_noise: standard deviation on each velocity coordinate, m/s.
+        seed: a non-negative integer.
+    """
+
+    def __init__(
+        self,
+        *,
+        count: int,
+        period: float,
+        position_noise: float,
+        velocity_noise: float,
+        seed: int,
+    ):
+        super().__init__()
+        self._count, self._period, self._seed = count, period, int(seed)
+        scale = np.array([position_noise] * 2 + [velocity_noise] * 2)
+        self._scale = np.tile(scale, 3)
+        self._silent = not np.any(self._scale > 0)
+        self._memo = (None, None)
+        self._ports = [
+            self.DeclareVectorOutputPort(
+                f"noise_{i}",
+                NOISE_SIZE,
+                lambda context, output, i=i: output.SetFromVector(
+                    self.noise(context.get_time())[i]
+                ),
+                prerequisites_of_calc={self.time_ticket()},
+            )
+            for i in range(count)
+        ]
+        self._fleet_port = self.DeclareVectorOutputPort(
+            "fleet_noise",
+            NOISE_SIZE * count,
+            lambda context, output: output.SetFromVector(
+                self.noise(context.get_time()).ravel()
+            ),
+            prerequisites_of_calc={self.time_ticket()},
+        )
+
+    def get_noise_output_port(self, robot: int):
+        return self._ports[robot]
+
+    def get_fleet_noise_output_port(self):
+        return self._fleet_port
+
+    def noise(self, t: float) -> np.ndarray:
+        """Returns (n, 12): every robot's reading noise at the sample of t."""
+        if self._silent:
+            return np.zeros((self._count, NOISE_SIZE))
+        k = int(np.floor(t / self._period + 1e-9))
+        block, offset = divmod(k, BLOCK)
+        if self._memo[0] != block:
+            rng = np.random.default_rng([self._seed, block])
+            draws = rng.standard_normal((BLOCK, self._count, NOISE_SIZE))
+            self._memo = (block, draws * self._scale)
+        return self._memo[1][offset]
