@@ -1,7 +1,7 @@
 """The ``drake-formation`` command: argument parsing and error reporting only.
 
 Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
-130 interrupted.
+3 a run stopped early (its partial result is written), 130 interrupted.
 """
 
 import argparse
@@ -21,6 +21,7 @@ from drake_formation.scenario import (
 )
 
 EXIT_BAD_INPUT = 2
+EXIT_STOPPED = 3  # the run stopped early (non-finite state or runaway)
 EXIT_INTERRUPTED = 130
 
 
@@ -256,8 +257,16 @@ def _simulate(args) -> int:
     progress = _Progress(name, scenario.duration, enabled=not args.quiet)
     result = simulate(scenario, progress=progress)
     result.save(args.output)
-    print(metrics.format_summary(metrics.summary(result)))
+    if len(result.t):
+        print(metrics.format_summary(metrics.summary(result)))
     print(f"wrote {args.output}")
+    if not result.complete:
+        print(
+            f"drake-formation: run stopped early, {result.stop_reason}; "
+            f"{args.output} holds the run until then",
+            file=sys.stderr,
+        )
+        return EXIT_STOPPED
     return 0
 
 

@@ -314,6 +314,9 @@ class Scenario:
     uncertainty: Uncertainty = dataclasses.field(default_factory=Uncertainty)
     # Measurement noise on what the controllers read.
     measurement: Measurement = dataclasses.field(default_factory=Measurement)
+    # A robot farther than this from its desired position stops the run as a
+    # runaway (the result is written, marked incomplete), m.
+    runaway_position_error: float = 100.0
     # Integrator settings (pydrake SimulatorConfig; step sizes in s). Unwritten
     # fields take the defaults of `default_simulator_config` for the mode.
     simulator_config: SimulatorConfig = dataclasses.field(
@@ -1114,6 +1117,7 @@ def validate(scenario: Scenario) -> None:
     _validate_simulator_config(scenario.simulator_config)
     _check_positive("log_period", scenario.log_period)
     _check_choice("build", scenario.build, BUILDS)
+    _check_positive("runaway_position_error", scenario.runaway_position_error)
     _check_nonnegative(
         "measurement.position_noise", scenario.measurement.position_noise
     )

@@ -8,6 +8,7 @@ import typing
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import EventStatus
 
 from drake_formation import law
 from drake_formation.diagram import (
@@ -68,6 +69,10 @@ class Result:
     lyapunov: np.ndarray
     theorem1_margin: np.ndarray
     scenario: str = ""
+    # False when the run stopped early (a non-finite state or a runaway);
+    # ``stop_reason`` then says when, which robot and which quantity.
+    complete: bool = True
+    stop_reason: str = ""
 
     def save(self, path) -> None:
         """Writes the result as .npz atomically (a temporary file renamed)."""
@@ -80,6 +85,8 @@ class Result:
                     f,
                     **{k: getattr(self, k) for k in RESULT_ARRAYS},
                     scenario=np.array(self.scenario),
+                    complete=np.array(self.complete),
+                    stop_reason=np.array(self.stop_reason),
                 )
             os.replace(tmp, path)
         except BaseException:
@@ -91,7 +98,12 @@ class Result:
     def load(path) -> "Result":
         with np.load(path) as data:
             fields = {k: data[k] for k in RESULT_ARRAYS}
-            return Result(**fields, scenario=str(data["scenario"]))
+            return Result(
+                **fields,
+                scenario=str(data["scenario"]),
+                complete=bool(data["complete"]),
+                stop_reason=str(data["stop_reason"]),
+            )
 
 
 def _log_times(duration: float, log_period: float) -> np.ndarray:
@@ -122,6 +134,11 @@ def simulate(
     in sampled mode ``force`` and the other held values at t_k are those
     computed at t_k and applied from t_k on. ``progress``, if given, is
     called now and then with the simulated time (s).
+
+    After every integration step the robots' states are checked: a
+    non-finite value, or a position error beyond
+    ``runaway_position_error``, stops the run; the Result then holds what
+    was logged until then, with ``complete`` False and ``stop_reason``.
     """
     check_scenario(scenario)
     built = build_diagram(scenario)
@@ -133,6 +150,8 @@ def simulate(
     if q0 is None:
         q0 = built.planner.fleet_reference(0.0)[:, layout.Q_DESIRED]
     built.set_initial_state(context, q0, scenario.initial_headings_rad())
+    watch = _Watch(built, context, scenario.runaway_position_error)
+    simulator.set_monitor(watch)
     simulator.Initialize()
     sampled = scenario.controller.mode == "sampled"
     # A logger sample at t_k sees the state before the updates due at t_k,
@@ -142,10 +161,15 @@ def simulate(
     h = logger_period(scenario)
     end = scenario.duration + (1.5 * h if sampled else 0.0)
     chunks = max(1, min(100, round(end / h)))
-    for t in np.linspace(0.0, end, chunks + 1)[1:]:
-        simulator.AdvanceTo(float(t))
-        if progress is not None:
-            progress(float(min(t, scenario.duration)))
+    # A diverging run overflows before the monitor sees it; the monitor
+    # reports it (time, robot, quantity), so NumPy's warnings are noise here.
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for t in np.linspace(0.0, end, chunks + 1)[1:]:
+            simulator.AdvanceTo(float(t))
+            if watch.stop_reason:
+                break
+            if progress is not None:
+                progress(float(min(t, scenario.duration)))
     log = built.logger.FindLog(context)
     data = built.telemetry(np.array(log.data()).T)
     sample_times = np.array(log.sample_times())
@@ -157,8 +181,50 @@ def simulate(
         shifted[:, :, held] = data[1:, :, held]
         data, sample_times = shifted, sample_times[:-1]
     t = _log_times(scenario.duration, scenario.log_period)
+    if watch.stop_reason:
+        t = t[t <= sample_times[-1] + 1e-9 * h] if len(sample_times) else t[:0]
     rows = np.searchsorted(sample_times, t - 1e-9 * h)
-    return analyze(scenario, t, data[rows])
+    result = analyze(scenario, t, data[rows])
+    result.complete = not watch.stop_reason
+    result.stop_reason = watch.stop_reason
+    return result
+
+
+class _Watch:
+    """The simulator's monitor: stops the run on a non-finite state or a
+    runaway, and says why in ``stop_reason``."""
+
+    QUANTITIES = ("x", "y", "theta", "x'", "y'", "theta'")
+
+    def __init__(self, built, root_context, bound: float):
+        self._built, self._bound = built, bound
+        self._contexts = [p.GetMyContextFromRoot(root_context) for p in built.plants]
+        self.stop_reason = ""
+
+    def __call__(self, root_context):
+        t = root_context.get_time()
+        x = np.concatenate(
+            [c.get_continuous_state_vector().CopyToVector() for c in self._contexts]
+        ).reshape(-1, layout.STATE_SIZE)
+        bad = ~np.isfinite(x)
+        if np.any(bad):
+            robot, k = np.argwhere(bad)[0]
+            self.stop_reason = (
+                f"t = {t:.6g} s: robot {robot}'s {self.QUANTITIES[k]} is {x[robot, k]}"
+            )
+        else:
+            q_desired = self._built.planner.fleet_reference(t)[:, layout.Q_DESIRED]
+            error = np.linalg.norm(q_desired - x[:, layout.POSITION], axis=1)
+            robot = int(np.argmax(error))
+            if error[robot] > self._bound:
+                self.stop_reason = (
+                    f"t = {t:.6g} s: robot {robot}'s position error is "
+                    f"{error[robot]:.6g} m, beyond runaway_position_error = "
+                    f"{self._bound:g} m"
+                )
+        if self.stop_reason:
+            return EventStatus.ReachedTermination(self._built.diagram, self.stop_reason)
+        return EventStatus.Succeeded()
 
 
 def analyze(scenario, t, telemetry) -> Result:

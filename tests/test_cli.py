@@ -205,3 +205,24 @@ def test_animate_bad_input(capsys, argv, message):
     os.chdir(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     code, _, err = _run(capsys, "animate", *argv)
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_run_stopped_early_exits_3_and_writes_its_result(capsys, tmp_path):
+    path = tmp_path / "run.npz"
+    code, _, err = _run(
+        capsys,
+        "simulate",
+        "--scenario",
+        "paper_sync",
+        *SMALL,
+        "--set",
+        "controller.K_r=1e6",
+        "--output",
+        str(path),
+        "--quiet",
+    )
+    assert code == 3
+    assert "run stopped early" in err and "robot" in err
+    assert len(err.strip().splitlines()) == 1
+    with np.load(path) as data:
+        assert not bool(data["complete"])

@@ -226,3 +226,27 @@ def test_paper_sync_beats_nonsync_and_both_converge():
     for figure in (sync, nonsync):
         assert figure["final_position_error"] < 1e-6
         assert figure["final_sync_error"] < 1e-6
+
+
+def test_a_runaway_stops_the_run_and_keeps_what_was_logged(small_scenario, tmp_path):
+    # K_r h / m = 5000: the sampled loop is unstable and diverges at once.
+    result = simulate(small_scenario("controller.K_r=1e6"))
+    assert not result.complete
+    assert "position error" in result.stop_reason
+    assert "beyond runaway_position_error = 100 m" in result.stop_reason
+    assert 0 < len(result.t) < 101
+    assert np.all(np.isfinite(result.q))
+    path = tmp_path / "stopped.npz"
+    result.save(path)
+    back = Result.load(path)
+    assert not back.complete and back.stop_reason == result.stop_reason
+    assert simulate(small_scenario()).complete
+
+
+def test_a_non_finite_state_stops_the_run(small_scenario):
+    result = simulate(
+        small_scenario("controller.K_r=1e300", "runaway_position_error=1e308")
+    )
+    assert not result.complete
+    assert "is inf" in result.stop_reason or "is nan" in result.stop_reason
+    assert "robot" in result.stop_reason
