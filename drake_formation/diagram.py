@@ -69,7 +69,18 @@ def make_formation(scenario) -> SuperellipseFormation:
     )
 
 
-def _add_vehicle(builder, scenario, sync, *, mass, inertia, inertia_estimate, count=1):
+def _add_vehicle(
+    builder,
+    scenario,
+    sync,
+    *,
+    mass,
+    inertia,
+    inertia_estimate,
+    max_force,
+    max_torque,
+    count=1,
+):
     """Adds the plant (true mass and inertia) and the heading controller (its
     inertia estimate) of one robot or a fleet that ``sync`` drives, wires
     them and returns both."""
@@ -80,6 +91,7 @@ def _add_vehicle(builder, scenario, sync, *, mass, inertia, inertia_estimate, co
             mode=ctrl.mode,
             period=ctrl.period,
             rotational_inertia=inertia_estimate,
+            max_torque=max_torque,
             k_p=ctrl.k_p,
             k_v=ctrl.k_v,
             deadband=ctrl.heading_deadband,
@@ -95,7 +107,8 @@ def _add_vehicle(builder, scenario, sync, *, mass, inertia, inertia_estimate, co
             DifferentialDrivePlant(mass=mass, rotational_inertia=inertia, **geometry),
         )
         wheels = builder.AddNamedSystem(
-            "wheel_torque_map", WheelTorqueMap(**geometry, count=count)
+            "wheel_torque_map",
+            WheelTorqueMap(**geometry, count=count, max_force=max_force),
         )
         builder.Connect(sync.get_force_output_port(), wheels.get_force_input_port())
         builder.Connect(
@@ -160,6 +173,7 @@ def make_robot(scenario, i: int) -> Diagram:
             K_r=scenario.K_r_values()[i],
             adaptation_gain=ctrl.adaptation_gain,
             initial_mass_estimate=scenario.initial_mass_estimates()[i],
+            max_force=scenario.max_forces()[i],
         ),
     )
     plant, heading = _add_vehicle(
@@ -169,6 +183,8 @@ def make_robot(scenario, i: int) -> Diagram:
         mass=scenario.masses()[i],
         inertia=scenario.rotational_inertias()[i],
         inertia_estimate=scenario.rotational_inertia_estimates()[i],
+        max_force=scenario.max_forces()[i],
+        max_torque=scenario.max_heading_torques()[i],
     )
     reference = builder.ExportInput(sync.get_reference_input_port(), "reference")
     builder.ConnectInput(reference, heading.get_reference_input_port())
@@ -350,6 +366,7 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
             K_r=scenario.K_r_values(),
             adaptation_gain=ctrl.adaptation_gain,
             initial_mass_estimate=scenario.initial_mass_estimates(),
+            max_force=scenario.max_forces(),
         ),
     )
     plant, heading = _add_vehicle(
@@ -359,6 +376,8 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
         mass=scenario.masses(),
         inertia=scenario.rotational_inertias(),
         inertia_estimate=scenario.rotational_inertia_estimates(),
+        max_force=scenario.max_forces(),
+        max_torque=scenario.max_heading_torques(),
         count=n,
     )
     reference = planner.get_fleet_reference_output_port()

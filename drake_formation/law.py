@@ -148,6 +148,14 @@ def adaptation_rate(acceleration, rho, gain):
     return gain * acceleration * rho
 
 
+def saturate(force, limit):
+    """Returns ``force`` (..., 2) scaled down to norm ``limit`` (...) where it
+    is longer (actuator saturation keeps the direction); inf: no limit."""
+    norm = np.linalg.norm(force, axis=-1)
+    scale = np.minimum(1.0, limit / np.where(norm > 0.0, norm, 1.0))
+    return force * scale[..., None]
+
+
 def wrap_angle(x):
     """Returns x wrapped to (-pi, pi] (rad)."""
     return np.pi - np.remainder(np.pi - x, 2.0 * np.pi)
@@ -181,13 +189,15 @@ def heading_law(*, e, e_dot, e_ddot, theta, omega, inertia, k_p, k_v, deadband):
     )
 
 
-def wheel_torques(force, heading_torque, theta, *, wheel_radius, half_wheel_base):
+def wheel_torques(
+    force, heading_torque, theta, *, wheel_radius, half_wheel_base, max_force=np.inf
+):
     """Returns (tau_l, tau_r) (N m) realizing a wanted force and heading torque.
 
     Eq. 47 divides the x force by cos(theta); eq. 48 the y force by sin(theta).
     The map uses (47) where |cos theta| >= |sin theta| and (48) elsewhere, so
     the divisor is never below 1/sqrt(2). Only the force along the heading
-    reaches the robot (eq. 45).
+    reaches the robot (eq. 45); ``max_force`` (N) saturates it.
     """
     cos_t, sin_t = np.cos(theta), np.sin(theta)
     use_x = np.abs(cos_t) >= np.abs(sin_t)
@@ -196,6 +206,7 @@ def wheel_torques(force, heading_torque, theta, *, wheel_radius, half_wheel_base
         force[..., 0] / np.where(use_x, cos_t, 1.0),
         force[..., 1] / np.where(use_x, 1.0, sin_t),
     )
+    along = np.clip(along, -max_force, max_force)
     turn = heading_torque / half_wheel_base
     half_r = 0.5 * wheel_radius
     return np.stack([half_r * (along + turn), half_r * (along - turn)], axis=-1)

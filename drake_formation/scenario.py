@@ -95,6 +95,12 @@ class Robots:
     initial_position: list[list[float]] = dataclasses.field(default_factory=list)
     # Initial heading, deg; one number or one per robot. Robots start at rest.
     initial_heading_deg: list[float] | float = 0.0
+    # Actuator saturation: the largest |force| a robot's actuators deliver, N;
+    # one number or one per robot; empty: no limit.
+    max_force: list[float] | float = dataclasses.field(default_factory=list)
+    # The largest |heading torque|, N m; one number or one per robot; empty:
+    # no limit.
+    max_heading_torque: list[float] | float = dataclasses.field(default_factory=list)
 
 
 @dataclasses.dataclass
@@ -365,6 +371,20 @@ class Scenario:
         if _is_sequence(value) and len(value) == 0:
             return self.masses()
         return _per_robot("controller.initial_mass_estimate", value, self.robots.count)
+
+    def max_forces(self) -> np.ndarray:
+        """Returns each robot's force limit (N), shape (n,); inf: none."""
+        return self._limit("max_force")
+
+    def max_heading_torques(self) -> np.ndarray:
+        """Returns each robot's heading torque limit (N m), (n,); inf: none."""
+        return self._limit("max_heading_torque")
+
+    def _limit(self, name) -> np.ndarray:
+        value = getattr(self.robots, name)
+        if _is_sequence(value) and len(value) == 0:
+            return np.full(self.robots.count, np.inf)
+        return _per_robot(f"robots.{name}", value, self.robots.count)
 
     def rotational_inertia_estimates(self) -> np.ndarray:
         """Returns the inertia each heading controller uses (kg m^2), (n,).
@@ -1004,6 +1024,11 @@ def _validate_robots(robots: Robots) -> None:
     ):
         if not _finite(value):
             _fail(path, "a finite number", value)
+    for name in ("max_force", "max_heading_torque"):
+        for path, value in _entries(
+            f"robots.{name}", getattr(robots, name), n, allow_empty=True
+        ):
+            _check_positive(path, value)
 
 
 def _validate_formation(formation: Formation, count: int) -> None:

@@ -259,7 +259,9 @@ def analyze(scenario, t, telemetry) -> Result:
             wheel_radius=robots.wheel_radius, half_wheel_base=robots.half_wheel_base
         )
         theta = x[..., layout.HEADING]
-        wheels = law.wheel_torques(force, heading_torque, theta, **geometry)
+        wheels = law.wheel_torques(
+            force, heading_torque, theta, max_force=scenario.max_forces(), **geometry
+        )
         force, heading_torque = law.body_wrench(wheels, theta, **geometry)
     e = stack["q_desired"] - q
     e_dot = stack["v_desired"] - v

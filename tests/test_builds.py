@@ -70,6 +70,7 @@ def test_fleet_diagram_has_one_system_each():
             "robots.initial_heading_deg=[0, 90, 180, 270]",
         ],
         ["measurement.position_noise=0.002", "measurement.velocity_noise=0.01"],
+        ["robots.max_force=[1, 2, 1.5, 3]", "robots.max_heading_torque=0.01"],
     ],
 )
 def test_builds_agree_on_small_runs(small_scenario, overrides):

@@ -250,3 +250,33 @@ def test_a_non_finite_state_stops_the_run(small_scenario):
     assert not result.complete
     assert "is inf" in result.stop_reason or "is nan" in result.stop_reason
     assert "robot" in result.stop_reason
+
+
+def test_actuator_saturation_limits_force_and_torque(small_scenario):
+    free = simulate(
+        small_scenario(
+            "robots.drive=differential_drive", "formation.coupling=curve_frame"
+        )
+    )
+    limited = simulate(
+        small_scenario(
+            "robots.drive=differential_drive",
+            "formation.coupling=curve_frame",
+            "robots.max_force=[2.0, 2.0, 1.0, 2.0]",
+            "robots.max_heading_torque=0.05",
+        )
+    )
+    peak_free = np.linalg.norm(free.force, axis=-1).max(axis=0)
+    assert np.all(peak_free > 2.5)  # the limits bind
+    peaks = np.linalg.norm(limited.force, axis=-1).max(axis=0)
+    assert np.all(peaks <= np.array([2.0, 2.0, 1.0, 2.0]) + 1e-12)
+    assert np.abs(limited.heading_torque).max() <= 0.05 + 1e-12
+    assert limited.complete
+    assert metrics.peak(limited.position_error) > metrics.peak(free.position_error)
+
+
+def test_saturation_keeps_the_direction():
+    force = np.array([[3.0, 4.0], [0.3, 0.4], [0.0, 0.0]])
+    out = law.saturate(force, np.array([1.0, 1.0, 1.0]))
+    np.testing.assert_allclose(out, [[0.6, 0.8], [0.3, 0.4], [0.0, 0.0]])
+    np.testing.assert_array_equal(law.saturate(force, np.inf), force)

@@ -129,12 +129,14 @@ class _SyncControllerBase(LeafSystem):
         K_r,
         adaptation_gain,
         initial_mass_estimate,
+        max_force=np.inf,
     ):
         super().__init__()
         _check_timing(mode, period)
         self._count = n = count
         self._mode = mode
         self._period = period
+        self._max_force = np.broadcast_to(np.asarray(max_force, dtype=float), (n,))
         K_r = np.broadcast_to(np.asarray(K_r, dtype=float), (n,))
         self.DeclareNumericParameter(
             BasicVector(np.concatenate([[beta, Lambda, K_eps, adaptation_gain], K_r]))
@@ -212,6 +214,11 @@ class _SyncControllerBase(LeafSystem):
         """Returns (law.ControlTerms with (n, 2) arrays, actuator gains (n,))."""
         raise NotImplementedError
 
+    def _applied(self, gain, force):
+        """The force the actuators deliver: the law's, times the actuator
+        gain, saturated at ``max_force``."""
+        return law.saturate(gain[:, None] * force, self._max_force)
+
     # Continuous mode.
     def _calc_terms(self, context, value):
         xc = context.get_continuous_state_vector().CopyToVector()
@@ -224,7 +231,7 @@ class _SyncControllerBase(LeafSystem):
 
     def _calc_continuous_force(self, context, output):
         terms, gain = self._terms.Eval(context)
-        output.SetFromVector((gain[:, None] * terms.force).ravel())
+        output.SetFromVector(self._applied(gain, terms.force).ravel())
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         if self._mode != "continuous":
@@ -245,7 +252,7 @@ class _SyncControllerBase(LeafSystem):
         discrete_state.get_mutable_vector().SetFromVector(
             np.concatenate(
                 [
-                    (gain[:, None] * terms.force).ravel(),
+                    self._applied(gain, terms.force).ravel(),
                     w,
                     terms.integral_rate.ravel(),
                     mass,
@@ -291,6 +298,7 @@ class SyncController(_SyncControllerBase):
         beta, Lambda, K_eps, K_r: gains (1/s, 1/s, N/m, N s/m).
         adaptation_gain: Gamma of eq. 29; 0 keeps M hat fixed.
         initial_mass_estimate: M hat(0) (one number, kg, both axes).
+        max_force: the actuators' largest |force|, N (saturation; inf: none).
     """
 
     def __init__(
@@ -306,6 +314,7 @@ class SyncController(_SyncControllerBase):
         K_r: float,
         adaptation_gain: float,
         initial_mass_estimate: float,
+        max_force=np.inf,
     ):
         super().__init__(
             count=1,
@@ -317,6 +326,7 @@ class SyncController(_SyncControllerBase):
             K_r=K_r,
             adaptation_gain=adaptation_gain,
             initial_mass_estimate=initial_mass_estimate,
+            max_force=max_force,
         )
         self._links = (float(link_next), float(link_prev))
         state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
@@ -402,7 +412,7 @@ class FleetSyncController(_SyncControllerBase):
     Args:
         count: n robots.
         link_next: (n,) 1 where robot i is linked to i+1 (``law.ring_links``).
-        K_r, initial_mass_estimate: one number or one per robot.
+        K_r, initial_mass_estimate, max_force: one number or one per robot.
         Others: as for :class:`SyncController`.
     """
 
@@ -419,6 +429,7 @@ class FleetSyncController(_SyncControllerBase):
         K_r,
         adaptation_gain: float,
         initial_mass_estimate,
+        max_force=np.inf,
     ):
         super().__init__(
             count=count,
@@ -430,6 +441,7 @@ class FleetSyncController(_SyncControllerBase):
             K_r=K_r,
             adaptation_gain=adaptation_gain,
             initial_mass_estimate=initial_mass_estimate,
+            max_force=max_force,
         )
         self._link_next = np.asarray(link_next, dtype=float)
         self._link_prev = np.roll(self._link_next, 1)
@@ -501,6 +513,8 @@ class HeadingController(LeafSystem):
         mode, period: as for :class:`SyncController`.
         rotational_inertia: I_i, kg m^2; one number, or one per robot.
         k_p: 1/s^2. k_v: 1/s. deadband: m.
+        max_torque: the largest |heading torque|, N m (one number, or one per
+            robot; inf: none).
         count: how many robots (1 per robot; n for a fleet).
     """
 
@@ -514,10 +528,12 @@ class HeadingController(LeafSystem):
         k_v: float,
         deadband: float,
         count: int = 1,
+        max_torque=np.inf,
     ):
         super().__init__()
         _check_timing(mode, period)
         self._count = n = count
+        self._max_torque = np.broadcast_to(np.asarray(max_torque, dtype=float), (n,))
         inertia = np.broadcast_to(np.asarray(rotational_inertia, dtype=float), (n,))
         self.DeclareNumericParameter(
             BasicVector(np.concatenate([[k_p, k_v, deadband], inertia]))
@@ -583,4 +599,5 @@ class HeadingController(LeafSystem):
             k_v=p[1],
             deadband=p[2],
         )
-        return ref[:, layout.ACTUATOR_GAIN] * torque
+        torque = ref[:, layout.ACTUATOR_GAIN] * torque
+        return np.clip(torque, -self._max_torque, self._max_torque)

@@ -184,17 +184,28 @@ class WheelTorqueMap(LeafSystem):
         output_ports:
         - wheel_torques
 
-    Uses (47) where |cos theta| >= |sin theta| and (48) elsewhere. Evaluated
+    Uses (47) where |cos theta| >= |sin theta| and (48) elsewhere, and
+    saturates the force along the heading at ``max_force``. Evaluated
     continuously, as a robot's drive electronics would: held commands are
     turned into wheel torques through the current heading.
 
     Args:
         wheel_radius: r, m. half_wheel_base: R, m.
         count: how many robots (1 per robot; n for a fleet).
+        max_force: the largest force along the heading, N (one number or one
+            per robot; inf: none).
     """
 
-    def __init__(self, *, wheel_radius: float, half_wheel_base: float, count: int = 1):
+    def __init__(
+        self,
+        *,
+        wheel_radius: float,
+        half_wheel_base: float,
+        count: int = 1,
+        max_force=np.inf,
+    ):
         super().__init__()
+        self._max_force = np.broadcast_to(np.asarray(max_force, dtype=float), (count,))
         self.DeclareNumericParameter(BasicVector([wheel_radius, half_wheel_base]))
         self._force_port = self.DeclareVectorInputPort("force", 2 * count)
         self._torque_port = self.DeclareVectorInputPort("heading_torque", count)
@@ -225,5 +236,6 @@ class WheelTorqueMap(LeafSystem):
                 theta,
                 wheel_radius=p[0],
                 half_wheel_base=p[1],
+                max_force=self._max_force,
             ).ravel()
         )
