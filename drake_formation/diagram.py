@@ -4,7 +4,7 @@ import dataclasses
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import Multiplexer, VectorLogSink
+from pydrake.systems.primitives import DiscreteTimeDelay, Multiplexer, VectorLogSink
 
 from drake_formation import law
 from drake_formation.formation import SuperellipseFormation
@@ -174,6 +174,8 @@ def make_robot(scenario, i: int) -> Diagram:
             adaptation_gain=ctrl.adaptation_gain,
             initial_mass_estimate=scenario.initial_mass_estimates()[i],
             max_force=scenario.max_forces()[i],
+            links_down=_links_down(scenario, robots=[i]),
+            link_timeout=scenario.network.link_timeout,
         ),
     )
     plant, heading = _add_vehicle(
@@ -245,6 +247,21 @@ class FormationDiagram:
             plant.GetMyMutableContextFromRoot(root_context).SetContinuousState(
                 block.ravel()
             )
+        # Delayed measurements start as if the robots had been at rest there.
+        references = self.planner.fleet_reference(0.0)
+        reference_rows = (
+            [references] if self.build == "fleet" else list(references[:, None, :])
+        )
+        for prefix, blocks in (("delay", rows), ("reference_delay", reference_rows)):
+            delays = [
+                s
+                for s in self.diagram.GetSystems()
+                if s.get_name() == prefix or s.get_name().startswith(prefix + "_")
+            ]
+            for delay, block in zip(delays, blocks if delays else [], strict=True):
+                state = delay.GetMyMutableContextFromRoot(root_context)
+                size = state.get_discrete_state_vector().size()
+                state.SetDiscreteState(np.resize(block.ravel(), size))
 
     def telemetry(self, data) -> np.ndarray:
         """Returns the logger's (T, width) samples as (T, n, TELEMETRY_SIZE)."""
@@ -281,6 +298,32 @@ def logger_period(scenario) -> float:
     ``log_period``."""
     ctrl = scenario.controller
     return ctrl.period if ctrl.mode == "sampled" else scenario.log_period
+
+
+def _links_down(scenario, robots):
+    """(row, side, start, end) of the dropped links of ``robots`` (their row
+    is their position in ``robots``; side 0 is robot i-1, 1 is i+1)."""
+    rows = {robot: row for row, robot in enumerate(robots)}
+    return [
+        (rows[d.robot], 0 if d.neighbor == "prev" else 1, d.start, d.end)
+        for d in scenario.network.drops
+        if d.robot in rows
+    ]
+
+
+def _delayed(builder, scenario, port, name):
+    """Returns ``port``, or a DiscreteTimeDelay of it by network.delay_steps
+    control periods (the neighbour measurements' transport delay)."""
+    steps = scenario.network.delay_steps
+    if steps == 0:
+        return port
+    # The delay's own update at t_k sees its input before t_k's updates, like
+    # the controllers, so steps - 1 buffered updates make a delay of steps.
+    delay = builder.AddNamedSystem(
+        name, DiscreteTimeDelay(scenario.controller.period, steps - 1, port.size())
+    )
+    builder.Connect(port, delay.get_input_port())
+    return delay.get_output_port()
 
 
 def _sensors(scenario) -> MeasurementNoise:
@@ -323,14 +366,28 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
     planner = builder.AddNamedSystem("planner", _planner(scenario))
     sensors = builder.AddNamedSystem("sensors", _sensors(scenario))
     robots = [builder.AddSystem(make_robot(scenario, i)) for i in range(n)]
+    received = [
+        _delayed(builder, scenario, robot.GetOutputPort("state"), f"delay_{i}")
+        for i, robot in enumerate(robots)
+    ]
+    # What robot j's neighbours know of it: its state and reference, late.
+    received_reference = [
+        _delayed(
+            builder,
+            scenario,
+            planner.get_reference_output_port(i),
+            f"reference_delay_{i}",
+        )
+        for i in range(n)
+    ]
     for i, robot in enumerate(robots):
         prev, next_ = (i - 1) % n, (i + 1) % n
         for port, source in (
             ("reference", planner.get_reference_output_port(i)),
-            ("neighbor_reference_prev", planner.get_reference_output_port(prev)),
-            ("neighbor_reference_next", planner.get_reference_output_port(next_)),
-            ("neighbor_state_prev", robots[prev].GetOutputPort("state")),
-            ("neighbor_state_next", robots[next_].GetOutputPort("state")),
+            ("neighbor_reference_prev", received_reference[prev]),
+            ("neighbor_reference_next", received_reference[next_]),
+            ("neighbor_state_prev", received[prev]),
+            ("neighbor_state_next", received[next_]),
             ("measurement_noise", sensors.get_noise_output_port(i)),
         ):
             builder.Connect(source, robot.GetInputPort(port))
@@ -367,6 +424,8 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
             adaptation_gain=ctrl.adaptation_gain,
             initial_mass_estimate=scenario.initial_mass_estimates(),
             max_force=scenario.max_forces(),
+            links_down=_links_down(scenario, robots=range(n)),
+            link_timeout=scenario.network.link_timeout,
         ),
     )
     plant, heading = _add_vehicle(
@@ -380,7 +439,15 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
         max_torque=scenario.max_heading_torques(),
         count=n,
     )
+    builder.Connect(
+        _delayed(builder, scenario, plant.get_state_output_port(), "delay"),
+        sync.get_neighbor_state_input_port(),
+    )
     reference = planner.get_fleet_reference_output_port()
+    builder.Connect(
+        _delayed(builder, scenario, reference, "reference_delay"),
+        sync.get_neighbor_reference_input_port(),
+    )
     builder.Connect(reference, sync.get_reference_input_port())
     builder.Connect(reference, heading.get_reference_input_port())
     sensors = builder.AddNamedSystem("sensors", _sensors(scenario))

@@ -232,6 +232,39 @@ class ControllerUncertainty:
     adaptation_gain: Distribution | None = None
 
 
+NEIGHBORS = ("prev", "next")
+
+
+@dataclasses.dataclass
+class LinkDrop:
+    """Robot ``robot`` receives nothing from its neighbour ``neighbor``
+    (``prev``: robot i-1, ``next``: robot i+1) over [start, end)."""
+
+    robot: int = dataclasses.field(default=0, metadata={"required": True})
+    neighbor: str = dataclasses.field(default="next", metadata={"required": True})
+    start: float = dataclasses.field(default=0.0, metadata={"required": True})  # s
+    end: float = dataclasses.field(default=0.0, metadata={"required": True})  # s
+
+
+@dataclasses.dataclass
+class Network:
+    """How neighbour measurements travel between robots (sampled mode).
+
+    A robot whose link is down uses the last measurement it received (a
+    hold); once the link has been down longer than ``link_timeout`` (or if
+    nothing was ever received) it treats that neighbour as virtual
+    (c e = 0, Remark 3) until the link returns.
+    """
+
+    # Neighbour measurements arrive this many control periods late; a robot
+    # pairs them with the neighbour's reference of the same (past) time.
+    delay_steps: int = 0
+    # Interrupted links.
+    drops: list[LinkDrop] = dataclasses.field(default_factory=list)
+    # Longest hold, s; null: hold as long as the link is down.
+    link_timeout: float | None = None
+
+
 @dataclasses.dataclass
 class Measurement:
     """What each robot reads of itself and of its two ring neighbours.
@@ -320,6 +353,8 @@ class Scenario:
     uncertainty: Uncertainty = dataclasses.field(default_factory=Uncertainty)
     # Measurement noise on what the controllers read.
     measurement: Measurement = dataclasses.field(default_factory=Measurement)
+    # Delays and dropped links between neighbours.
+    network: Network = dataclasses.field(default_factory=Network)
     # A robot farther than this from its desired position stops the run as a
     # runaway (the result is written, marked incomplete), m.
     runaway_position_error: float = 100.0
@@ -1086,6 +1121,26 @@ def _validate_controller(controller: Controller, count: int, duration) -> None:
         _check_positive(path, value)
 
 
+def _validate_network(scenario) -> None:
+    network, n = scenario.network, scenario.robots.count
+    _check_integer("network.delay_steps", network.delay_steps, 0)
+    if network.link_timeout is not None:
+        _check_positive("network.link_timeout", network.link_timeout)
+    for k, drop in enumerate(network.drops):
+        path = f"network.drops[{k}]"
+        _check_integer(f"{path}.robot", drop.robot, 0, n)
+        _check_choice(f"{path}.neighbor", drop.neighbor, NEIGHBORS)
+        _check_time(f"{path}.start", drop.start, scenario.duration)
+        if not (_finite(drop.end) and drop.end > drop.start):
+            _fail(f"{path}.end", f"> start = {drop.start!r}", drop.end)
+    uses_network = network.delay_steps > 0 or network.drops
+    if uses_network and scenario.controller.mode != "sampled":
+        raise ScenarioError(
+            "network delays and drops need controller.mode: sampled, got "
+            f"{scenario.controller.mode!r}"
+        )
+
+
 def _check_time(path: str, value, duration) -> None:
     if not (_finite(value) and 0 <= value <= duration):
         _fail(path, f"in [0, duration = {duration!r}]", value)
@@ -1143,6 +1198,7 @@ def validate(scenario: Scenario) -> None:
     _check_positive("log_period", scenario.log_period)
     _check_choice("build", scenario.build, BUILDS)
     _check_positive("runaway_position_error", scenario.runaway_position_error)
+    _validate_network(scenario)
     _check_nonnegative(
         "measurement.position_noise", scenario.measurement.position_noise
     )

@@ -71,6 +71,12 @@ def test_fleet_diagram_has_one_system_each():
         ],
         ["measurement.position_noise=0.002", "measurement.velocity_noise=0.01"],
         ["robots.max_force=[1, 2, 1.5, 3]", "robots.max_heading_torque=0.01"],
+        [
+            "network.delay_steps=2",
+            "network.drops=[{robot: 1, neighbor: next, start: 0.1, end: 0.3},"
+            " {robot: 3, neighbor: prev, start: 0.2, end: 0.4}]",
+            "network.link_timeout=0.05",
+        ],
     ],
 )
 def test_builds_agree_on_small_runs(small_scenario, overrides):

@@ -174,7 +174,9 @@ def _sync_context(system, mode, x, refs):
     if mode == "continuous":
         context.SetContinuousState(np.concatenate([W0, MASS0]))
     else:
-        context.SetDiscreteState(np.concatenate([FORCE0, W0, S0, MASS0, MASS_RATE0]))
+        context.SetDiscreteState(
+            np.concatenate([FORCE0, W0, S0, MASS0, MASS_RATE0, HOLD0])
+        )
     return context
 
 
@@ -358,6 +360,9 @@ def test_wheel_torque_map_matches_the_law_and_inverts_the_plant(theta):
 # SyncController.
 
 
+# The network's hold in a sampled controller's state: nothing received yet.
+HOLD0 = np.concatenate([np.zeros(12), [np.inf, np.inf]])
+
 SYNC_INPUTS = {
     "state": layout.STATE_SIZE,
     "reference": layout.REFERENCE_SIZE,
@@ -403,11 +408,13 @@ def test_sync_controller_initial_state():
         atol=0.0,
     )
     sampled = _sync("sampled").CreateDefaultContext()
+    state = sampled.get_discrete_state_vector().CopyToVector()
+    # [force, w, s, M hat, M hat'], then the links' hold: nothing received.
     np.testing.assert_allclose(
-        sampled.get_discrete_state_vector().CopyToVector(),
-        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.3, 1.3, 0.0, 0.0],
-        atol=0.0,
+        state[:10], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.3, 1.3, 0.0, 0.0], atol=0.0
     )
+    np.testing.assert_array_equal(state[10:22], 0.0)
+    np.testing.assert_array_equal(state[22:], np.inf)
 
 
 @pytest.mark.parametrize("t", [0.0, 0.7])
@@ -465,10 +472,11 @@ def test_sync_controller_sampled_updates(t):
     w1, mass1 = W0 + PERIOD * S0, MASS0 + PERIOD * MASS_RATE0
     terms = _expected_terms(x, refs, w=w1, mass=mass1)
     np.testing.assert_allclose(
-        first,
+        first[:10],
         np.concatenate([terms.force, w1, terms.integral_rate, mass1, terms.mass_rate]),
         atol=ATOL_LARGE,
     )
+    np.testing.assert_array_equal(first[10:], HOLD0)  # no drops: hold untouched
 
     context.SetDiscreteState(first)
     second = sync.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()

@@ -14,6 +14,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from drake_formation import law
 from drake_formation.systems import layout, sensors
+from drake_formation.systems.planner import TIME_SLACK
 
 MODES = ("continuous", "sampled")
 
@@ -112,9 +113,15 @@ class _SyncControllerBase(LeafSystem):
     computes the force from the inputs at t_k and holds it over
     [t_k, t_k + h); w_{k+1} = w_k + h s_k and M hat likewise. The discrete
     state is that sample: [force, w_k, s_k, M hat_k, M hat'_k], each block
-    2 per robot.
+    2 per robot, then the network's hold: the last neighbour readings
+    received (i-1, then i+1; 6 per robot each) and how long ago (2 per
+    robot, s; inf: never).
 
-    Subclasses declare the inputs and implement ``_evaluate``.
+    Links (sampled mode): while robot i's link from a neighbour is down
+    (``links_down``), it uses the last reading received; once that is older
+    than ``link_timeout`` (or was never received) the neighbour is virtual.
+
+    Subclasses declare the inputs and implement ``_readings``.
     """
 
     def __init__(
@@ -130,12 +137,17 @@ class _SyncControllerBase(LeafSystem):
         adaptation_gain,
         initial_mass_estimate,
         max_force=np.inf,
+        links_down=(),
+        link_timeout=None,
     ):
         super().__init__()
         _check_timing(mode, period)
         self._count = n = count
         self._mode = mode
         self._period = period
+        # (robot row, 0 for i-1 or 1 for i+1, start s, end s) of each drop.
+        self._links_down = tuple(links_down)
+        self._timeout = np.inf if link_timeout is None else float(link_timeout)
         self._max_force = np.broadcast_to(np.asarray(max_force, dtype=float), (n,))
         K_r = np.broadcast_to(np.asarray(K_r, dtype=float), (n,))
         self.DeclareNumericParameter(
@@ -145,6 +157,8 @@ class _SyncControllerBase(LeafSystem):
             np.broadcast_to(np.asarray(initial_mass_estimate, dtype=float), (n,)), 2
         )
         self._blocks = [slice(2 * n * k, 2 * n * (k + 1)) for k in range(5)]
+        self._held = (slice(10 * n, 16 * n), slice(16 * n, 22 * n))
+        self._age = slice(22 * n, 24 * n)
         force, w, _, mass, _ = self._blocks
         if mode == "continuous":
             self.DeclareContinuousState(
@@ -165,8 +179,9 @@ class _SyncControllerBase(LeafSystem):
             self._integral_port = state_slice("integral", slice(0, 2 * n))
             self._mass_port = state_slice("mass_estimate", slice(2 * n, 4 * n))
         else:
-            sample0 = np.zeros(10 * n)
+            sample0 = np.zeros(24 * n)
             sample0[mass] = mass0
+            sample0[self._age] = np.inf
             self.DeclareDiscreteState(sample0)
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
             self._force_port = self._discrete_slice_port("force", force)
@@ -210,9 +225,56 @@ class _SyncControllerBase(LeafSystem):
             K_r=p[_K_R:],
         )
 
-    def _evaluate(self, context, w, mass_estimate):
-        """Returns (law.ControlTerms with (n, 2) arrays, actuator gains (n,))."""
+    def _readings(self, context):
+        """Returns (ref, x, ref_prev, x_prev, ref_next, x_next): the robots'
+        references (n, 20) and state readings (n, 6), noise included, of
+        themselves and of their neighbours i-1 and i+1."""
         raise NotImplementedError
+
+    def _evaluate(self, context, w, mass_estimate, previous=None):
+        """Returns (law.ControlTerms with (n, 2) arrays, actuator gains (n,),
+        the network's new hold state or None). ``previous`` is the last
+        discrete state (sampled mode), whose hold the links update."""
+        ref, x, ref_prev, x_prev, ref_next, x_next = self._readings(context)
+        hold = None
+        if previous is not None and self._links_down:
+            (x_prev, x_next), (ref_prev, ref_next), hold = self._hold(
+                context.get_time(), previous, (x_prev, x_next), (ref_prev, ref_next)
+            )
+        terms = _control(
+            ref,
+            x,
+            ref_prev,
+            x_prev,
+            ref_next,
+            x_next,
+            w,
+            mass_estimate,
+            self._link_next,
+            self._link_prev,
+            self._gains(context),
+        )
+        return terms, ref[:, layout.ACTUATOR_GAIN], hold
+
+    def _hold(self, t, previous, readings, references):
+        """Applies dropped links at t: held readings, virtual neighbours."""
+        n = self._count
+        up = np.ones((n, 2), dtype=bool)
+        for row, side, start, end in self._links_down:
+            if start - TIME_SLACK <= t < end - TIME_SLACK:
+                up[row, side] = False
+        age = np.where(up, 0.0, previous[self._age].reshape(n, 2) + self._period)
+        virtual = (age > self._timeout) | np.isinf(age)
+        used, refs, held = [], [], []
+        for side in (0, 1):
+            last = previous[self._held[side]].reshape(n, 6)
+            reading = np.where(up[:, side, None], readings[side], last)
+            used.append(reading)
+            held.append(reading.ravel())
+            ref = references[side].copy()
+            ref[:, layout.ACTIVE] *= ~virtual[:, side]
+            refs.append(ref)
+        return used, refs, np.concatenate([*held, age.ravel()])
 
     def _applied(self, gain, force):
         """The force the actuators deliver: the law's, times the actuator
@@ -223,11 +285,10 @@ class _SyncControllerBase(LeafSystem):
     def _calc_terms(self, context, value):
         xc = context.get_continuous_state_vector().CopyToVector()
         n = self._count
-        value.set_value(
-            self._evaluate(
-                context, xc[0 : 2 * n].reshape(n, 2), xc[2 * n :].reshape(n, 2)
-            )
+        terms, gain, _ = self._evaluate(
+            context, xc[0 : 2 * n].reshape(n, 2), xc[2 * n :].reshape(n, 2)
         )
+        value.set_value((terms, gain))
 
     def _calc_continuous_force(self, context, output):
         terms, gain = self._terms.Eval(context)
@@ -248,7 +309,11 @@ class _SyncControllerBase(LeafSystem):
         h, n = self._period, self._count
         w = previous[w_block] + h * previous[s_block]
         mass = previous[mass_block] + h * previous[rate_block]
-        terms, gain = self._evaluate(context, w.reshape(n, 2), mass.reshape(n, 2))
+        terms, gain, hold = self._evaluate(
+            context, w.reshape(n, 2), mass.reshape(n, 2), previous
+        )
+        if hold is None:
+            hold = previous[10 * n :]
         discrete_state.get_mutable_vector().SetFromVector(
             np.concatenate(
                 [
@@ -257,6 +322,7 @@ class _SyncControllerBase(LeafSystem):
                     terms.integral_rate.ravel(),
                     mass,
                     terms.mass_rate.ravel(),
+                    hold,
                 ]
             )
         )
@@ -299,6 +365,10 @@ class SyncController(_SyncControllerBase):
         adaptation_gain: Gamma of eq. 29; 0 keeps M hat fixed.
         initial_mass_estimate: M hat(0) (one number, kg, both axes).
         max_force: the actuators' largest |force|, N (saturation; inf: none).
+        links_down: (0, side, start, end) per dropped link, side 0 for robot
+            i-1 and 1 for i+1, times in s (sampled mode).
+        link_timeout: longest hold of a dropped link's last reading, s;
+            None: no limit.
     """
 
     def __init__(
@@ -315,6 +385,8 @@ class SyncController(_SyncControllerBase):
         adaptation_gain: float,
         initial_mass_estimate: float,
         max_force=np.inf,
+        links_down=(),
+        link_timeout=None,
     ):
         super().__init__(
             count=1,
@@ -327,8 +399,11 @@ class SyncController(_SyncControllerBase):
             adaptation_gain=adaptation_gain,
             initial_mass_estimate=initial_mass_estimate,
             max_force=max_force,
+            links_down=links_down,
+            link_timeout=link_timeout,
         )
-        self._links = (float(link_next), float(link_prev))
+        self._link_next = np.array([float(link_next)])
+        self._link_prev = np.array([float(link_prev)])
         state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
         self._state_port = self.DeclareVectorInputPort("state", state)
         self._reference_port = self.DeclareVectorInputPort("reference", reference)
@@ -369,24 +444,19 @@ class SyncController(_SyncControllerBase):
     def get_neighbor_reference_next_input_port(self):
         return self._next_reference_port
 
-    def _evaluate(self, context, w, mass_estimate):
+    def _readings(self, context):
         noise = self._noise_port.Eval(context)
-        ref = self._reference_port.Eval(context)
-        terms = _control(
-            ref,
-            _read(self._state_port.Eval(context), noise[sensors.SELF]),
-            self._prev_reference_port.Eval(context),
-            _read(self._prev_state_port.Eval(context), noise[sensors.PREV]),
-            self._next_reference_port.Eval(context),
-            _read(self._next_state_port.Eval(context), noise[sensors.NEXT]),
-            w[0],
-            mass_estimate[0],
-            self._links[0],
-            self._links[1],
-            self._gains(context),
+        return tuple(
+            value[None, :]
+            for value in (
+                self._reference_port.Eval(context),
+                _read(self._state_port.Eval(context), noise[sensors.SELF]),
+                self._prev_reference_port.Eval(context),
+                _read(self._prev_state_port.Eval(context), noise[sensors.PREV]),
+                self._next_reference_port.Eval(context),
+                _read(self._next_state_port.Eval(context), noise[sensors.NEXT]),
+            )
         )
-        gain = ref[[layout.ACTUATOR_GAIN]]
-        return law.ControlTerms(*(term[None, :] for term in terms)), gain
 
 
 class FleetSyncController(_SyncControllerBase):
@@ -397,7 +467,9 @@ class FleetSyncController(_SyncControllerBase):
         name: FleetSyncController
         input_ports:
         - state
+        - neighbor_state
         - reference
+        - neighbor_reference
         - measurement_noise
         output_ports:
         - force
@@ -405,7 +477,9 @@ class FleetSyncController(_SyncControllerBase):
         - mass_estimate
 
     ``state`` and ``reference`` are all robots' vectors one after the other
-    (n x 6 and n x 20); robot i's neighbours are i-1 and i+1 modulo n. The
+    (n x 6 and n x 20); ``neighbor_state`` and ``neighbor_reference`` are
+    what the robots know of each other (the same, or delayed); robot i's
+    neighbours are i-1 and i+1 modulo n. The
     law and its timing are those of :class:`SyncController`, robot by robot
     (:func:`drake_formation.law.fleet_synchronous_control`).
 
@@ -413,6 +487,7 @@ class FleetSyncController(_SyncControllerBase):
         count: n robots.
         link_next: (n,) 1 where robot i is linked to i+1 (``law.ring_links``).
         K_r, initial_mass_estimate, max_force: one number or one per robot.
+        links_down: (robot, side, start, end) per dropped link.
         Others: as for :class:`SyncController`.
     """
 
@@ -430,6 +505,8 @@ class FleetSyncController(_SyncControllerBase):
         adaptation_gain: float,
         initial_mass_estimate,
         max_force=np.inf,
+        links_down=(),
+        link_timeout=None,
     ):
         super().__init__(
             count=count,
@@ -442,14 +519,22 @@ class FleetSyncController(_SyncControllerBase):
             adaptation_gain=adaptation_gain,
             initial_mass_estimate=initial_mass_estimate,
             max_force=max_force,
+            links_down=links_down,
+            link_timeout=link_timeout,
         )
         self._link_next = np.asarray(link_next, dtype=float)
         self._link_prev = np.roll(self._link_next, 1)
         self._state_port = self.DeclareVectorInputPort(
             "state", layout.STATE_SIZE * count
         )
+        self._neighbor_state_port = self.DeclareVectorInputPort(
+            "neighbor_state", layout.STATE_SIZE * count
+        )
         self._reference_port = self.DeclareVectorInputPort(
             "reference", layout.REFERENCE_SIZE * count
+        )
+        self._neighbor_reference_port = self.DeclareVectorInputPort(
+            "neighbor_reference", layout.REFERENCE_SIZE * count
         )
         self._noise_port = self.DeclareVectorInputPort(
             "measurement_noise", sensors.NOISE_SIZE * count
@@ -458,31 +543,33 @@ class FleetSyncController(_SyncControllerBase):
     def get_state_input_port(self):
         return self._state_port
 
+    def get_neighbor_state_input_port(self):
+        return self._neighbor_state_port
+
+    def get_neighbor_reference_input_port(self):
+        return self._neighbor_reference_port
+
     def get_reference_input_port(self):
         return self._reference_port
 
     def get_measurement_noise_input_port(self):
         return self._noise_port
 
-    def _evaluate(self, context, w, mass_estimate):
+    def _readings(self, context):
         n = self._count
         x = _fields(self._state_port.Eval(context), n)
+        neighbors = _fields(self._neighbor_state_port.Eval(context), n)
         ref = _fields(self._reference_port.Eval(context), n)
+        heard = _fields(self._neighbor_reference_port.Eval(context), n)
         noise = _fields(self._noise_port.Eval(context), n)
-        terms = _control(
+        return (
             ref,
             _read(x, noise[:, sensors.SELF]),
-            law.ring_shift(ref, 1),
-            _read(law.ring_shift(x, 1), noise[:, sensors.PREV]),
-            law.ring_shift(ref, -1),
-            _read(law.ring_shift(x, -1), noise[:, sensors.NEXT]),
-            w,
-            mass_estimate,
-            self._link_next,
-            self._link_prev,
-            self._gains(context),
+            law.ring_shift(heard, 1),
+            _read(law.ring_shift(neighbors, 1), noise[:, sensors.PREV]),
+            law.ring_shift(heard, -1),
+            _read(law.ring_shift(neighbors, -1), noise[:, sensors.NEXT]),
         )
-        return terms, ref[:, layout.ACTUATOR_GAIN]
 
 
 class HeadingController(LeafSystem):
