@@ -289,6 +289,13 @@ def _planner(scenario) -> FormationPlanner:
             if scenario.controller.mode == "sampled"
             else None
         ),
+        detect_position_error=scenario.planner.detect_position_error,
+        detect_dwell=scenario.planner.detect_dwell,
+        period=(
+            scenario.controller.period
+            if scenario.controller.mode == "sampled"
+            else scenario.log_period
+        ),
     )
 
 
@@ -380,6 +387,15 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
         )
         for i in range(n)
     ]
+    if scenario.planner.detect_position_error > 0:
+        states = builder.AddNamedSystem(
+            "robot_states", Multiplexer([layout.STATE_SIZE] * n)
+        )
+        for i, robot in enumerate(robots):
+            builder.Connect(robot.GetOutputPort("state"), states.get_input_port(i))
+        builder.Connect(
+            states.get_output_port(0), planner.get_robot_states_input_port()
+        )
     for i, robot in enumerate(robots):
         prev, next_ = (i - 1) % n, (i + 1) % n
         for port, source in (
@@ -443,6 +459,10 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
         _delayed(builder, scenario, plant.get_state_output_port(), "delay"),
         sync.get_neighbor_state_input_port(),
     )
+    if scenario.planner.detect_position_error > 0:
+        builder.Connect(
+            plant.get_state_output_port(), planner.get_robot_states_input_port()
+        )
     reference = planner.get_fleet_reference_output_port()
     builder.Connect(
         _delayed(builder, scenario, reference, "reference_delay"),

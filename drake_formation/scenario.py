@@ -61,6 +61,23 @@ TOPOLOGIES = ("ring", "chain")
 # Relative tolerance for "log_period is an integer multiple of period".
 _MULTIPLE_RTOL = 1e-9
 
+# Limits that keep a run computable; they are not physical limits, and every
+# scenario of interest lies far inside them. Every real number is at most
+# _LARGEST in magnitude and a quantity that must be > 0 is at least _SMALLEST
+# (in its unit), so that products, squares and reciprocals of a few of them
+# (M c^-1 u', 1/m, a^2 + b^2, rate^2) stay finite. A run has at most
+# _MAX_ROBOTS robots, at most _MAX_STEPS control periods, integration steps
+# (duration / max_step_size) or log samples, and at most _MAX_ROBOT_STEPS
+# robots x steps (what the logger holds: about 100 bytes per robot-step).
+# A run paced by simulator_config.target_realtime_rate must finish within
+# _MAX_PACED_WALL_TIME seconds of wall time.
+_LARGEST = 1e9
+_SMALLEST = 1e-9
+_MAX_ROBOTS = 100_000
+_MAX_STEPS = 10_000_000
+_MAX_ROBOT_STEPS = 100_000_000
+_MAX_PACED_WALL_TIME = 86_400.0
+
 # PyYAML reads YAML 1.1, where `1e-3` (no dot) is a string, not a float; such
 # strings are accepted wherever a number is expected.
 _EXPONENT_NUMBER = re.compile(r"[-+]?(\d+(\.\d*)?|\.\d+)[eE][-+]?\d+")
@@ -209,6 +226,11 @@ class Planner:
     faults: list[Fault] = dataclasses.field(default_factory=list)
     # Abandoned robots; each robot at most once.
     abandon: list[Abandon] = dataclasses.field(default_factory=list)
+    # Automatic malfunction detection: a robot whose position error stays
+    # above detect_position_error (m) for detect_dwell (s) is abandoned
+    # (Remark 3) from the next control sample on; 0 turns detection off.
+    detect_position_error: float = 0.0
+    detect_dwell: float = 0.1
 
 
 # A number, or a pydrake schema distribution written with its YAML tag:
@@ -636,9 +658,16 @@ def _check_raw(value, schema, path: str):
     if not _shape_matches(schema, value):
         raise ScenarioError(f"{where} must be {_describe(schema)}, got {_show(value)}")
     if schema is float:
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond the float range
+            number = math.inf
         if not math.isfinite(number):
             raise ScenarioError(f"{where} must be finite, got {_show(value)}")
+        if abs(number) > _LARGEST:
+            raise ScenarioError(
+                f"{where} must be in [-{_LARGEST:g}, {_LARGEST:g}], got {_show(value)}"
+            )
         return number
     if schema in (int, str, bool, type(None)):
         return value
@@ -975,11 +1004,22 @@ def _finite(value) -> bool:
 def _check_positive(path: str, value) -> None:
     if not (_finite(value) and value > 0):
         _fail(path, "> 0", value)
+    if not _SMALLEST <= value <= _LARGEST:
+        _fail(path, f"in [{_SMALLEST:g}, {_LARGEST:g}]", value)
 
 
 def _check_nonnegative(path: str, value) -> None:
     if not (_finite(value) and value >= 0):
         _fail(path, ">= 0", value)
+    if value > _LARGEST:
+        _fail(path, f"<= {_LARGEST:g}", value)
+
+
+def _check_finite(path: str, value) -> None:
+    if not _finite(value):
+        _fail(path, "a finite number", value)
+    if abs(value) > _LARGEST:
+        _fail(path, f"in [-{_LARGEST:g}, {_LARGEST:g}]", value)
 
 
 def _check_choice(path: str, value, choices) -> None:
@@ -1018,8 +1058,8 @@ def _check_schedule(path: str, value, *, positive: bool) -> None:
     for key, number in values:
         if positive:
             _check_positive(f"{path}.{key}", number)
-        elif not _finite(number):
-            _fail(f"{path}.{key}", "a finite number", number)
+        else:
+            _check_finite(f"{path}.{key}", number)
     if schedule.profile != "constant":
         _check_positive(f"{path}.rate", schedule.rate)
     elif schedule.final_value() != schedule.initial:
@@ -1034,6 +1074,8 @@ def _check_schedule(path: str, value, *, positive: bool) -> None:
 def _validate_robots(robots: Robots) -> None:
     _check_integer("robots.count", robots.count, 1)
     n = robots.count
+    if n > _MAX_ROBOTS:
+        _fail("robots.count", f"<= {_MAX_ROBOTS}", n)
     _check_choice("robots.drive", robots.drive, DRIVES)
     for path, value in _entries("robots.mass", robots.mass, n):
         _check_positive(path, value)
@@ -1052,13 +1094,11 @@ def _validate_robots(robots: Robots) -> None:
             if not (_is_sequence(position) and len(position) == 2):
                 _fail(path, "a pair [x, y]", position)
             for k, coordinate in enumerate(position):
-                if not _finite(coordinate):
-                    _fail(f"{path}[{k}]", "a finite number", coordinate)
+                _check_finite(f"{path}[{k}]", coordinate)
     for path, value in _entries(
         "robots.initial_heading_deg", robots.initial_heading_deg, n
     ):
-        if not _finite(value):
-            _fail(path, "a finite number", value)
+        _check_finite(path, value)
     for name in ("max_force", "max_heading_torque"):
         for path, value in _entries(
             f"robots.{name}", getattr(robots, name), n, allow_empty=True
@@ -1164,6 +1204,8 @@ def _validate_planner(planner: Planner, count: int, duration) -> None:
             )
         abandoned.add(abandon.robot)
         _check_time(f"{path}.time", abandon.time, duration)
+    _check_nonnegative("planner.detect_position_error", planner.detect_position_error)
+    _check_nonnegative("planner.detect_dwell", planner.detect_dwell)
 
 
 def _validate_simulator_config(config: SimulatorConfig) -> None:
@@ -1174,18 +1216,62 @@ def _validate_simulator_config(config: SimulatorConfig) -> None:
     )
     _check_positive("simulator_config.max_step_size", config.max_step_size)
     _check_positive("simulator_config.accuracy", config.accuracy)
-    if not _finite(config.start_time):
-        _fail("simulator_config.start_time", "a finite number", config.start_time)
+    if config.start_time != 0:
+        # simulate() starts every run at t = 0; another start would be ignored.
+        _fail(
+            "simulator_config.start_time", "0 (runs start at t = 0)", config.start_time
+        )
     _check_nonnegative(
         "simulator_config.target_realtime_rate", config.target_realtime_rate
     )
+
+
+def _validate_run_size(scenario: Scenario) -> None:
+    """Raises ScenarioError for a run too long or too big to compute (the
+    limits _MAX_STEPS, _MAX_ROBOT_STEPS and _MAX_PACED_WALL_TIME)."""
+    duration, count = scenario.duration, scenario.robots.count
+    config = scenario.simulator_config
+    steps = [
+        ("simulator_config.max_step_size", config.max_step_size, "integration steps"),
+        ("log_period", scenario.log_period, "log samples"),
+    ]
+    if scenario.controller.mode == "sampled":
+        steps.insert(0, ("controller.period", scenario.controller.period, "periods"))
+    for path, step, what in steps:
+        if duration / step > _MAX_STEPS:
+            _fail(
+                path,
+                f">= duration / {_MAX_STEPS:g} = {duration / _MAX_STEPS:g} s (at "
+                f"most {_MAX_STEPS:g} {what} in duration = {duration!r} s)",
+                step,
+            )
+    path, step, _ = min(steps, key=lambda entry: entry[1])
+    robot_steps = count * duration / step
+    if robot_steps > _MAX_ROBOT_STEPS:
+        raise ScenarioError(
+            f"robots.count x duration / {path} must be <= {_MAX_ROBOT_STEPS:g} "
+            f"(robot-steps), got {count} x {duration!r} / {step!r} = {robot_steps:g}"
+        )
+    rate = config.target_realtime_rate
+    if rate > 0 and duration / rate > _MAX_PACED_WALL_TIME:
+        _fail(
+            "simulator_config.target_realtime_rate",
+            f"0 (unpaced) or >= duration / {_MAX_PACED_WALL_TIME:g} s = "
+            f"{duration / _MAX_PACED_WALL_TIME:g} (a paced run must end within "
+            "a day)",
+            rate,
+        )
 
 
 def validate(scenario: Scenario) -> None:
     """Raises ScenarioError for the first out-of-range or inconsistent field.
 
     The message reads ``<path> must be <rule>, got <value>``, or names the
-    expected number of entries of a per-robot list.
+    expected number of entries of a per-robot list. Besides signs, ranges and
+    consistency, it enforces the limits that keep a run computable: numbers
+    within [-1e9, 1e9], positive ones at least 1e-9, at most 100000 robots,
+    10^7 control periods, integration steps or log samples, 10^8
+    robot-steps (see ``_LARGEST`` and the other limits above).
     """
     _check_positive("duration", scenario.duration)
     duration = scenario.duration
@@ -1225,6 +1311,7 @@ def validate(scenario: Scenario) -> None:
                 scenario.log_period,
             )
     _check_integer("random_seed", scenario.random_seed, 0)
+    _validate_run_size(scenario)
 
 
 __all__ = [

@@ -42,6 +42,7 @@ RESULT_ARRAYS = {
     "active": "(T, n) 1 active, 0 abandoned",
     "actuator_gain": "(T, n)",
     "lyapunov": "(T,) V of Theorem 1",
+    "abandon_time": "(n,) s, when each robot was abandoned (inf: never)",
     "theorem1_margin": "(T, n) N s/m, min eig of sym(K_r - M (c^-1)' c); >= 0 needed",
 }
 
@@ -67,6 +68,7 @@ class Result:
     active: np.ndarray
     actuator_gain: np.ndarray
     lyapunov: np.ndarray
+    abandon_time: np.ndarray
     theorem1_margin: np.ndarray
     scenario: str = ""
     # False when the run stopped early (a non-finite state or a runaway);
@@ -180,11 +182,12 @@ def simulate(
         shifted = data[:-1].copy()
         shifted[:, :, held] = data[1:, :, held]
         data, sample_times = shifted, sample_times[:-1]
+    detected = built.planner.abandon_times(built.planner.GetMyContextFromRoot(context))
     t = _log_times(scenario.duration, scenario.log_period)
     if watch.stop_reason:
         t = t[t <= sample_times[-1] + 1e-9 * h] if len(sample_times) else t[:0]
     rows = np.searchsorted(sample_times, t - 1e-9 * h)
-    result = analyze(scenario, t, data[rows])
+    result = analyze(scenario, t, data[rows], detected=detected)
     result.complete = not watch.stop_reason
     result.stop_reason = watch.stop_reason
     return result
@@ -227,12 +230,14 @@ class _Watch:
         return EventStatus.Succeeded()
 
 
-def analyze(scenario, t, telemetry) -> Result:
+def analyze(scenario, t, telemetry, detected=None) -> Result:
     """Builds a Result from logged telemetry (T, n, TELEMETRY_SIZE).
 
     Desired trajectories and the planner's status are pure functions of time
     and are re-evaluated; sync errors and V are computed from the logged
-    states with the same law functions the controllers use.
+    states with the same law functions the controllers use. ``detected``
+    (n,) holds when the planner's detection abandoned each robot (inf:
+    never).
     """
     from drake_formation.scenario import scenario_to_yaml
 
@@ -241,6 +246,14 @@ def analyze(scenario, t, telemetry) -> Result:
     formation = make_formation(scenario)
     faults = [Fault(f.robot, f.time, f.actuator_gain) for f in scenario.planner.faults]
     abandon = [Abandonment(a.robot, a.time) for a in scenario.planner.abandon]
+    if detected is not None:
+        abandon += [
+            Abandonment(int(i), float(detected[i]))
+            for i in np.nonzero(np.isfinite(detected))[0]
+        ]
+    abandon_time = np.full(n, np.inf)
+    for item in abandon:
+        abandon_time[item.robot] = min(abandon_time[item.robot], item.time)
     ref = formation.reference(t)
     stack = {
         name: getattr(ref, name)
@@ -316,6 +329,7 @@ def analyze(scenario, t, telemetry) -> Result:
         active=active,
         actuator_gain=gain,
         lyapunov=lyapunov,
+        abandon_time=abandon_time,
         theorem1_margin=law.theorem1_margin(
             stack["c"], stack["c_dot"], mass, scenario.K_r_values()
         ),

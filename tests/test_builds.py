@@ -77,6 +77,11 @@ def test_fleet_diagram_has_one_system_each():
             " {robot: 3, neighbor: prev, start: 0.2, end: 0.4}]",
             "network.link_timeout=0.05",
         ],
+        [
+            "planner.faults=[{robot: 1, time: 0.05, actuator_gain: 0.0}]",
+            "planner.detect_position_error=0.01",
+            "planner.detect_dwell=0.05",
+        ],
     ],
 )
 def test_builds_agree_on_small_runs(small_scenario, overrides):

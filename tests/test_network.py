@@ -190,3 +190,40 @@ def test_delayed_neighbours_are_read_delay_steps_late(small_scenario):
 def test_the_network_needs_sampled_mode(small_scenario, override):
     with pytest.raises(ScenarioError, match="network delays and drops need"):
         small_scenario(override, "controller.mode=continuous")
+
+
+def test_the_planner_detects_and_abandons_failed_robots(small_scenario):
+    # Robots 1 and 2 (neighbours) lose their actuators; the planner abandons
+    # each once its position error has stayed above 2 cm for 0.05 s.
+    scenario = small_scenario(
+        "duration=1.0",
+        "planner.faults=[{robot: 1, time: 0.05, actuator_gain: 0.0},"
+        " {robot: 2, time: 0.2, actuator_gain: 0.0}]",
+        "planner.detect_position_error=0.02",
+        "planner.detect_dwell=0.05",
+    )
+    result = simulate(scenario)
+    errors = metrics.error_norms(result.position_error)
+    assert np.isinf(result.abandon_time[[0, 3]]).all()
+    for robot in (1, 2):
+        when = float(result.abandon_time[robot])
+        assert np.isfinite(when)
+        k = round(when / 0.005)
+        assert result.active[k, robot] == 0.0
+        assert result.active[k - 1, robot] == 1.0
+        # Above the threshold at the 10 samples (0.05 s) before it, not at
+        # the one before those.
+        assert np.all(errors[k - 10 : k, robot] > 0.02)
+        assert errors[k - 11, robot] <= 0.02
+    assert result.abandon_time[1] < result.abandon_time[2]
+    healthy = metrics.peak(result.position_error[-1:, [0, 3]])
+    assert healthy < 0.01
+
+
+def test_no_detection_without_a_threshold(small_scenario):
+    scenario = small_scenario(
+        "planner.faults=[{robot: 1, time: 0.05, actuator_gain: 0.0}]"
+    )
+    result = simulate(scenario)
+    assert np.isinf(result.abandon_time).all()
+    assert result.active[-1].all()

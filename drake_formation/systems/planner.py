@@ -71,7 +71,14 @@ class FormationPlanner(LeafSystem):
     entry); each port slices its robot; ``fleet_reference`` is all of them,
     robot after robot (n x 20), for the fleet build.
 
-    The references are a pure function of time. With a ``sample_period`` h,
+    With ``detect_position_error`` > 0 the planner also watches the robots
+    (input ``robot_states``, n x 6): a periodic update every ``period`` h
+    abandons a robot whose position error has stayed above the threshold for
+    ``detect_dwell`` (s), from the next sample on. Its discrete state is each
+    robot's time above the threshold and the time its abandonment took
+    effect (inf: never); ``abandon_times`` reads them.
+
+    The desired motion is a pure function of time. With a ``sample_period`` h,
     those at the sample times k h are computed BLOCK at a time in one
     vectorized call and memoized (the controllers read them only there);
     other times are evaluated directly.
@@ -81,6 +88,9 @@ class FormationPlanner(LeafSystem):
         faults: scheduled actuator faults.
         abandon: scheduled abandonments.
         sample_period: the controllers' period h (s), or None.
+        detect_position_error: detection threshold, m; 0: no detection.
+        detect_dwell: how long the error must stay above it, s.
+        period: detection's update period, s (with detection).
     """
 
     def __init__(
@@ -90,6 +100,9 @@ class FormationPlanner(LeafSystem):
         faults: typing.Sequence[Fault] = (),
         abandon: typing.Sequence[Abandonment] = (),
         sample_period: float | None = None,
+        detect_position_error: float = 0.0,
+        detect_dwell: float = 0.0,
+        period: float | None = None,
     ):
         super().__init__()
         self._period = sample_period
@@ -98,13 +111,23 @@ class FormationPlanner(LeafSystem):
         self._faults = tuple(faults)
         self._abandon = tuple(abandon)
         self._count = formation.count
+        self._detect = detect_position_error > 0.0
+        if self._detect:
+            self._threshold, self._dwell = detect_position_error, detect_dwell
+            self._update_period = period
+            self._states_port = self.DeclareVectorInputPort(
+                "robot_states", layout.STATE_SIZE * self._count
+            )
+            n = self._count
+            self.DeclareDiscreteState(np.concatenate([np.zeros(n), np.full(n, np.inf)]))
+            self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._watch)
         self._fleet = self.DeclareCacheEntry(
             "fleet_reference",
             ValueProducer(
                 allocate=Value(np.zeros((self._count, layout.REFERENCE_SIZE))).Clone,
                 calc=self._calc_fleet,
             ),
-            {self.time_ticket()},
+            {self.time_ticket(), self.xd_ticket()},
         )
         self._ports = [
             self.DeclareVectorOutputPort(
@@ -156,4 +179,36 @@ class FormationPlanner(LeafSystem):
         return self.references(t)
 
     def _calc_fleet(self, context, value):
-        value.set_value(self.fleet_reference(context.get_time()))
+        reference = self.fleet_reference(context.get_time())
+        if self._detect:
+            detected = np.isfinite(self.abandon_times(context))
+            if np.any(detected):
+                reference = reference.copy()
+                reference[detected, layout.ACTIVE] = 0.0
+                reference[detected, layout.ACTUATOR_GAIN] = 0.0
+        value.set_value(reference)
+
+    def get_robot_states_input_port(self):
+        return self._states_port
+
+    def abandon_times(self, context) -> np.ndarray:
+        """Returns (n,): when detection abandoned each robot, s (inf: never)."""
+        if not self._detect:
+            return np.full(self._count, np.inf)
+        return context.get_discrete_state_vector().value()[self._count :].copy()
+
+    def _watch(self, context, discrete_state):
+        n, h, t = self._count, self._update_period, context.get_time()
+        state = context.get_discrete_state_vector().value()
+        above, abandoned = state[:n], state[n:]
+        x = self._states_port.Eval(context).reshape(n, layout.STATE_SIZE)
+        q_desired = self.fleet_reference(t)[:, layout.Q_DESIRED]
+        error = np.linalg.norm(q_desired - x[:, layout.POSITION], axis=1)
+        over = (error > self._threshold) & np.isinf(abandoned)
+        above = np.where(over, above + h, 0.0)
+        # The error has been above the threshold at (dwell / h) samples.
+        now = np.isinf(abandoned) & (above >= self._dwell - 1e-9 * h)
+        abandoned = np.where(now, t + h, abandoned)
+        discrete_state.get_mutable_vector().SetFromVector(
+            np.concatenate([above, abandoned])
+        )
