@@ -136,6 +136,8 @@ class _SyncControllerBase(LeafSystem):
         K_r,
         adaptation_gain,
         initial_mass_estimate,
+        link_next,
+        link_prev,
         max_force=np.inf,
         links_down=(),
         link_timeout=None,
@@ -143,6 +145,8 @@ class _SyncControllerBase(LeafSystem):
         super().__init__()
         _check_timing(mode, period)
         self._count = n = count
+        self._link_next = np.broadcast_to(np.asarray(link_next, dtype=float), (n,))
+        self._link_prev = np.broadcast_to(np.asarray(link_prev, dtype=float), (n,))
         self._mode = mode
         self._period = period
         # (robot row, 0 for i-1 or 1 for i+1, start s, end s) of each drop.
@@ -350,8 +354,8 @@ class SyncController(_SyncControllerBase):
     Reads its own and its ring neighbours' (i-1, i+1) states and references
     (layouts in :mod:`drake_formation.systems.layout`), each reading plus
     its ``measurement_noise`` (:mod:`drake_formation.systems.sensors`), and
-    outputs the force
-    applied to the robot: the law's tau_q times the reference's actuator gain.
+    outputs the force applied to the robot: the law's tau_q times the
+    reference's actuator gain, saturated at ``max_force``.
     A neighbour whose reference says inactive is virtual (c e = 0, Remark 3);
     an inactive robot computes its own law with its own c e = 0.
     Timing (``continuous`` or ``sampled``): see :class:`_SyncControllerBase`.
@@ -369,41 +373,15 @@ class SyncController(_SyncControllerBase):
             i-1 and 1 for i+1, times in s (sampled mode).
         link_timeout: longest hold of a dropped link's last reading, s;
             None: no limit.
+
+    Every argument is keyword-only; ``options`` are those of
+    :class:`_SyncControllerBase` (unknown names raise TypeError).
     """
 
-    def __init__(
-        self,
-        *,
-        mode: str,
-        period: float,
-        link_next: float,
-        link_prev: float,
-        beta: float,
-        Lambda: float,
-        K_eps: float,
-        K_r: float,
-        adaptation_gain: float,
-        initial_mass_estimate: float,
-        max_force=np.inf,
-        links_down=(),
-        link_timeout=None,
-    ):
+    def __init__(self, *, link_next: float, link_prev: float, **options):
         super().__init__(
-            count=1,
-            mode=mode,
-            period=period,
-            beta=beta,
-            Lambda=Lambda,
-            K_eps=K_eps,
-            K_r=K_r,
-            adaptation_gain=adaptation_gain,
-            initial_mass_estimate=initial_mass_estimate,
-            max_force=max_force,
-            links_down=links_down,
-            link_timeout=link_timeout,
+            count=1, link_next=[link_next], link_prev=[link_prev], **options
         )
-        self._link_next = np.array([float(link_next)])
-        self._link_prev = np.array([float(link_prev)])
         state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
         self._state_port = self.DeclareVectorInputPort("state", state)
         self._reference_port = self.DeclareVectorInputPort("reference", reference)
@@ -491,39 +469,14 @@ class FleetSyncController(_SyncControllerBase):
         Others: as for :class:`SyncController`.
     """
 
-    def __init__(
-        self,
-        *,
-        count: int,
-        mode: str,
-        period: float,
-        link_next,
-        beta: float,
-        Lambda: float,
-        K_eps: float,
-        K_r,
-        adaptation_gain: float,
-        initial_mass_estimate,
-        max_force=np.inf,
-        links_down=(),
-        link_timeout=None,
-    ):
+    def __init__(self, *, count: int, link_next, **options):
+        link_next = np.asarray(link_next, dtype=float)
         super().__init__(
             count=count,
-            mode=mode,
-            period=period,
-            beta=beta,
-            Lambda=Lambda,
-            K_eps=K_eps,
-            K_r=K_r,
-            adaptation_gain=adaptation_gain,
-            initial_mass_estimate=initial_mass_estimate,
-            max_force=max_force,
-            links_down=links_down,
-            link_timeout=link_timeout,
+            link_next=link_next,
+            link_prev=np.roll(link_next, 1),
+            **options,
         )
-        self._link_next = np.asarray(link_next, dtype=float)
-        self._link_prev = np.roll(self._link_next, 1)
         self._state_port = self.DeclareVectorInputPort(
             "state", layout.STATE_SIZE * count
         )
