@@ -211,7 +211,12 @@ def run_sample(job: dict) -> dict:
         scenario, drawn = sample_scenario(base, job["index"])
         row.update({f"drawn_{k}": v for k, v in drawn.items() if k != "seed"})
         result = simulate(scenario)
-        row.update(metrics.sample_metrics(result, job["band"]))
+        if len(result.t):
+            row.update(metrics.sample_metrics(result, job["band"]))
+        if not result.complete:
+            row["status"] = "diverged"
+            row["error"] = result.stop_reason
+            row["converged"] = False
     except Exception as error:  # recorded, the study goes on
         row["status"] = "failed"
         row["error"] = " ".join(f"{type(error).__name__}: {error}".split())[:500]
@@ -327,17 +332,30 @@ def _prepare(study: Study, folder: str, resume: bool) -> set:
 
 
 def make_study(
-    scenario, *, samples: int, compare=(), build: str = "fleet", band: float = 1e-3
+    scenario,
+    *,
+    samples: int,
+    compare=(),
+    variants=None,
+    build: str = "fleet",
+    band: float = 1e-3,
 ) -> Study:
     """Returns a Study of ``scenario`` with a baseline and, if ``compare``
-    overrides are given, one variant named after them."""
+    overrides are given, one variant named after them; ``variants``
+    ({name: [overrides]}) adds more, all on the same draws."""
     if samples < 1:
         raise StudyError(f"--samples must be >= 1, got {samples}")
-    variants = {BASELINE: []}
+    all_variants = {BASELINE: []}
     if compare:
-        variants[" ".join(compare)] = list(compare)
+        all_variants[" ".join(compare)] = list(compare)
+    for name, overrides in (variants or {}).items():
+        if name in all_variants:
+            raise StudyError(f"variant name {name!r} is used twice")
+        all_variants[name] = list(overrides)
+    for overrides in all_variants.values():
         # Fail now, not in every worker, if an override is malformed.
-        load_scenario(data=scenario_to_yaml(scenario), overrides=list(compare))
+        load_scenario(data=scenario_to_yaml(scenario), overrides=overrides)
+    variants = all_variants
     return Study(
         scenario=scenario_to_yaml(scenario),
         samples=int(samples),
@@ -493,7 +511,8 @@ def summarize(frame) -> dict:
         good = ok[ok["variant"] == variant]
         out["variants"][variant] = {
             "samples": len(rows),
-            "failed": int((rows["status"] != "ok").sum()),
+            "failed": int((rows["status"] == "failed").sum()),
+            "diverged": int((rows["status"] == "diverged").sum()),
             "converged": float(good["converged"].mean()) if len(good) else math.nan,
             "metrics": {m: _statistics(good[m]) for m in METRICS},
         }
@@ -551,10 +570,7 @@ def write_summary(folder: str) -> tuple[dict, str]:
     """Reads the study's rows, writes summary.json, summary.md and
     plots/*.png (histograms and box plots per metric), and returns the
     summary and its Markdown."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: the caller's backend stays
 
     frame = read_results(folder)
     summary = summarize(frame)
@@ -571,7 +587,8 @@ def write_summary(folder: str) -> tuple[dict, str]:
         data = [ok.loc[ok["variant"] == v, name].dropna().to_numpy() for v in variants]
         if not any(len(d) for d in data):
             continue
-        fig, (hist, box) = plt.subplots(1, 2, figsize=(10, 3.6))
+        fig = Figure(figsize=(10, 3.6))
+        hist, box = fig.subplots(1, 2)
         for v, d in zip(variants, data, strict=True):
             hist.hist(d, bins=20, alpha=0.6, label=v)
         hist.set_xlabel(_label(name))
@@ -583,7 +600,6 @@ def write_summary(folder: str) -> tuple[dict, str]:
         path = os.path.join(plots, f"{name}.png")
         fig.savefig(path + ".tmp.png", dpi=100)
         os.replace(path + ".tmp.png", path)
-        plt.close(fig)
     return summary, markdown
 
 

@@ -115,14 +115,32 @@ def _log_times(duration: float, log_period: float) -> np.ndarray:
 
 def check_scenario(scenario) -> None:
     """Raises FormationError if the formation cannot be tracked (see
-    SuperellipseFormation.check), at a grid of 2001 times and the log times."""
-    grid = np.union1d(
-        np.linspace(0.0, scenario.duration, 2001),
-        _log_times(scenario.duration, scenario.log_period),
-    )
-    make_formation(scenario).check(
-        grid, axis_tolerance_deg=scenario.formation.axis_tolerance_deg
-    )
+    SuperellipseFormation.check), at a grid of 2001 times and the log times,
+    or if a desired trajectory or coupling is not finite at the 2001 times
+    (e.g. |cos phi|^m underflowing to 0 for a large exponent m)."""
+    from drake_formation.formation import FormationError
+
+    times = np.linspace(0.0, scenario.duration, 2001)
+    grid = np.union1d(times, _log_times(scenario.duration, scenario.log_period))
+    formation = make_formation(scenario)
+    formation.check(grid, axis_tolerance_deg=scenario.formation.axis_tolerance_deg)
+    # About 10^6 robot-times at once, so that large fleets fit in memory.
+    step = max(1, 1_000_000 // formation.count)
+    with np.errstate(all="ignore"):
+        for start in range(0, len(times), step):
+            chunk = times[start : start + step]
+            reference = formation.reference(chunk)
+            for field in dataclasses.fields(reference):
+                value = getattr(reference, field.name)
+                bad = np.argwhere(~np.isfinite(value))
+                if len(bad):
+                    k, i = bad[0][:2]
+                    raise FormationError(
+                        f"formation: robot {i}'s {field.name} is not finite at "
+                        f"t = {chunk[k]:g} s ({value[tuple(bad[0])]}): formation.a, "
+                        "b, m, phase_deg or center overflow or underflow there "
+                        "(e.g. |cos phi|^m for a large m)"
+                    )
 
 
 def simulate(
@@ -162,11 +180,15 @@ def simulate(
     # rounding of the sample times cannot drop that sample).
     h = logger_period(scenario)
     end = scenario.duration + (1.5 * h if sampled else 0.0)
-    chunks = max(1, min(100, round(end / h)))
+    # Advance in chunks (for progress) that end on sample times, so that the
+    # integration steps, and hence the results, do not depend on them.
+    samples = math.ceil(end / h - 1e-9)
+    chunks = np.unique(np.round(np.linspace(0, samples, min(100, samples) + 1)))
     # A diverging run overflows before the monitor sees it; the monitor
     # reports it (time, robot, quantity), so NumPy's warnings are noise here.
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        for t in np.linspace(0.0, end, chunks + 1)[1:]:
+        for k in chunks[1:]:
+            t = min(k * h, end)
             simulator.AdvanceTo(float(t))
             if watch.stop_reason:
                 break

@@ -298,3 +298,21 @@ def test_bad_study_input_is_one_line(tmp_path, capsys):
         err = capsys.readouterr().err
         assert code == 2, argv
         assert message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_diverged_samples_and_extra_variants(tmp_path):
+    study = mc.make_study(
+        _scenario(), samples=2, variants={"unstable": ["controller.K_r=1e6"]}
+    )
+    assert list(study.variants) == ["baseline", "unstable"]
+    mc.run_serial(study, str(tmp_path))
+    rows = _rows(tmp_path)
+    unstable = rows[rows["variant"] == "unstable"]
+    assert (unstable["status"] == "diverged").all()
+    assert unstable["error"].str.contains("runaway_position_error").all()
+    assert not unstable["converged"].any()
+    summary = mc.summarize(rows)
+    assert summary["variants"]["unstable"]["diverged"] == 2
+    assert summary["variants"]["baseline"]["diverged"] == 0
+    with pytest.raises(mc.StudyError, match="used twice"):
+        mc.make_study(_scenario(), samples=1, variants={"baseline": []})

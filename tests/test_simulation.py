@@ -244,12 +244,20 @@ def test_a_runaway_stops_the_run_and_keeps_what_was_logged(small_scenario, tmp_p
 
 
 def test_a_non_finite_state_stops_the_run(small_scenario):
-    result = simulate(
-        small_scenario("controller.K_r=1e300", "runaway_position_error=1e308")
-    )
-    assert not result.complete
-    assert "is inf" in result.stop_reason or "is nan" in result.stop_reason
-    assert "robot" in result.stop_reason
+    # Valid scenarios bound every number, so a runaway is caught first; the
+    # monitor's non-finite branch is checked on a state set by hand.
+    from drake_formation.diagram import build_diagram
+    from drake_formation.simulation import _Watch
+
+    built = build_diagram(small_scenario())
+    context = built.diagram.CreateDefaultContext()
+    watch = _Watch(built, context, 100.0)
+    assert watch(context).severity() == watch(context).Severity.kSucceeded
+    plant = built.plants[2].GetMyMutableContextFromRoot(context)
+    plant.SetContinuousState([0.0, 0.0, 0.0, np.nan, 0.0, 0.0])
+    status = watch(context)
+    assert status.severity() == status.Severity.kReachedTermination
+    assert "robot 2's x' is nan" in watch.stop_reason
 
 
 def test_actuator_saturation_limits_force_and_torque(small_scenario):
@@ -280,3 +288,26 @@ def test_saturation_keeps_the_direction():
     out = law.saturate(force, np.array([1.0, 1.0, 1.0]))
     np.testing.assert_allclose(out, [[0.6, 0.8], [0.3, 0.4], [0.0, 0.0]])
     np.testing.assert_array_equal(law.saturate(force, np.inf), force)
+
+
+def test_results_do_not_depend_on_the_duration():
+    # The simulation advances in chunks for its progress reports; they end on
+    # sample times, so a longer run repeats a shorter one exactly.
+    base = [
+        "robots.count=3",
+        "robots.mass=1.8",
+        "robots.drive=differential_drive",
+        "formation.a=1.0",
+        "formation.b=1.0",
+        "formation.m=1.0",
+        "formation.phase_deg=[10, 130, 250]",
+        "formation.coupling=curve_frame",
+        "controller.period=0.2",
+        "log_period=0.2",
+        "simulator_config.max_step_size=0.002",
+    ]
+    short = simulate(load_scenario(name="paper_sync", overrides=[*base, "duration=3"]))
+    long = simulate(load_scenario(name="paper_sync", overrides=[*base, "duration=7"]))
+    k = len(short.t)
+    np.testing.assert_array_equal(long.q[:k], short.q)
+    np.testing.assert_array_equal(long.force[:k], short.force)
