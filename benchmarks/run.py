@@ -30,11 +30,19 @@ def scenario_for(n, duration, build):
     """paper_sync with n robots (unit masses beyond the paper's 20)."""
     overrides = [f"duration={duration}", f"build={build}"]
     if n != 20:
-        # 360 (i + 0.5) / n keeps 1000 robots 0.18 deg off the axes.
+        # Evenly spaced angles would put robots a fraction of a degree from
+        # the axes, where the rounded rectangle moves them very fast; keep
+        # each quadrant's robots within 5..85 deg of it instead.
+        per_quadrant = n // 4
+        phases = [
+            90 * q + 5 + 80 * (j + 0.5) / per_quadrant
+            for q in range(4)
+            for j in range(per_quadrant)
+        ]
         overrides += [
             f"robots.count={n}",
             "robots.mass=1.0",
-            "formation.axis_tolerance_deg=0.1",
+            f"formation.phase_deg={phases}",
         ]
     return load_scenario(name="paper_sync", overrides=overrides)
 
@@ -89,7 +97,13 @@ def best_of(repeat, function):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[20, 100, 1000])
+    parser.add_argument(
+        "--sizes",
+        type=int,
+        nargs="+",
+        default=[20, 100, 1000],
+        help="robot counts (20 is paper_sync; others multiples of 4)",
+    )
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument(
         "--per-robot-max",
@@ -117,6 +131,8 @@ def main(argv=None):
                 continue
             scenario = scenario_for(n, args.duration, build)
             wall, result = best_of(args.repeat, lambda s=scenario: simulate(s))
+            if not result.complete:
+                raise SystemExit(f"{label} {build} stopped early: {result.stop_reason}")
             # The plain loop integrates the same law: it must land in the
             # same place (a check that the comparison is fair).
             gap = float(np.max(np.abs(result.q[-1] - q_numpy)))
