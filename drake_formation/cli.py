@@ -112,6 +112,37 @@ def _parser() -> argparse.ArgumentParser:
         default="diagrams",
         help="folder to write into, created if its parent exists (default: diagrams)",
     )
+    fg = commands.add_parser(
+        "figures",
+        help="regenerate the paper's figures (PNG, SVG) and the measured table",
+        description="Simulate the bundled paper scenarios and write every "
+        "figure as PNG and SVG, and the table of measured figures as CSV and "
+        "Markdown (also printed).",
+    )
+    fg.add_argument(
+        "--output-dir",
+        metavar="DIR",
+        default="figures",
+        help="folder to write into (default: figures)",
+    )
+    fg.add_argument(
+        "--only",
+        nargs="+",
+        metavar="NAME",
+        default=None,
+        help="only these figures (see --list)",
+    )
+    fg.add_argument(
+        "--set",
+        dest="overrides",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="override a field of every scenario, e.g. --set build=fleet",
+    )
+    fg.add_argument("--list", action="store_true", help="list the figure names")
+    fg.add_argument("--quiet", action="store_true", help="no progress lines")
+
     an = commands.add_parser(
         "animate",
         help="animate a result: self-contained HTML (Meshcat) and a GIF",
@@ -313,6 +344,39 @@ def _diagram(args) -> int:
     return 0
 
 
+def _figures(args) -> int:
+    from drake_formation import figures
+
+    if args.list:
+        for name, description in figures.FIGURES.items():
+            print(f"{name:32} {description}")
+        return 0
+    if args.only:
+        unknown = [name for name in args.only if name not in figures.FIGURES]
+        if unknown:
+            raise InputError(
+                f"--only: unknown figure {unknown[0]!r}; valid: "
+                f"{', '.join(figures.FIGURES)}"
+            )
+    parent = os.path.dirname(os.path.abspath(args.output_dir))
+    if not os.path.isdir(parent):
+        raise InputError(f"--output-dir's parent folder does not exist: {parent}")
+
+    def progress(name, duration):
+        return _Progress(name, duration, enabled=not args.quiet)
+
+    paths = figures.generate(
+        args.output_dir, only=args.only, progress=progress, overrides=args.overrides
+    )
+    for path in paths:
+        print(f"wrote {path}")
+    table = os.path.join(args.output_dir, "measured.md")
+    if os.path.exists(table) and (args.only is None or "table" in args.only):
+        with open(table) as f:
+            print(f.read())
+    return 0
+
+
 def _animate(args) -> int:
     from drake_formation import animation
     from drake_formation.simulation import Result
@@ -444,6 +508,8 @@ def main(argv=None) -> int:
             return _montecarlo(args)
         if args.command == "animate":
             return _animate(args)
+        if args.command == "figures":
+            return _figures(args)
         return _list(args)
     except (ScenarioError, FormationError, InputError, StudyError) as error:
         print(f"drake-formation: error: {error}", file=sys.stderr)

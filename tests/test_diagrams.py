@@ -87,17 +87,27 @@ def test_bundled_scenarios_with_the_same_structure_share_their_files(
     bundled_files,
 ):
     files, shared = bundled_files
-    assert shared == {"paper_nonsync": "paper_sync"}
-    assert [f.stem for f in files] == [
-        "paper_sync",
-        "paper_sync_robot",
-        "paper_sync_full",
-    ]
+    # Gains and schedules do not show in a diagram: only the 20-robot point
+    # masses and the 3-robot differential drives differ in structure.
+    assert shared == {
+        "paper_nonsync": "paper_sync",
+        "paper_malfunction": "paper_sync",
+        "paper_triangle_nonsync": "paper_triangle",
+        "paper_ellipse_adaptive": "paper_triangle",
+    }
+    assert sorted(f.stem for f in files) == sorted(
+        f"{name}{suffix}"
+        for name in ("paper_sync", "paper_triangle")
+        for suffix in ("", "_robot", "_full")
+    )
+
+
+def _file(bundled_files, stem):
+    return next(f for f in bundled_files[0] if f.stem == stem)
 
 
 def test_overview_has_one_box_per_robot(bundled_files):
-    files, _ = bundled_files
-    overview = files[0].dot
+    overview = _file(bundled_files, "paper_sync").dot
     assert _robot_names(overview) == [f"robot_{i}" for i in range(20)]
     # Collapsed: no robot's inside, one cluster for the root diagram.
     assert "sync_controller" not in overview
@@ -109,7 +119,7 @@ def test_overview_has_one_box_per_robot(bundled_files):
 
 
 def test_robot_diagram_holds_plant_and_both_controllers(bundled_files):
-    robot = bundled_files[0][1].dot
+    robot = _file(bundled_files, "paper_sync_robot").dot
     assert 'digraph "robot_0"' in robot
     for name in ("plant", "sync_controller", "heading_controller", "telemetry"):
         assert f"name={name}\n" in robot, name
@@ -118,7 +128,7 @@ def test_robot_diagram_holds_plant_and_both_controllers(bundled_files):
 
 
 def test_full_depth_draws_three_robots_inside(bundled_files):
-    full = bundled_files[0][2].dot
+    full = _file(bundled_files, "paper_sync_full").dot
     assert _robot_names(full) == ["robot_0", "robot_1", "robot_2"]
     assert full.count("name=sync_controller\n") == 3
 

@@ -73,3 +73,36 @@ paper_nonsync:
     <<: *paper_controller
     beta: 0.0                     # paper: the non-synchronous baseline
     K_eps: 0.0                    # paper: the non-synchronous baseline
+
+# Remark 3 and Fig. 7: paper_sync in which robot 18 (index 17) "was found to
+# lag much behind its desired trajectory soon after the task started" and is
+# abandoned at 0.75 s; from then on the others treat it as a virtual robot
+# with zero position error.
+#
+# The paper does not say how the robot fails. We model it as an actuator
+# fault at 0.05 s ("soon after the start"; our choice) that leaves none of
+# the commanded force (actuator_gain 0): the robot coasts on at the velocity
+# it had at 0.05 s, falls behind, and the synchronization makes every other
+# robot wait for it. A partial fault is not enough with these gains: at
+# actuator_gain 0.1 (also 0.05) the K_r = 120 loop makes up for the lost
+# force, robot 17 stays within 0.5 mm (2.7 mm at 0.05) of its point and the
+# others do not notice (peak errors as in paper_sync); at 0.01 robot 17 lags
+# by 17 mm but its neighbours' errors already peak and fall before 0.75 s.
+# With 0 (measured, 10-s run): every other robot's error grows 4x to 97x from
+# 0.3 s to 0.75 s, to between 0.7 mm and 71 mm at 0.75 s (robot 17: 0.10 m);
+# after the abandonment they converge (largest active error 17 mm at 1 s,
+# 8 mm at 2 s, 0.45 mm at 10 s). The tail is slow because the integral terms
+# w_i that built up while the others waited unwind through the ring, now
+# opened at the virtual robot.
+paper_malfunction:
+  <<: *paper
+  controller:
+    <<: *paper_controller
+    beta: 15.0                    # paper (synchronous control)
+    K_eps: 10.0                   # paper (synchronous control)
+  planner:
+    faults:
+      # Our choice: robot 17 loses all actuation at 0.05 s.
+      - {robot: 17, time: 0.05, actuator_gain: 0.0}
+    abandon:
+      - {robot: 17, time: 0.75}   # paper: abandoned at 0.75 s
