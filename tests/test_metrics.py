@@ -1,0 +1,64 @@
+"""Per-run and per-sample metrics against values computed by hand."""
+
+import numpy as np
+import pytest
+
+from drake_formation import metrics
+
+
+def test_peak_and_rms_over_active_robots():
+    errors = np.zeros((3, 2, 2))
+    errors[:, 0] = [[3.0, 4.0], [0.0, 0.0], [0.0, 1.0]]
+    errors[:, 1] = [[0.0, 10.0], [0.0, 0.0], [0.0, 0.0]]
+    active = np.array([[1, 0], [1, 0], [1, 0]])
+    assert metrics.peak(errors) == 10.0
+    assert metrics.peak(errors, active) == 5.0
+    assert metrics.rms(errors, active) == pytest.approx(np.sqrt((25 + 0 + 1) / 3))
+    assert metrics.rms(errors) == pytest.approx(np.sqrt((25 + 1 + 100) / 6))
+
+
+def test_settling_time_is_the_first_time_after_which_all_stay_in_band():
+    t = np.arange(6) * 0.5
+    errors = np.zeros((6, 2, 2))
+    errors[:, 0, 0] = [1.0, 0.5, 0.05, 0.2, 0.01, 0.0]
+    assert metrics.settling_time(t, errors, 0.1) == 2.0
+    assert metrics.settling_time(t, errors, 1.5) == 0.0
+    assert np.isnan(metrics.settling_time(t, errors + 1.0, 0.1))
+
+
+def test_min_distance_between_robots_over_time():
+    q = np.array(
+        [[[0.0, 0.0], [3.0, 4.0], [10.0, 0.0]], [[0.0, 0.0], [1.0, 0.0], [10.0, 0.0]]]
+    )
+    assert metrics.min_distance(q) == pytest.approx(1.0)
+    # Robot 1 abandoned at the second time: only the first pairs count.
+    active = np.array([[1, 1, 1], [1, 0, 1]])
+    assert metrics.min_distance(q, active) == pytest.approx(5.0)
+    assert metrics.min_distance(q[:, :1]) == np.inf
+
+
+class _Result:
+    def __init__(self):
+        self.t = np.array([0.0, 1.0, 2.0])
+        self.q = np.array([[[0.0, 0.0], [2.0, 0.0]]] * 3)
+        self.position_error = np.array(
+            [
+                [[0.1, 0.0], [0.0, 0.0]],
+                [[0.0, 0.002], [0.0, 0.0]],
+                [[0.0, 0.0005], [0.0, 0.0]],
+            ]
+        )
+        self.sync_error = self.position_error * 2
+        self.active = np.ones((3, 2))
+        self.theorem1_margin = np.full((3, 2), 5.0)
+
+
+def test_sample_metrics():
+    figures = metrics.sample_metrics(_Result(), band=0.001)
+    assert figures["max_position_error"] == pytest.approx(0.1)
+    assert figures["final_position_error"] == pytest.approx(0.0005)
+    assert figures["final_sync_error"] == pytest.approx(0.001)
+    assert figures["settling_time"] == 2.0
+    assert figures["min_distance"] == pytest.approx(2.0)
+    assert figures["converged"] is True
+    assert metrics.sample_metrics(_Result(), band=0.0001)["converged"] is False
