@@ -31,6 +31,7 @@ import importlib.resources
 import math
 import os
 import re
+import reprlib
 import typing
 from pathlib import Path
 
@@ -77,6 +78,15 @@ _MAX_ROBOTS = 100_000
 _MAX_STEPS = 10_000_000
 _MAX_ROBOT_STEPS = 100_000_000
 _MAX_PACED_WALL_TIME = 86_400.0
+# The longest scenario file, YAML text or --set VALUE: PyYAML's pure-Python
+# parser takes about 5 s per MB, twice (reading, then loading the typed data).
+_MAX_DOCUMENT_CHARS = 1_000_000
+
+# Error messages show at most this much of a value (YAML aliases can nest a
+# list that would print as gigabytes).
+_SHOW = reprlib.Repr()
+_SHOW.maxlevel, _SHOW.maxlist, _SHOW.maxdict = 3, 12, 8
+_SHOW.maxstring = _SHOW.maxlong = _SHOW.maxother = 80
 
 # PyYAML reads YAML 1.1, where `1e-3` (no dot) is a string, not a float; such
 # strings are accepted wherever a number is expected.
@@ -507,7 +517,7 @@ def _show(value) -> str:
         return "null"
     if isinstance(value, bool):
         return "true" if value else "false"
-    text = repr(value.tolist() if isinstance(value, np.ndarray) else value)
+    text = _SHOW.repr(value.tolist() if isinstance(value, np.ndarray) else value)
     text = " ".join(text.split())
     return text if len(text) <= 80 else text[:77] + "..."
 
@@ -666,7 +676,7 @@ def _check_raw(value, schema, path: str):
             raise ScenarioError(f"{where} must be finite, got {_show(value)}")
         if abs(number) > _LARGEST:
             raise ScenarioError(
-                f"{where} must be in [-{_LARGEST:g}, {_LARGEST:g}], got {_show(value)}"
+                f"{where} must be in [-{_LARGEST:g}, {_LARGEST:g}], got {_show(number)}"
             )
         return number
     if schema in (int, str, bool, type(None)):
@@ -723,6 +733,11 @@ def _apply_override(raw: dict, override: str) -> None:
         )
     key, sep, value_text = override.partition("=")
     key = key.strip()
+    if len(value_text) > _MAX_DOCUMENT_CHARS:
+        raise ScenarioError(
+            f"override {key!r}: VALUE must be at most {_MAX_DOCUMENT_CHARS:,} "
+            f"characters, got {len(value_text):,}"
+        )
     if not sep or not key:
         raise ScenarioError(
             f"override {override!r} must have the form KEY=VALUE, "
@@ -773,6 +788,11 @@ def _apply_override(raw: dict, override: str) -> None:
 
 def _parse_document(text: str, *, origin: str, stem: str) -> dict:
     """Returns {scenario name: raw scenario} of one YAML document."""
+    if len(text) > _MAX_DOCUMENT_CHARS:
+        raise ScenarioError(
+            f"{origin} must be at most {_MAX_DOCUMENT_CHARS:,} characters of "
+            f"YAML, got {len(text):,}"
+        )
     try:
         document = yaml_load_data(text)
     except yaml.YAMLError as error:
@@ -829,10 +849,21 @@ def _read(source, data) -> tuple[dict, str]:
         raise TypeError(f"source must be a path or None, got {type(source).__name__}")
     path = Path(source)
     try:
+        size = path.stat().st_size
+        if size > _MAX_DOCUMENT_CHARS:
+            raise ScenarioError(
+                f"scenario file {str(path)!r} must be at most "
+                f"{_MAX_DOCUMENT_CHARS:,} bytes, got {size:,}"
+            )
         text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise ScenarioError(
             f"cannot read scenario file {str(path)!r}: {error.strerror or error}"
+        ) from error
+    except UnicodeDecodeError as error:
+        raise ScenarioError(
+            f"cannot read scenario file {str(path)!r}: not UTF-8 text ({error.reason} "
+            f"at byte {error.start})"
         ) from error
     return _parse_document(text, origin=str(path), stem=path.stem), str(path)
 
@@ -1187,11 +1218,21 @@ def _check_time(path: str, value, duration) -> None:
 
 
 def _validate_planner(planner: Planner, count: int, duration) -> None:
+    scheduled = {}
     for k, fault in enumerate(planner.faults):
         path = f"planner.faults[{k}]"
         _check_integer(f"{path}.robot", fault.robot, 0, count)
         _check_time(f"{path}.time", fault.time, duration)
         _check_nonnegative(f"{path}.actuator_gain", fault.actuator_gain)
+        # Two faults of one robot at one time would contradict each other.
+        first = scheduled.setdefault((fault.robot, fault.time), k)
+        if first != k:
+            _fail(
+                f"{path}.time",
+                f"other than that of planner.faults[{first}] of the same robot "
+                f"{fault.robot}",
+                fault.time,
+            )
     abandoned = set()
     for k, abandon in enumerate(planner.abandon):
         path = f"planner.abandon[{k}]"
@@ -1245,6 +1286,17 @@ def _validate_run_size(scenario: Scenario) -> None:
                 f"most {_MAX_STEPS:g} {what} in duration = {duration!r} s)",
                 step,
             )
+    if scenario.controller.mode == "sampled":
+        # Each robot holds delay_steps samples of its neighbours; a delay
+        # longer than the run would deliver nothing.
+        periods = math.floor(duration / scenario.controller.period + 1e-9)
+        if scenario.network.delay_steps > periods:
+            _fail(
+                "network.delay_steps",
+                f"<= duration / controller.period = {periods} (the run's "
+                "control periods)",
+                scenario.network.delay_steps,
+            )
     path, step, _ = min(steps, key=lambda entry: entry[1])
     robot_steps = count * duration / step
     if robot_steps > _MAX_ROBOT_STEPS:
@@ -1282,6 +1334,9 @@ def validate(scenario: Scenario) -> None:
     _validate_planner(scenario.planner, count, duration)
     _validate_simulator_config(scenario.simulator_config)
     _check_positive("log_period", scenario.log_period)
+    if scenario.log_period > duration:
+        # The log would hold t = 0 only.
+        _fail("log_period", f"<= duration = {duration!r}", scenario.log_period)
     _check_choice("build", scenario.build, BUILDS)
     _check_positive("runaway_position_error", scenario.runaway_position_error)
     _validate_network(scenario)

@@ -189,7 +189,15 @@ def simulate(
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for k in chunks[1:]:
             t = min(k * h, end)
-            simulator.AdvanceTo(float(t))
+            try:
+                simulator.AdvanceTo(float(t))
+            except RuntimeError as error:
+                # E.g. error control asking for a step below the minimum: a
+                # stiff run, reported like a runaway.
+                watch.stop_reason = (
+                    f"t = {context.get_time():.6g} s: the integrator failed: "
+                    + " ".join(str(error).split())[:300]
+                )
             if watch.stop_reason:
                 break
             if progress is not None:
