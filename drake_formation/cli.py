@@ -36,6 +36,18 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
+def _add_overrides(parser, help_text: str) -> None:
+    """Adds the repeatable ``--set KEY=VALUE`` option (VALUE is YAML)."""
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help=help_text,
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="drake-formation",
@@ -59,14 +71,9 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--scenario", metavar="NAME", help="which scenario of the file to run"
     )
-    sim.add_argument(
-        "--set",
-        dest="overrides",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        help="override a field, e.g. --set controller.beta=0 (repeatable; "
-        "VALUE is YAML)",
+    _add_overrides(
+        sim,
+        "override a field, e.g. --set controller.beta=0 (repeatable; VALUE is YAML)",
     )
     sim.add_argument(
         "--output",
@@ -98,13 +105,8 @@ def _parser() -> argparse.ArgumentParser:
     dg.add_argument(
         "--scenario", metavar="NAME", help="which scenario of the file to draw"
     )
-    dg.add_argument(
-        "--set",
-        dest="overrides",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        help="override a field, e.g. --set robots.count=6 (repeatable; VALUE is YAML)",
+    _add_overrides(
+        dg, "override a field, e.g. --set robots.count=6 (repeatable; VALUE is YAML)"
     )
     dg.add_argument(
         "--output-dir",
@@ -132,14 +134,7 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="only these figures (see --list)",
     )
-    fg.add_argument(
-        "--set",
-        dest="overrides",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        help="override a field of every scenario, e.g. --set build=fleet",
-    )
+    _add_overrides(fg, "override a field of every scenario, e.g. --set build=fleet")
     fg.add_argument("--list", action="store_true", help="list the figure names")
     fg.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -176,14 +171,7 @@ def _parser() -> argparse.ArgumentParser:
         help="a bundled scenario's name or a scenario YAML file",
     )
     mc.add_argument("--scenario", metavar="NAME", help="which scenario of the file")
-    mc.add_argument(
-        "--set",
-        dest="overrides",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        help="override a field of the base scenario",
-    )
+    _add_overrides(mc, "override a field of the base scenario")
     mc.add_argument("--samples", type=int, required=True, metavar="N")
     mc.add_argument(
         "--output",
