@@ -96,6 +96,8 @@ def _add_vehicle(
             k_v=ctrl.k_v,
             deadband=ctrl.heading_deadband,
             count=count,
+            target=ctrl.heading_target,
+            velocity_deadband=ctrl.heading_velocity_deadband,
         ),
     )
     if robots.drive == "differential_drive":
@@ -104,7 +106,12 @@ def _add_vehicle(
         )
         plant = builder.AddNamedSystem(
             "plant",
-            DifferentialDrivePlant(mass=mass, rotational_inertia=inertia, **geometry),
+            DifferentialDrivePlant(
+                mass=mass,
+                rotational_inertia=inertia,
+                no_slip=robots.no_slip,
+                **geometry,
+            ),
         )
         wheels = builder.AddNamedSystem(
             "wheel_torque_map",
@@ -133,6 +140,10 @@ def _add_vehicle(
     builder.Connect(state, sync.get_state_input_port())
     builder.Connect(state, heading.get_state_input_port())
     builder.Connect(sync.get_force_output_port(), heading.get_force_input_port())
+    builder.Connect(
+        sync.get_reference_velocity_output_port(),
+        heading.get_reference_velocity_input_port(),
+    )
     builder.Connect(
         sync.get_mass_estimate_output_port(), heading.get_mass_estimate_input_port()
     )

@@ -545,16 +545,22 @@ def fig11_triangle_nonsync_errors(results) -> Figure:
 
 
 def heading_errors(result: Result) -> np.ndarray:
-    """Returns the heading controller's error (eq. 23), (T, n) in rad:
-    wrap(atan2(e_y, e_x) - theta), the angle from the robot's heading to its
-    desired position; 0 inside the controller's dead band (|e| <
-    ``controller.heading_deadband``), where the desired heading is the actual
+    """Returns the heading controller's error, (T, n) in rad: wrap(theta^d -
+    theta), the angle from the robot's heading to its desired heading.
+
+    theta^d is atan2(e_y, e_x), toward the desired position (eq. 23), or
+    with ``controller.heading_target: velocity`` the direction of the
+    reference velocity c^{-1} u (``law.velocity_heading_law``). 0 inside
+    the controller's dead band, where the desired heading is the actual
     one; NaN for abandoned robots."""
-    scenario = _scenario_of(result)
-    e = result.position_error
-    error = law.wrap_angle(np.arctan2(e[..., 1], e[..., 0]) - result.theta)
-    inside = metrics.error_norms(e) < scenario.controller.heading_deadband
-    error = np.where(inside, 0.0, error)
+    ctrl = _scenario_of(result).controller
+    if ctrl.heading_target == "velocity":
+        toward = result.reference_velocity
+        deadband = ctrl.heading_velocity_deadband
+    else:
+        toward, deadband = result.position_error, ctrl.heading_deadband
+    error = law.wrap_angle(np.arctan2(toward[..., 1], toward[..., 0]) - result.theta)
+    error = np.where(metrics.error_norms(toward) < deadband, 0.0, error)
     return np.where(result.active > 0, error, np.nan)
 
 
@@ -571,12 +577,16 @@ def fig12_triangle_heading_errors(results) -> Figure:
     axes[0, 0].set_ylim(-185, 185)
     axes[0, 0].set_yticks([-180, -90, 0, 90, 180])
     axes[0, 0].set_ylabel("heading error (deg)")
+    toward = (
+        "$c^{-1}u$"
+        if _scenario_of(result).controller.heading_target == "velocity"
+        else "$e$"
+    )
     axes[0, 0].set_title(
-        "(a) heading error of eq. (23), "
-        "wrap(atan2($e_y$, $e_x$) $-\\ \\theta$), 0 in the dead band"
+        f"(a) heading error, wrap(atan2({toward}) $-\\ \\theta$), 0 in the dead band"
     )
     axes[1, 0].set_ylabel("turn rate $\\dot\\theta$ (rad/s)")
-    axes[1, 0].set_title("(b) turn rate at the samples")
+    axes[1, 0].set_title("(b) turn rate")
     for ax in axes[:, 0]:
         ax.set_xlim(result.t[0], result.t[-1])
     axes[-1, 0].set_xlabel("time (s)")
@@ -854,7 +864,7 @@ _SPECS = {
         fig11_triangle_nonsync_errors,
     ),
     "fig12_triangle_heading_errors": _Spec(
-        "Fig. 12: paper_triangle, heading errors (eq. 23 and direction of travel)",
+        "Fig. 12: paper_triangle, heading errors and turn rates",
         ("paper_triangle",),
         fig12_triangle_heading_errors,
     ),

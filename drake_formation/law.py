@@ -71,11 +71,16 @@ class LawTerms(typing.NamedTuple):
     force: tau_q of eq. 12 (eq. 28 with the estimate), N.
     acceleration: c^{-1} (u' - c' q'), the reference acceleration, m/s^2.
     rho: c^{-1} r, the velocity-level error of Theorem 1, m/s.
+    velocity: c^{-1} u, the velocity the law steers the robot to (eq. 10;
+        rho = velocity - q'), m/s.
+    velocity_rate: its time derivative c^{-1} (u' - c' c^{-1} u), m/s^2.
     """
 
     force: np.ndarray
     acceleration: np.ndarray
     rho: np.ndarray
+    velocity: np.ndarray
+    velocity_rate: np.ndarray
 
 
 def translational_law(
@@ -135,7 +140,9 @@ def translational_law(
     rho = matvec(c_inv, r)
     K_r = np.asarray(K_r, dtype=float)[..., None]
     force = mass_estimate * acceleration + K_r * rho + K_eps * transpose_matvec(c, s)
-    return LawTerms(force, acceleration, rho)
+    velocity = matvec(c_inv, u)
+    velocity_rate = matvec(c_inv, u_dot - matvec(c_dot, velocity))
+    return LawTerms(force, acceleration, rho, velocity, velocity_rate)
 
 
 def adaptation_rate(acceleration, rho, gain):
@@ -189,6 +196,37 @@ def heading_law(*, e, e_dot, e_ddot, theta, omega, inertia, k_p, k_v, deadband):
     )
 
 
+def velocity_heading_law(
+    *, velocity, velocity_rate, theta, omega, inertia, k_p, k_v, deadband
+):
+    """Returns a heading torque, N m, that turns each robot along the
+    velocity its translational law steers it to.
+
+    The alternative to eq. 23 for robots that cannot slide sideways:
+    theta^d = atan2(v_y, v_x) of v = c^{-1} u (eq. 10, ``LawTerms.velocity``),
+    theta^d' = (v x v') / |v|^2, and the torque law of eq. 23 with
+    theta^d'' = 0 (v'' is not computed). v depends on positions, the
+    reference and the integral only, not on the robot's heading or
+    velocity, so turning does not move the target (turning toward the
+    wanted force instead, which depends on the velocity, makes the robots
+    swing back and forth). A differential drive delivers only the force
+    along its heading (eq. 45); facing the goal (eq. 23) instead, a robot
+    can face its goal while the law asks for a force elsewhere (the
+    synchronous integral, its neighbours' terms) that the wheels cannot
+    deliver (measured: in paper_triangle with no-slip wheels and eq. 23,
+    the robots stay 6 to 7 m off their goals). Dead band: where |v| <
+    ``deadband`` (m/s) the desired heading is the actual one and its rate
+    zero.
+    """
+    vx, vy = velocity[..., 0], velocity[..., 1]
+    norm2 = vx * vx + vy * vy
+    outside = norm2 >= deadband * deadband
+    theta_d = np.where(outside, np.arctan2(vy, vx), theta)
+    cross = vx * velocity_rate[..., 1] - vy * velocity_rate[..., 0]
+    theta_d_dot = np.where(outside, cross / np.where(outside, norm2, 1.0), 0.0)
+    return inertia * (k_v * (theta_d_dot - omega) + k_p * wrap_angle(theta_d - theta))
+
+
 def wheel_torques(
     force, heading_torque, theta, *, wheel_radius, half_wheel_base, max_force=np.inf
 ):
@@ -210,6 +248,26 @@ def wheel_torques(
     turn = heading_torque / half_wheel_base
     half_r = 0.5 * wheel_radius
     return np.stack([half_r * (along + turn), half_r * (along - turn)], axis=-1)
+
+
+def no_slip_force(mass, theta, velocity, omega, *, settling_rate=10.0):
+    """Returns the ground's lateral reaction (..., 2), N, of wheels that roll
+    without slipping sideways.
+
+    The constraint keeps the velocity along the heading h = [cos theta,
+    sin theta]: with v = q' . h and lateral speed w = q' . h_perp, the
+    reaction m (omega v - k w) h_perp - m omega w h turns the velocity with
+    the heading (the centripetal force m omega v) and, when w is not zero
+    (a start with a sideways velocity, or integration drift), takes it to
+    zero as exp(-k t) without changing v. ``settling_rate`` k is in 1/s.
+    """
+    mass = np.asarray(mass, dtype=float)[..., None]
+    h = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+    h_perp = np.stack([-h[..., 1], h[..., 0]], axis=-1)
+    v = np.sum(velocity * h, axis=-1)[..., None]
+    w = np.sum(velocity * h_perp, axis=-1)[..., None]
+    omega = np.asarray(omega, dtype=float)[..., None]
+    return mass * ((omega * v - settling_rate * w) * h_perp - omega * w * h)
 
 
 def body_wrench(wheel_torque, theta, *, wheel_radius, half_wheel_base):
@@ -296,6 +354,8 @@ class ControlTerms(typing.NamedTuple):
     sync_error: eps_i (eq. 7). integral_rate: s_i = w_i' (eq. 8).
     mass_rate: M hat_i' (eq. 29), kg/s; zero when not adaptive.
     rho: c^{-1} r (Theorem 1), m/s.
+    velocity, velocity_rate: c^{-1} u (eq. 10), m/s, and its rate, m/s^2
+        (:class:`LawTerms`).
     """
 
     force: np.ndarray
@@ -303,6 +363,8 @@ class ControlTerms(typing.NamedTuple):
     integral_rate: np.ndarray
     mass_rate: np.ndarray
     rho: np.ndarray
+    velocity: np.ndarray
+    velocity_rate: np.ndarray
 
 
 def synchronous_control(
@@ -366,7 +428,15 @@ def synchronous_control(
         K_r=K_r,
     )
     mass_rate = adaptation_rate(terms.acceleration, terms.rho, adaptation_gain)
-    return ControlTerms(terms.force, eps, s, mass_rate, terms.rho)
+    return ControlTerms(
+        terms.force,
+        eps,
+        s,
+        mass_rate,
+        terms.rho,
+        terms.velocity,
+        terms.velocity_rate,
+    )
 
 
 def fleet_synchronous_control(

@@ -58,6 +58,7 @@ COUPLINGS = ("inverse_shape", "curve_frame")
 MODES = ("sampled", "continuous")
 BUILDS = ("per_robot", "fleet")
 TOPOLOGIES = ("ring", "chain")
+HEADING_TARGETS = ("goal", "velocity")
 
 # Relative tolerance for "log_period is an integer multiple of period".
 _MULTIPLE_RTOL = 1e-9
@@ -118,6 +119,11 @@ class Robots:
     wheel_radius: float = 0.0975
     # Half the wheel base R, m (differential_drive; a Pioneer 3-DX).
     half_wheel_base: float = 0.165
+    # differential_drive: whether the wheels roll without slipping sideways
+    # (true: a real robot, it moves along its heading; pair it with
+    # controller.heading_target: velocity. false: eq. 1 literally, as the paper
+    # models it; nothing resists a sideways velocity).
+    no_slip: bool = False
     # Initial positions [[x, y], ...], m; empty: the desired position at t = 0.
     initial_position: list[list[float]] = dataclasses.field(default_factory=list)
     # Initial heading, deg; one number or one per robot. Robots start at rest.
@@ -190,8 +196,14 @@ class Controller:
     k_p: float = 10.0
     # Heading derivative gain k_v, 1/s.
     k_v: float = 10.0
-    # Below this position error the desired heading is held, m.
+    # What the heading controller turns each robot toward: goal (its desired
+    # position, eq. 23) or velocity (the velocity c^{-1} u of eq. 10 that
+    # the synchronous law steers it to; see law.velocity_heading_law).
+    heading_target: str = "goal"
+    # Below this position error the desired heading is held, m (goal).
     heading_deadband: float = 0.001
+    # Below this |c^{-1} u| the desired heading is held, m/s (velocity).
+    heading_velocity_deadband: float = 0.001
     # Adaptation gain Gamma, kg^2 s / m^2 (times I); > 0 turns on eqs. 28-29.
     adaptation_gain: float = 0.0
     # Initial mass estimate, kg; one number or one per robot;
@@ -1174,7 +1186,13 @@ def _validate_controller(controller: Controller, count: int, duration) -> None:
         _check_positive(path, value)
     _check_nonnegative("controller.k_p", controller.k_p)
     _check_nonnegative("controller.k_v", controller.k_v)
+    _check_choice(
+        "controller.heading_target", controller.heading_target, HEADING_TARGETS
+    )
     _check_positive("controller.heading_deadband", controller.heading_deadband)
+    _check_positive(
+        "controller.heading_velocity_deadband", controller.heading_velocity_deadband
+    )
     _check_nonnegative("controller.adaptation_gain", controller.adaptation_gain)
     for path, value in _entries(
         "controller.initial_mass_estimate",
@@ -1372,6 +1390,7 @@ def validate(scenario: Scenario) -> None:
 __all__ = [
     "COUPLINGS",
     "DRIVES",
+    "HEADING_TARGETS",
     "MODES",
     "TOPOLOGIES",
     "Abandon",

@@ -35,7 +35,12 @@ RESULT_ARRAYS = {
     "position_error": "(T, n, 2) m, q_desired - q",
     "sync_error": "(T, n, 2) eps_i of eq. 7",
     "force": "(T, n, 2) N, applied",
+    "force_command": "(T, n, 2) N, the synchronous controller's command "
+    "(times the actuator gain; a differential drive applies its part along "
+    "the heading)",
     "heading_torque": "(T, n) N m, applied",
+    "reference_velocity": "(T, n, 2) m/s, c^-1 u of eq. 10: the velocity the "
+    "law steers each robot to",
     "integral": "(T, n, 2) w_i = int s_i",
     "mass_estimate": "(T, n, 2) kg",
     "mass": "(n,) kg, true",
@@ -61,7 +66,9 @@ class Result:
     position_error: np.ndarray
     sync_error: np.ndarray
     force: np.ndarray
+    force_command: np.ndarray
     heading_torque: np.ndarray
+    reference_velocity: np.ndarray
     integral: np.ndarray
     mass_estimate: np.ndarray
     mass: np.ndarray
@@ -295,6 +302,7 @@ def analyze(scenario, t, telemetry, detected=None) -> Result:
     )
     q, v = x[..., layout.POSITION], x[..., layout.VELOCITY]
     heading_torque = heading_torque[..., 0]
+    force_command = force
     robots = scenario.robots
     if robots.drive == "differential_drive":
         # Only what the wheels deliver reaches the robot (eqs. 45-48).
@@ -352,7 +360,9 @@ def analyze(scenario, t, telemetry, detected=None) -> Result:
         position_error=e,
         sync_error=terms.sync_error,
         force=force,
+        force_command=force_command,
         heading_torque=heading_torque,
+        reference_velocity=terms.velocity,
         integral=w,
         mass_estimate=mass_estimate,
         mass=mass,

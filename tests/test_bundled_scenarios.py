@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from drake_formation import metrics
+from drake_formation import law, metrics
 from drake_formation.scenario import list_bundled_scenarios, load_scenario
 from drake_formation.schedules import Schedule
 from drake_formation.simulation import check_scenario, simulate
@@ -60,21 +60,24 @@ def test_triangle_values():
         _rational(270.0, 390.0),
     ]
     assert formation.coupling == "curve_frame"
-    assert (ctrl.mode, ctrl.period) == ("sampled", 0.2)
+    # 50 ms, not the paper's 200 ms, and the no-slip robots facing their
+    # reference velocity (experiments.yaml says why).
+    assert (ctrl.mode, ctrl.period) == ("sampled", 0.05)
     assert (ctrl.beta, ctrl.Lambda, ctrl.K_eps, ctrl.K_r) == (1.0, 2.0, 5.0, 5.0)
     assert (ctrl.k_p, ctrl.k_v) == (10.0, 10.0)
-    assert scenario.log_period == 0.2
-    # The start: on the vertices at R = 2.4 m, robot 0 10 cm outside its own.
+    assert (robots.no_slip, ctrl.heading_target) == (True, "velocity")
+    assert scenario.log_period == 0.05
+    # The start: by hand near the vertices at R = 2.4 m, facing about along
+    # the circle (within 0.15 m and 15 deg; robot 0's vertex moved to 2.5 m).
     start = scenario.initial_positions()
-    np.testing.assert_allclose(
-        np.linalg.norm(start, axis=1), [2.5, 2.4, 2.4], atol=1e-3
+    vertices = np.array(
+        [[2.5 * np.cos(np.pi / 6), 2.5 * np.sin(np.pi / 6)]]
+        + [[2.4 * np.cos(a), 2.4 * np.sin(a)] for a in np.radians([150, 270])]
     )
-    np.testing.assert_allclose(
-        np.degrees(np.arctan2(start[:, 1], start[:, 0])), [30, 150, -90], atol=0.05
-    )
-    np.testing.assert_allclose(
-        np.degrees(scenario.initial_headings_rad()), [120, 240, 0]
-    )
+    assert np.all(np.abs(start - vertices) <= 0.15)
+    tangents = np.radians([120.0, 240.0, 0.0])
+    offsets = np.degrees(law.wrap_angle(scenario.initial_headings_rad() - tangents))
+    assert np.all(np.abs(offsets) <= 15.0)
 
 
 def test_triangle_nonsync_differs_only_in_the_sync_gains():
@@ -99,7 +102,8 @@ def test_ellipse_adaptive_values():
     assert (ctrl.beta, ctrl.Lambda, ctrl.K_eps, ctrl.K_r) == (1.0, 1.3, 1.0, 10.0)
     assert ctrl.adaptation_gain == 0.1
     np.testing.assert_allclose(scenario.initial_mass_estimates(), 0.0)
-    assert ctrl.period == 0.2
+    assert ctrl.period == 0.05
+    assert (robots.no_slip, ctrl.heading_target) == (True, "velocity")
     # In a line (x = 2.6 m), all with the same heading.
     start = scenario.initial_positions()
     np.testing.assert_allclose(start[:, 0], 2.6)
@@ -159,39 +163,67 @@ def full_run():
     return run
 
 
-# Measured on the development machine (drake 1.51.1); the run is sensitive to
-# small changes (see experiments.yaml), so the peaks are checked to 10 %.
+# Measured on the development machine (drake 1.51.1; RK2 at 1-ms steps gives
+# the same to 3 digits, experiments.yaml), checked to 10 %. The robots stop
+# within a fraction of a millimetre, not at zero: a robot cannot move
+# sideways, and below the heading's dead band (1 mm/s of reference
+# velocity) it no longer turns toward the last bit of error (measured at
+# 30 s: 0.08, 0.002 and 0.08 mm).
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("name", "max_position", "max_sync", "settles_by"),
     [
-        ("paper_triangle", 0.828, 0.896, 10.0),
-        ("paper_triangle_nonsync", 1.17, 1.20, 10.0),
-        ("paper_ellipse_adaptive", 0.400, 0.409, 6.0),
+        ("paper_triangle", 0.764, 0.481, 6.0),
+        ("paper_triangle_nonsync", 0.858, 0.771, 6.0),
+        ("paper_ellipse_adaptive", 0.653, 0.906, 6.0),
     ],
 )
 def test_experiments_converge(full_run, name, max_position, max_sync, settles_by):
     result = full_run(name)
+    assert result.complete
     figures = metrics.summary(result)
     np.testing.assert_allclose(figures["max_position_error"], max_position, rtol=0.1)
     np.testing.assert_allclose(figures["max_sync_error"], max_sync, rtol=0.1)
-    assert figures["final_position_error"] < 1e-6
-    assert figures["final_sync_error"] < 1e-6
+    assert figures["final_position_error"] < 1e-3
+    assert figures["final_sync_error"] < 1e-3
     settling = metrics.settling_time(
         result.t, result.position_error, 0.05, result.active
     )
     assert settling < settles_by
+    # The wheels hold: no sideways velocity (measured: below 1e-8 m/s).
+    sideways = (
+        -np.sin(result.theta) * result.v[..., 0]
+        + np.cos(result.theta) * result.v[..., 1]
+    )
+    assert np.max(np.abs(sideways)) < 1e-6
 
 
 @pytest.mark.slow
-def test_triangle_sync_beats_nonsync_on_sync_errors(full_run):
+def test_triangle_sync_keeps_the_formation_better(full_run):
     sync, nonsync = (
         metrics.summary(full_run(name))
         for name in ("paper_triangle", "paper_triangle_nonsync")
     )
-    # Measured: 0.75 (peak eps) and 0.79 (RMS eps), sync over non-sync.
-    assert sync["max_sync_error"] < 0.85 * nonsync["max_sync_error"]
-    assert sync["rms_sync_error"] < 0.9 * nonsync["rms_sync_error"]
+    # Measured, sync over non-sync: 0.62 (peak eps), 0.59 (RMS eps), 0.97
+    # (RMS e); the 40-start study's medians are 0.62, 0.56 and 0.96.
+    assert sync["max_sync_error"] < 0.75 * nonsync["max_sync_error"]
+    assert sync["rms_sync_error"] < 0.75 * nonsync["rms_sync_error"]
+    ratio = sync["rms_position_error"] / nonsync["rms_position_error"]
+    assert 0.8 < ratio < 1.2
+
+
+@pytest.mark.slow
+def test_goal_facing_heading_keeps_the_synchronous_triangle_off_its_goals():
+    """Why the experiments face the reference velocity: with eq. 23 the
+    no-slip robots of the synchronous run never converge (measured: 6.2 to
+    7.6 m off their goals from 10 s to 60 s; 6.3 to 6.8 m at 30 s)."""
+    result = simulate(
+        load_scenario(
+            name="paper_triangle", overrides=["controller.heading_target=goal"]
+        )
+    )
+    e = metrics.error_norms(result.position_error)
+    assert np.all(e[result.t >= 10.0] > 2.0)
 
 
 @pytest.mark.slow

@@ -182,6 +182,10 @@ def test_robot_internal_wiring(drive):
         ("heading_controller", "state"): ("plant", "state"),
         ("heading_controller", "force"): ("sync_controller", "force"),
         ("heading_controller", "mass_estimate"): ("sync_controller", "mass_estimate"),
+        ("heading_controller", "reference_velocity"): (
+            "sync_controller",
+            "reference_velocity",
+        ),
         ("telemetry", "u0"): ("plant", "state"),
         ("telemetry", "u1"): ("sync_controller", "force"),
         ("telemetry", "u2"): ("heading_controller", "heading_torque"),

@@ -299,6 +299,93 @@ def test_heading_dead_band_only_damps():
     assert just_outside == pytest.approx(10.0 * (0.0 - 0.5))
 
 
+def test_velocity_heading_law_turns_along_the_reference_velocity():
+    common = dict(inertia=2.0, k_p=10.0, k_v=4.0, deadband=1e-3)
+    # v along +y, turning at v x v' / |v|^2 = (0 * 0 - 3 * (-1.5)) / 9 =
+    # 0.5 rad/s; the robot faces +x at rest.
+    torque = law.velocity_heading_law(
+        velocity=np.array([0.0, 3.0]),
+        velocity_rate=np.array([-1.5, 0.0]),
+        theta=0.0,
+        omega=0.0,
+        **common,
+    )
+    assert torque == pytest.approx(2.0 * (4.0 * 0.5 + 10.0 * np.pi / 2))
+    # The shortest way round: v at -170 deg from a heading of 170 deg.
+    torque = law.velocity_heading_law(
+        velocity=np.array([np.cos(-np.radians(170)), np.sin(-np.radians(170))]),
+        velocity_rate=np.zeros(2),
+        theta=np.radians(170),
+        omega=0.0,
+        **common,
+    )
+    assert torque == pytest.approx(2.0 * 10.0 * np.radians(20))
+    # Inside the dead band the heading is held: the torque only damps.
+    torque = law.velocity_heading_law(
+        velocity=np.array([9e-4, 0.0]),
+        velocity_rate=np.array([0.0, 5.0]),
+        theta=1.0,
+        omega=0.5,
+        **common,
+    )
+    assert torque == pytest.approx(-2.0 * 4.0 * 0.5)
+
+
+@pytest.mark.parametrize("coupling", ["inverse_shape", "curve_frame"])
+def test_reference_velocity_is_c_inverse_u_and_its_rate_is_exact(coupling):
+    formation = _formation(coupling)
+    t, h = 0.8, 1e-5
+    rng = np.random.default_rng(4)
+    w = 0.01 * rng.normal(size=(N, 2))
+
+    def at(s, w_s):
+        d_q, d_v, _ = _deviation(s)
+        r = formation.reference(s)
+        return _control(formation, s, r.q_desired + d_q, r.v_desired + d_v, w_s)
+
+    terms, ref = at(t, w)
+    # rho = c^{-1} r = c^{-1} u - q' (eq. 11).
+    _, d_v, _ = _deviation(t)
+    np.testing.assert_allclose(
+        terms.velocity - terms.rho, ref.v_desired + d_v, atol=1e-12
+    )
+    plus, _ = at(t + h, w + h * terms.integral_rate)
+    minus, _ = at(t - h, w - h * terms.integral_rate)
+    np.testing.assert_allclose(
+        terms.velocity_rate,
+        (plus.velocity - minus.velocity) / (2 * h),
+        rtol=1e-6,
+        atol=1e-6,
+    )
+
+
+def test_no_slip_force_keeps_the_speed_and_removes_the_sideways_velocity():
+    rng = np.random.default_rng(3)
+    mass, theta, omega = (
+        rng.uniform(0.5, 2, 4),
+        rng.uniform(-3, 3, 4),
+        rng.normal(size=4),
+    )
+    velocity = rng.normal(size=(4, 2))
+    drive = rng.normal(size=4)  # the wheels' force along the heading, N
+    h = np.stack([np.cos(theta), np.sin(theta)], -1)
+    h_perp = np.stack([-h[:, 1], h[:, 0]], -1)
+    reaction = law.no_slip_force(mass, theta, velocity, omega, settling_rate=7.0)
+    acceleration = (drive[:, None] * h + reaction) / mass[:, None]
+    # d/dt (q' . h) = q'' . h + q' . (omega h_perp), likewise for h_perp.
+    v_dot = np.sum(acceleration * h, -1) + omega * np.sum(velocity * h_perp, -1)
+    w_dot = np.sum(acceleration * h_perp, -1) - omega * np.sum(velocity * h, -1)
+    np.testing.assert_allclose(v_dot, drive / mass, atol=1e-12)
+    np.testing.assert_allclose(w_dot, -7.0 * np.sum(velocity * h_perp, -1), atol=1e-12)
+    # Rolling along the heading, the reaction is the centripetal force.
+    along = 1.5 * h
+    np.testing.assert_allclose(
+        law.no_slip_force(mass, theta, along, omega),
+        (mass * omega * 1.5)[:, None] * h_perp,
+        atol=1e-12,
+    )
+
+
 def test_wrap_angle_range():
     x = np.array([-np.pi, np.pi, 3 * np.pi, 0.1, -7.0])
     w = law.wrap_angle(x)

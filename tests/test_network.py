@@ -17,6 +17,7 @@ from tests.test_systems import (
     PERIOD,
     S0,
     SYNC_GAINS,
+    VELOCITY0,
     W0,
     _expected_terms,
     _fix_sync_inputs,
@@ -47,7 +48,9 @@ def _update(system, x, refs, t, held_next, age_next):
     context.SetTime(t)
     _fix_sync_inputs(system, context, x, refs)
     hold = np.concatenate([x[0], held_next, [0.0, age_next]])
-    context.SetDiscreteState(np.concatenate([FORCE0, W0, S0, MASS0, MASS_RATE0, hold]))
+    context.SetDiscreteState(
+        np.concatenate([FORCE0, W0, S0, MASS0, MASS_RATE0, hold, VELOCITY0])
+    )
     return system.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
 
 

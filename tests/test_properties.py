@@ -115,25 +115,34 @@ def formations(draw):
 @given(formation=formations(), t=_finite(1e-3, 5.0))
 def test_formation_derivatives_match_finite_differences(formation, t):
     h = 1e-4
-    before, now, after = (formation.reference(s) for s in (t - h, t, t + h))
+    at = [formation.reference(t + k * h) for k in (-2, -1, 0, 1, 2)]
+
+    def rate(name):
+        # Five-point central difference: truncation h^4 x^(5) / 30, so even
+        # a sharply curved rounded rectangle (m << 1) is differentiated to
+        # well inside the tolerance (three points once missed by 1.03e-5).
+        x = [getattr(r, name) for r in at]
+        return (x[0] - 8 * x[1] + 8 * x[3] - x[4]) / (12 * h)
+
+    now = at[2]
     for value, first, second in (
         ("q_desired", "v_desired", "a_desired"),
         ("c", "c_dot", "c_ddot"),
     ):
         x, x1, x2 = (getattr(now, name) for name in (value, first, second))
-        # Truncation h^2 x''' / 6 ~ 1e-9 x''' and the rounding of x / h stay
-        # below 1e-5 of the largest of |x|, |x'|, |x''| (rates <= 5 / s).
+        # The rounding of x / h stays below 1e-5 of the largest of |x|,
+        # |x'|, |x''| (rates <= 5 / s).
         scale = max(np.max(np.abs(x)), np.max(np.abs(x1)), np.max(np.abs(x2)), 1.0)
         np.testing.assert_allclose(
             x1,
-            (getattr(after, value) - getattr(before, value)) / (2 * h),
+            rate(value),
             rtol=0,
             atol=1e-5 * scale,
             err_msg=f"{first} vs central differences of {value}",
         )
         np.testing.assert_allclose(
             x2,
-            (getattr(after, first) - getattr(before, first)) / (2 * h),
+            rate(first),
             rtol=0,
             atol=1e-5 * scale,
             err_msg=f"{second} vs central differences of {first}",

@@ -285,6 +285,12 @@ BAD_INPUTS = [
     ("formation: {m: {initial: 1, finale: 2}}", ["'formation.m.finale'"]),
     ("controller: {beta: fast}", ["controller.beta", "'fast'"]),
     ("robots: {drive: 3}", ["robots.drive", "3"]),
+    ("robots: {no_slip: sometimes}", ["robots.no_slip", "'sometimes'"]),
+    ("controller: {heading_target: north}", ["controller.heading_target", "north"]),
+    (
+        "controller: {heading_velocity_deadband: 0}",
+        ["heading_velocity_deadband", "0.0"],
+    ),
     ("robots: {count: 2.5}", ["robots.count", "2.5"]),
     ("robots: {mass: true}", ["robots.mass", "true"]),
     ("controller: {k_p: false}", ["controller.k_p", "false"]),

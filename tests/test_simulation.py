@@ -149,7 +149,9 @@ def test_adaptive_law_moves_the_mass_estimate(small_scenario):
 
 def test_differential_drive_tracks_a_growing_rotating_triangle():
     # Like the paper's first experiment (Section V-A): three wheeled robots on
-    # a circle growing from 2.4 m to 4.8 m while it turns by 120 degrees.
+    # a circle growing from 2.4 m to 4.8 m while it turns by 120 degrees,
+    # with the no-slip wheels, force-facing heading and 50-ms loop of
+    # scenarios/experiments.yaml.
     rational = "profile: rational"
     phases = ", ".join(
         f"{{initial: {d}, final: {d + 120}, {rational}}}" for d in (30, 150, 270)
@@ -168,8 +170,10 @@ def test_differential_drive_tracks_a_growing_rotating_triangle():
             f"formation.phase_deg=[{phases}]",
             "formation.coupling=curve_frame",
             "robots.initial_heading_deg=[120, 240, 0]",
-            "controller.period=0.2",
-            "log_period=0.2",
+            "controller.period=0.05",
+            "log_period=0.05",
+            "controller.heading_target=velocity",
+            "robots.no_slip=true",
             "controller.beta=1",
             "controller.Lambda=2",
             "controller.K_eps=5",

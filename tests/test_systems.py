@@ -165,6 +165,7 @@ MASS0 = np.array([1.2, 1.45])  # kg, the mass estimate held in the state
 S0 = np.array([0.3, -0.1])  # s_k held in the sampled state
 MASS_RATE0 = np.array([0.5, -0.4])  # kg/s, M hat'_k held in the sampled state
 FORCE0 = np.array([7.0, -3.0])  # N, the previously held force
+VELOCITY0 = np.array([0.4, -0.2, 0.05, 0.1])  # the held [v, v'] (m/s, m/s^2)
 
 
 def _sync_context(system, mode, x, refs):
@@ -175,7 +176,7 @@ def _sync_context(system, mode, x, refs):
         context.SetContinuousState(np.concatenate([W0, MASS0]))
     else:
         context.SetDiscreteState(
-            np.concatenate([FORCE0, W0, S0, MASS0, MASS_RATE0, HOLD0])
+            np.concatenate([FORCE0, W0, S0, MASS0, MASS_RATE0, HOLD0, VELOCITY0])
         )
     return context
 
@@ -285,21 +286,25 @@ def test_differential_drive_plant_ports():
     _assert_accessor(plant.get_applied_wrench_output_port(), "applied_wrench")
 
 
+@pytest.mark.parametrize("no_slip", [False, True])
 @pytest.mark.parametrize("theta", [0.0, 0.4, np.pi / 2, 2.5, -2.0])
-def test_differential_drive_plant_derivatives(theta):
-    """Eqs. 45-46: the force acts along the heading, torque (R/r)(tl - tr)."""
+def test_differential_drive_plant_derivatives(theta, no_slip):
+    """Eqs. 45-46: the force acts along the heading, torque (R/r)(tl - tr);
+    with no slip the ground adds its lateral reaction."""
     mass, inertia, r, R = 2.0, 0.3, 0.0975, 0.165
     tau_l, tau_r = 0.7, -0.2
-    plant = _diff_drive()
+    plant = _diff_drive(no_slip=no_slip)
+    assert plant.no_slip == no_slip
     context = plant.CreateDefaultContext()
     x = np.array([0.5, -1.0, theta, 0.3, -0.2, 0.9])
     context.SetContinuousState(x)
     plant.get_wheel_torques_input_port().FixValue(context, [tau_l, tau_r])
     force = np.array([np.cos(theta), np.sin(theta)]) * (tau_l + tau_r) / r
     torque = R / r * (tau_l - tau_r)
+    ground = law.no_slip_force(mass, theta, x[3:5], x[5]) if no_slip else 0.0
     np.testing.assert_allclose(
         plant.EvalTimeDerivatives(context).CopyToVector(),
-        np.concatenate([x[3:6], force / mass, [torque / inertia]]),
+        np.concatenate([x[3:6], (force + ground) / mass, [torque / inertia]]),
         atol=ATOL,
     )
     np.testing.assert_allclose(
@@ -307,6 +312,33 @@ def test_differential_drive_plant_derivatives(theta):
         [*force, torque],
         atol=ATOL,
     )
+
+
+@pytest.mark.parametrize("no_slip", [False, True])
+def test_differential_drive_plant_turning_under_constant_wheel_torques(no_slip):
+    """Unequal wheel torques from rest: with no slip the robot rolls along
+    its heading at the speed the wheels' force gives (v' = F / m), and the
+    ground removes a sideways start velocity; without it the robot slides."""
+    mass, r = 2.0, 0.0975
+    tau_l, tau_r = 0.2, 0.0
+    plant = _diff_drive(no_slip=no_slip)
+    simulator = Simulator(plant)
+    context = simulator.get_mutable_context()
+    context.SetContinuousState([0.0, 0.0, 0.0, 0.0, 0.05, 0.0])  # sideways
+    plant.get_wheel_torques_input_port().FixValue(context, [tau_l, tau_r])
+    simulator.get_mutable_integrator().set_target_accuracy(1e-10)
+    simulator.AdvanceTo(1.0)
+    x = context.get_continuous_state_vector().CopyToVector()
+    theta = x[2]
+    assert theta > 0.5  # it has turned
+    lateral = -np.sin(theta) * x[3] + np.cos(theta) * x[4]
+    speed = np.cos(theta) * x[3] + np.sin(theta) * x[4]
+    if no_slip:
+        assert abs(lateral) == pytest.approx(0.05 * np.exp(-10.0), rel=1e-4)
+        assert speed == pytest.approx((tau_l + tau_r) / r / mass * 1.0, rel=1e-6)
+    else:
+        # The velocity keeps its old direction: it now has a sideways part.
+        assert abs(lateral) > 0.1
 
 
 def test_wheel_torque_map_ports():
@@ -372,7 +404,7 @@ SYNC_INPUTS = {
     "neighbor_reference_next": layout.REFERENCE_SIZE,
     "measurement_noise": 12,
 }
-SYNC_OUTPUTS = {"force": 2, "integral": 2, "mass_estimate": 2}
+SYNC_OUTPUTS = {"force": 2, "integral": 2, "mass_estimate": 2, "reference_velocity": 4}
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -393,6 +425,7 @@ def test_sync_controller_ports(mode):
     _assert_accessor(sync.get_force_output_port(), "force")
     _assert_accessor(sync.get_integral_output_port(), "integral")
     _assert_accessor(sync.get_mass_estimate_output_port(), "mass_estimate")
+    _assert_accessor(sync.get_reference_velocity_output_port(), "reference_velocity")
 
 
 def test_sync_controller_rejects_an_unknown_mode():
@@ -414,7 +447,8 @@ def test_sync_controller_initial_state():
         state[:10], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.3, 1.3, 0.0, 0.0], atol=0.0
     )
     np.testing.assert_array_equal(state[10:22], 0.0)
-    np.testing.assert_array_equal(state[22:], np.inf)
+    np.testing.assert_array_equal(state[22:24], np.inf)
+    np.testing.assert_array_equal(state[24:], 0.0)  # reference velocity
 
 
 @pytest.mark.parametrize("t", [0.0, 0.7])
@@ -440,6 +474,11 @@ def test_sync_controller_continuous_force_and_derivatives(t):
     np.testing.assert_allclose(
         sync.get_mass_estimate_output_port().Eval(context), MASS0, atol=0.0
     )
+    np.testing.assert_allclose(
+        sync.get_reference_velocity_output_port().Eval(context),
+        np.concatenate([terms.velocity, terms.velocity_rate]),
+        atol=ATOL_LARGE,
+    )
 
 
 def test_sync_controller_sampled_period_and_offset():
@@ -462,6 +501,9 @@ def test_sync_controller_sampled_updates(t):
         sync.get_force_output_port().Eval(context), FORCE0, atol=0.0
     )
     np.testing.assert_allclose(
+        sync.get_reference_velocity_output_port().Eval(context), VELOCITY0, atol=0.0
+    )
+    np.testing.assert_allclose(
         sync.get_integral_output_port().Eval(context), W0, atol=0.0
     )
     np.testing.assert_allclose(
@@ -476,7 +518,12 @@ def test_sync_controller_sampled_updates(t):
         np.concatenate([terms.force, w1, terms.integral_rate, mass1, terms.mass_rate]),
         atol=ATOL_LARGE,
     )
-    np.testing.assert_array_equal(first[10:], HOLD0)  # no drops: hold untouched
+    np.testing.assert_array_equal(first[10:24], HOLD0)  # no drops: untouched
+    np.testing.assert_allclose(
+        first[24:],
+        np.concatenate([terms.velocity, terms.velocity_rate]),
+        atol=ATOL_LARGE,
+    )
 
     context.SetDiscreteState(first)
     second = sync.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
@@ -644,6 +691,7 @@ def _heading_context(system, x, ref, force, mass):
     system.get_reference_input_port().FixValue(context, ref)
     system.get_force_input_port().FixValue(context, force)
     system.get_mass_estimate_input_port().FixValue(context, mass)
+    system.get_reference_velocity_input_port().FixValue(context, np.zeros(4))
     system.get_measurement_noise_input_port().FixValue(context, np.zeros(12))
     return context
 
@@ -672,6 +720,7 @@ def test_heading_controller_ports(mode):
             "reference": layout.REFERENCE_SIZE,
             "force": 2,
             "mass_estimate": 2,
+            "reference_velocity": 4,
             "measurement_noise": 12,
         },
         {"heading_torque": 1},
@@ -681,6 +730,7 @@ def test_heading_controller_ports(mode):
     _assert_accessor(heading.get_reference_input_port(), "reference")
     _assert_accessor(heading.get_force_input_port(), "force")
     _assert_accessor(heading.get_mass_estimate_input_port(), "mass_estimate")
+    _assert_accessor(heading.get_reference_velocity_input_port(), "reference_velocity")
     _assert_accessor(heading.get_heading_torque_output_port(), "heading_torque")
 
 
@@ -753,6 +803,47 @@ def test_heading_controller_closed_forms(mode):
         inertia * (e_ddot_y - k_v * omega - k_p * theta),
         atol=ATOL,
     )
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_heading_controller_velocity_target_faces_the_reference_velocity(mode):
+    refs = _references(0.7)
+    x = _states(refs)[1]
+    velocity = np.array([0.0, -2.0, 0.3, 0.1])
+    heading = HeadingController(
+        mode=mode,
+        period=PERIOD,
+        target="velocity",
+        velocity_deadband=0.05,
+        **HEADING_GAINS,
+    )
+    context = _heading_context(heading, x, refs[1], [1.0, 2.0], [1.0, 1.0])
+    heading.get_reference_velocity_input_port().FixValue(context, velocity)
+    expected = law.velocity_heading_law(
+        velocity=velocity[0:2],
+        velocity_rate=velocity[2:4],
+        theta=x[layout.HEADING],
+        omega=x[layout.HEADING_RATE],
+        inertia=HEADING_GAINS["rotational_inertia"],
+        k_p=HEADING_GAINS["k_p"],
+        k_v=HEADING_GAINS["k_v"],
+        deadband=0.05,
+    )
+    torque = _heading_torque(heading, mode, context)
+    np.testing.assert_allclose(torque, expected, atol=ATOL)
+    # Not the goal: the position error does not enter.
+    x[layout.POSITION] += [0.3, -0.2]
+    heading.get_state_input_port().FixValue(context, x)
+    np.testing.assert_allclose(
+        _heading_torque(heading, mode, context), expected, atol=ATOL
+    )
+
+
+def test_heading_controller_rejects_an_unknown_target():
+    with pytest.raises(ValueError, match=r"controller\.heading_target .*'north'"):
+        HeadingController(
+            mode="sampled", period=PERIOD, target="north", **HEADING_GAINS
+        )
 
 
 def test_heading_controller_sampled_holds_the_torque():

@@ -13,21 +13,33 @@
 # Root keys beginning with an underscore are private: they hold the shared
 # parts (YAML anchors) and are not scenarios.
 #
-# Caution, measured with these files: with the paper's heading gains and its
-# 200-ms sampling, k_v h = 2, the sampled heading loop (eq. 23) is on its
-# stability limit: inside the dead band its torque I k_v (0 - omega), held
-# for h, maps the turn rate omega to -omega at every sample, undamped. After
-# the transient the robots keep turning back and forth between samples (at
-# the samples the heading is constant): at 30 s of paper_triangle
-# |omega| = 139, 22, 27 rad/s (a swing of up to 6.9 rad within a sample),
-# in paper_ellipse_adaptive up to 2.9e4 rad/s, where the zero initial mass
-# estimate makes q'' = force / M hat, and so the heading's feed-forward,
-# huge at first. This dominates the wheel torques (Fig. 13). The position
-# errors converge nevertheless, but not with a better-damped heading: with
-# k_v = 5, 6 or 8 (k_p = 10) the robots of paper_triangle and
-# paper_triangle_nonsync run away (errors of 1e5 to 1e8 m at 30 s), with
-# k_v = 9 those of the non-synchronous run do, and in continuous mode both
-# end 88 to 99 m off.
+# Where these runs depart from the paper, and why (measured with these
+# files; `drake-formation simulate --scenario NAME --set KEY=VALUE` repeats
+# each measurement):
+#
+# - The robots roll without slipping sideways (robots.no_slip), as real
+#   wheels do; the paper's model (eq. 1 with eq. 45) lets a robot slide.
+# - The heading controller turns each robot along its reference velocity
+#   c^-1 u (eq. 10), the velocity the synchronous law steers it to
+#   (controller.heading_target: velocity), not toward its goal as eq. 23
+#   does. With no-slip wheels and the goal-facing law, the synchronous
+#   triangle never converges: its robots stay 6 to 7 m off their goals from
+#   10 s to 60 s, stopping and starting, while the law asks for up to 180 N
+#   across their headings, which the wheels cannot deliver (the synchronous
+#   integral and the neighbours' terms point the force away from the goal;
+#   controller.heading_target=goal duration=60; the non-synchronous run
+#   converges). Turning toward the wanted force instead makes the robots
+#   swing back and forth (the force depends on the robot's velocity, which
+#   turns with it); the reference velocity does not depend on the heading.
+# - The controller runs every 50 ms, not 200 ms. The plant here takes
+#   wheel torques; at 200 ms the sampled loops with the paper's gains are
+#   too slow: the heading loop, k_v h = 10 x 0.2 = 2, is on its stability
+#   limit (its torque maps omega to -omega at every sample; RMS turn rate
+#   4.0 rad/s over the first 10 s of paper_triangle, against 0.40 rad/s
+#   at 50 ms), and paper_ellipse_adaptive blows up (the integrator fails at
+#   13.6 s; controller.period=0.2 log_period=0.2). The P3-DX's own
+#   controller closes its wheel loops far faster than the paper's 200-ms
+#   loop, which this torque-level model does not have.
 
 _p3dx: &p3dx
   count: 3                        # paper
@@ -43,27 +55,35 @@ _p3dx: &p3dx
   rotational_inertia: 0.053       # kg m^2
   wheel_radius: 0.0975            # m; a P3-DX wheel (package default)
   half_wheel_base: 0.165          # m; a P3-DX (package default)
+  no_slip: true                   # real wheels (default false: eq. 1; see above)
 
 # The experiments' digital controller, shared by both cases.
 _experiment_controller: &experiment_controller
   mode: sampled                   # paper: a digital controller
-  period: 0.2                     # paper: sampling period 200 ms
+  period: 0.05                    # s; paper: 200 ms (see above)
   topology: ring                  # paper: neighbours i - 1 and i + 1 mod 3
   k_p: 10.0                       # paper: K_p = diag(10, 10)
   k_v: 10.0                       # paper: K_v = diag(10, 10)
-  # Our choice (eq. 23 is undefined at e = 0), the package default.
+  heading_target: velocity        # paper: goal, eq. 23 (see above)
+  # Our choice: below 1 mm/s the reference velocity's direction means
+  # little, and the robot keeps its heading (the package default).
+  heading_velocity_deadband: 0.001  # m/s
+  # Unused with heading_target velocity; the package default.
   heading_deadband: 0.001         # m
 
 # The plant is continuous; the wheel map (47)-(48) turns the held force into
-# wheel torques through the current heading, so the translation between
-# samples depends on the turning heading and RK2 at the 0.2-s sample is far
-# from exact (measured: peak position error 4.1 m instead of 1.0 m). Fixed
-# RK2 steps of 2 ms (100 per sample) agree with error-controlled RK3 at
-# accuracy 1e-8 to 1 mm in the peak errors.
+# wheel torques through the current heading, so the motion between samples
+# depends on the turning heading and RK2 at the sample (the sampled-mode
+# default) is not exact. Error-controlled RK3 at accuracy 1e-8 agrees with
+# accuracy 1e-9 and with fixed 1-ms RK2 steps to 3 digits in every peak and
+# RMS error of the three runs (e.g. paper_triangle: peak |e| 0.7641 m and
+# peak |eps| 0.4809 m with all three) and is the fastest of them (about 4 s
+# a run, against 6 s and 18 s).
 _experiment_simulator: &experiment_simulator
-  integration_scheme: runge_kutta2
-  max_step_size: 0.001            # s
-  use_error_control: false
+  integration_scheme: runge_kutta3
+  accuracy: 1.0e-8
+  max_step_size: 0.01             # s
+  use_error_control: true
 
 # Case 1 (Section V-A): the triangle. Robot i sits at angle phi_i(t) on the
 # triangle's circumcircle of radius R(t) (eq. 38: a = b = R, m = 1).
@@ -73,30 +93,28 @@ _triangle: &triangle
   duration: 30.0
   robots:
     <<: *p3dx
-    # The paper does not give the start. Robots start at rest on their
-    # vertices of the initial triangle (R = 2.4 m, angles 30, 150, 270 deg),
-    # facing along the circle (the desired direction of travel, counter-
-    # clockwise: phi_i + 90 deg), except that robot 0 is 10 cm outside its
-    # vertex (radially, along 30 deg), as if placed by hand.
+    # The paper does not give the start. The robots start at rest near
+    # their vertices of the initial triangle (R = 2.4 m; angles 30, 150,
+    # 270 deg), facing about along the circle, the desired direction of
+    # travel (counter-clockwise: phi_i + 90 deg = 120, 240, 0 deg), as if
+    # placed by hand. From the exact vertices and tangents every robot would
+    # do the same and eps would stay 0, an empty comparison.
     #
-    # Why the offset: from the exactly symmetric start (every robot on its
-    # vertex, tangent heading) every c_i e_i would be equal under a wheel map
-    # that delivered the projection of the force on the heading, so eps = 0
-    # and the comparison with non-synchronous control is empty; eqs. (47)-(48)
-    # break the 120-deg symmetry and give eps of 0.6 m (sync) against 0.45 m
-    # (non-sync). The run is very sensitive to the start (the heading loop
-    # is on its stability limit; see the caution above): over 40
-    # random starts (headings +-15 deg, positions +-0.15 m about this one)
-    # synchronous control cut the RMS synchronization error by a median 37 %
-    # (in 85 % of the starts) and the peak one by 33 % (72 %), with about the
-    # same position errors. This start is one whose ratios are near those
-    # medians: 0.65 (peak position), 0.89 (RMS position), 0.51 (peak eps),
-    # 0.58 (RMS eps), sync over non-sync.
+    # How much better synchronous control does depends on the start, so
+    # the start is chosen as a typical one. Over 40 random starts (each x
+    # and y within 0.15 m of the vertex, each heading within 15 deg of the
+    # tangent, about robot 0 at 2.5 m on its 30-deg ray and the tangents;
+    # docs/studies/triangle_random_starts.md gives the command) the
+    # synchronous run had the lower peak and RMS |eps| in every start
+    # (median ratios 0.62 and 0.56), with about the same position errors
+    # (median ratios 0.93 peak, 0.96 RMS); every run of both ended within
+    # 0.2 mm of its goal. This start is that study's sample 13, the one
+    # nearest those medians, rounded to 1 mm and 0.1 deg.
     initial_position:
-      - [2.165, 1.25]             # 2.5 m along 30 deg (the vertex is at 2.4 m)
-      - [-2.078461, 1.2]          # the vertex at 150 deg
-      - [0.0, -2.4]               # the vertex at 270 deg
-    initial_heading_deg: [120.0, 240.0, 0.0]
+      - [2.299, 1.395]
+      - [-1.994, 1.268]
+      - [0.022, -2.362]
+    initial_heading_deg: [118.9, 248.6, 12.0]
   formation:
     # paper: R(t) = R0 + (Rf - R0) t / (t + exp(1 - t)), eq. (39),
     # R0 = 2.4 m, Rf = 4.8 m; a = b = R(t) (eq. 38).
@@ -130,7 +148,7 @@ _triangle: &triangle
     faults: []
     abandon: []
   simulator_config: *experiment_simulator
-  log_period: 0.2                 # s; one sample per control period
+  log_period: 0.05                # s; one sample per control period
   random_seed: 0
 
 paper_triangle:
@@ -194,5 +212,5 @@ paper_ellipse_adaptive:
     faults: []
     abandon: []
   simulator_config: *experiment_simulator
-  log_period: 0.2                 # s; one sample per control period
+  log_period: 0.05                # s; one sample per control period
   random_seed: 0

@@ -17,6 +17,7 @@ from drake_formation.systems import layout, sensors
 from drake_formation.systems.planner import TIME_SLACK
 
 MODES = ("continuous", "sampled")
+HEADING_TARGETS = ("goal", "velocity")  # see HeadingController
 
 # Numeric parameter entries of the sync controllers; K_r follows, per robot.
 _BETA, _LAMBDA, _K_EPS, _GAMMA, _K_R = range(5)
@@ -48,6 +49,11 @@ def _coupled_error(reference, state):
         e,
         e_dot,
     )
+
+
+def _velocity_block(terms):
+    """[v, v'] per robot, raveled: ``terms``' reference velocity and rate."""
+    return np.concatenate([terms.velocity, terms.velocity_rate], axis=-1).ravel()
 
 
 def _read(state, noise):
@@ -115,7 +121,11 @@ class _SyncControllerBase(LeafSystem):
     state is that sample: [force, w_k, s_k, M hat_k, M hat'_k], each block
     2 per robot, then the network's hold: the last neighbour readings
     received (i-1, then i+1; 6 per robot each) and how long ago (2 per
-    robot, s; inf: never).
+    robot, s; inf: never), then the reference velocity (4 per robot).
+
+    ``reference_velocity`` is [v, v'] per robot: the velocity c^{-1} u the
+    law steers the robot to (eq. 10), m/s, and its rate, m/s^2
+    (``law.LawTerms``), for a heading controller that faces it.
 
     Links (sampled mode): while robot i's link from a neighbour is down
     (``links_down``), it uses the last reading received; once that is older
@@ -163,6 +173,7 @@ class _SyncControllerBase(LeafSystem):
         self._blocks = [slice(2 * n * k, 2 * n * (k + 1)) for k in range(5)]
         self._held = (slice(10 * n, 16 * n), slice(16 * n, 22 * n))
         self._age = slice(22 * n, 24 * n)
+        self._velocity = slice(24 * n, 28 * n)
         force, w, _, mass, _ = self._blocks
         if mode == "continuous":
             self.DeclareContinuousState(
@@ -182,8 +193,14 @@ class _SyncControllerBase(LeafSystem):
             state_slice = self._continuous_slice_port
             self._integral_port = state_slice("integral", slice(0, 2 * n))
             self._mass_port = state_slice("mass_estimate", slice(2 * n, 4 * n))
+            self._velocity_port = self.DeclareVectorOutputPort(
+                "reference_velocity",
+                4 * n,
+                lambda c, o: o.SetFromVector(_velocity_block(self._terms.Eval(c)[0])),
+                prerequisites_of_calc={self._terms.ticket()},
+            )
         else:
-            sample0 = np.zeros(24 * n)
+            sample0 = np.zeros(28 * n)
             sample0[mass] = mass0
             sample0[self._age] = np.inf
             self.DeclareDiscreteState(sample0)
@@ -191,6 +208,9 @@ class _SyncControllerBase(LeafSystem):
             self._force_port = self._discrete_slice_port("force", force)
             self._integral_port = self._discrete_slice_port("integral", w)
             self._mass_port = self._discrete_slice_port("mass_estimate", mass)
+            self._velocity_port = self._discrete_slice_port(
+                "reference_velocity", self._velocity
+            )
 
     def _continuous_slice_port(self, name, index):
         return self.DeclareVectorOutputPort(
@@ -218,6 +238,9 @@ class _SyncControllerBase(LeafSystem):
 
     def get_mass_estimate_output_port(self):
         return self._mass_port
+
+    def get_reference_velocity_output_port(self):
+        return self._velocity_port
 
     def _gains(self, context):
         p = context.get_numeric_parameter(0).value()
@@ -317,7 +340,7 @@ class _SyncControllerBase(LeafSystem):
             context, w.reshape(n, 2), mass.reshape(n, 2), previous
         )
         if hold is None:
-            hold = previous[10 * n :]
+            hold = previous[10 * n : 24 * n]
         discrete_state.get_mutable_vector().SetFromVector(
             np.concatenate(
                 [
@@ -327,6 +350,7 @@ class _SyncControllerBase(LeafSystem):
                     mass,
                     terms.mass_rate.ravel(),
                     hold,
+                    _velocity_block(terms),
                 ]
             )
         )
@@ -350,6 +374,7 @@ class SyncController(_SyncControllerBase):
         - force
         - integral
         - mass_estimate
+        - reference_velocity
 
     Reads its own and its ring neighbours' (i-1, i+1) states and references
     (layouts in :mod:`drake_formation.systems.layout`), each reading plus
@@ -453,6 +478,7 @@ class FleetSyncController(_SyncControllerBase):
         - force
         - integral
         - mass_estimate
+        - reference_velocity
 
     ``state`` and ``reference`` are all robots' vectors one after the other
     (n x 6 and n x 20); ``neighbor_state`` and ``neighbor_reference`` are
@@ -536,12 +562,17 @@ class HeadingController(LeafSystem):
         - reference
         - force
         - mass_estimate
+        - reference_velocity
         - measurement_noise
         output_ports:
         - heading_torque
 
-    Turns each robot toward its desired position, theta^d = atan2(e_y, e_x),
-    and outputs tau_theta times the reference's actuator gain. The desired
+    With ``target`` "goal" (eq. 23) it turns each robot toward its desired
+    position, theta^d = atan2(e_y, e_x); with "velocity" along the velocity
+    its synchronous controller steers it to (``reference_velocity``,
+    ``law.velocity_heading_law``), whose dead band is ``velocity_deadband``
+    (m/s); in sampled mode that is the velocity computed at t_{k-1}.
+    It outputs tau_theta times the reference's actuator gain. The desired
     heading's second derivative needs e'' = q^d'' - q''; q'' is taken as
     ``force`` / ``mass_estimate`` (zero where the estimate is not positive).
     In ``sampled`` mode the torque is computed at t_k and held; ``force`` is
@@ -556,6 +587,7 @@ class HeadingController(LeafSystem):
         max_torque: the largest |heading torque|, N m (one number, or one per
             robot; inf: none).
         count: how many robots (1 per robot; n for a fleet).
+        target: "goal" or "velocity" (see above). velocity_deadband: m/s.
     """
 
     def __init__(
@@ -569,9 +601,18 @@ class HeadingController(LeafSystem):
         deadband: float,
         count: int = 1,
         max_torque=np.inf,
+        target: str = "goal",
+        velocity_deadband: float = 0.001,
     ):
         super().__init__()
         _check_timing(mode, period)
+        if target not in HEADING_TARGETS:
+            raise ValueError(
+                f"controller.heading_target must be one of {HEADING_TARGETS}, "
+                f"got {target!r}"
+            )
+        self._target = target
+        self._velocity_deadband = float(velocity_deadband)
         self._count = n = count
         self._max_torque = np.broadcast_to(np.asarray(max_torque, dtype=float), (n,))
         inertia = np.broadcast_to(np.asarray(rotational_inertia, dtype=float), (n,))
@@ -584,6 +625,7 @@ class HeadingController(LeafSystem):
         )
         self._force_port = self.DeclareVectorInputPort("force", 2 * n)
         self._mass_port = self.DeclareVectorInputPort("mass_estimate", 2 * n)
+        self._velocity_port = self.DeclareVectorInputPort("reference_velocity", 4 * n)
         self._noise_port = self.DeclareVectorInputPort(
             "measurement_noise", sensors.NOISE_SIZE * n
         )
@@ -612,6 +654,9 @@ class HeadingController(LeafSystem):
     def get_mass_estimate_input_port(self):
         return self._mass_port
 
+    def get_reference_velocity_input_port(self):
+        return self._velocity_port
+
     def get_measurement_noise_input_port(self):
         return self._noise_port
 
@@ -624,6 +669,19 @@ class HeadingController(LeafSystem):
         noise = _fields(self._noise_port.Eval(context), n)
         x = _read(_fields(self._state_port.Eval(context), n), noise[:, sensors.SELF])
         ref = _fields(self._reference_port.Eval(context), n)
+        if self._target == "velocity":
+            velocity = self._velocity_port.Eval(context).reshape(n, 4)
+            torque = law.velocity_heading_law(
+                velocity=velocity[:, 0:2],
+                velocity_rate=velocity[:, 2:4],
+                theta=x[:, layout.HEADING],
+                omega=x[:, layout.HEADING_RATE],
+                inertia=p[3:],
+                k_p=p[0],
+                k_v=p[1],
+                deadband=self._velocity_deadband,
+            )
+            return self._scaled(ref, torque)
         mass = self._mass_port.Eval(context)
         acceleration = np.divide(
             self._force_port.Eval(context), mass, out=np.zeros(2 * n), where=mass > 0.0
@@ -639,5 +697,8 @@ class HeadingController(LeafSystem):
             k_v=p[1],
             deadband=p[2],
         )
+        return self._scaled(ref, torque)
+
+    def _scaled(self, ref, torque):
         torque = ref[:, layout.ACTUATOR_GAIN] * torque
         return np.clip(torque, -self._max_torque, self._max_torque)

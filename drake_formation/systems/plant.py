@@ -69,6 +69,11 @@ class _Plant(LeafSystem):
         """Returns (n, 3): each robot's applied [tau_qx, tau_qy, tau_theta]."""
         raise NotImplementedError
 
+    def _reaction(self, x, p):
+        """Returns (n, 2): the ground's force on each robot besides the
+        applied wrench, N (none for a point mass)."""
+        return 0.0
+
     def _calc_wrench(self, context, output):
         x = context.get_continuous_state_vector().CopyToVector()
         p = context.get_numeric_parameter(0).value()
@@ -83,7 +88,7 @@ class _Plant(LeafSystem):
         wrench = self._wrench(context, x, p)
         xdot = np.empty((n, STATE_SIZE))
         xdot[:, 0:3] = x[:, 3:6]
-        xdot[:, 3:5] = wrench[:, 0:2] / p[0:n, None]
+        xdot[:, 3:5] = (wrench[:, 0:2] + self._reaction(x, p)) / p[0:n, None]
         xdot[:, 5] = wrench[:, 2] / p[n : 2 * n]
         derivatives.get_mutable_vector().SetFromVector(xdot.ravel())
 
@@ -140,23 +145,47 @@ class DifferentialDrivePlant(_Plant):
         - state
         - applied_wrench
 
-    ``wheel_torques`` is [tau_l, tau_r] per robot (N m). The force acts along
-    the heading only: tau_q = [cos theta, sin theta](tau_l + tau_r)/r
-    (eq. 45), tau_theta = (R/r)(tau_l - tau_r) (eq. 46). Translation
-    otherwise obeys the point-mass model of eq. 1, as in the paper.
+    ``wheel_torques`` is [tau_l, tau_r] per robot (N m). The wheels' force
+    acts along the heading only: tau_q = [cos theta, sin theta](tau_l +
+    tau_r)/r (eq. 45), tau_theta = (R/r)(tau_l - tau_r) (eq. 46);
+    ``applied_wrench`` is this drive wrench.
+
+    With ``no_slip`` (a real robot's wheels) the ground adds the lateral
+    reaction of ``law.no_slip_force``, so the robot moves along its heading
+    (q' = v [cos theta, sin theta], a unicycle). Without it (the default),
+    translation obeys the point-mass model of eq. 1 literally, as the paper
+    writes it: nothing resists a sideways velocity, so a robot that turns
+    keeps sliding in its old direction.
 
     Args:
         mass: kg; rotational_inertia: kg m^2 (one number, or one per robot).
         wheel_radius: r, m. half_wheel_base: R, m (shared by all robots).
+        no_slip: whether the wheels hold the robot against sliding sideways.
     """
 
     def __init__(
-        self, *, mass, rotational_inertia, wheel_radius: float, half_wheel_base: float
+        self,
+        *,
+        mass,
+        rotational_inertia,
+        wheel_radius: float,
+        half_wheel_base: float,
+        no_slip: bool = False,
     ):
         _positive("wheel_radius", wheel_radius)
         _positive("half_wheel_base", half_wheel_base)
         super().__init__(mass, rotational_inertia, (wheel_radius, half_wheel_base))
+        self._no_slip = bool(no_slip)
         self._wheel_port = self.DeclareVectorInputPort("wheel_torques", 2 * self.count)
+
+    @property
+    def no_slip(self) -> bool:
+        return self._no_slip
+
+    def _reaction(self, x, p):
+        if not self._no_slip:
+            return 0.0
+        return law.no_slip_force(p[0 : self.count], x[:, 2], x[:, 3:5], x[:, 5])
 
     def get_wheel_torques_input_port(self):
         return self._wheel_port
