@@ -89,23 +89,24 @@ def test_ring_links_rejects_unknown_topology():
         law.ring_links(3, "star")
 
 
+def _deviated_control(formation, t, w):
+    """The law (terms, reference) at time t on the trajectory of _deviation."""
+    d_q, d_v, _ = _deviation(t)
+    r = formation.reference(t)
+    return _control(formation, t, r.q_desired + d_q, r.v_desired + d_v, w)
+
+
 @pytest.mark.parametrize("coupling", ["inverse_shape", "curve_frame"])
 def test_u_dot_is_the_exact_derivative_of_u(coupling):
     # acceleration = c^{-1}(u' - c' q') and r = u - c q', so
     # acceleration = c^{-1} r' + q'' along any trajectory with w' = s.
     formation = _formation(coupling)
     t, h = 0.8, 1e-5
-    rng = np.random.default_rng(2)
-    w = 0.01 * rng.normal(size=(N, 2))
-
-    def at(s, w_s):
-        d_q, d_v, d_a = _deviation(s)
-        r = formation.reference(s)
-        return _control(formation, s, r.q_desired + d_q, r.v_desired + d_v, w_s), d_a
-
-    (terms, ref), d_a = at(t, w)
-    (plus, ref_p), _ = at(t + h, w + h * terms.integral_rate)
-    (minus, ref_m), _ = at(t - h, w - h * terms.integral_rate)
+    w = 0.01 * np.random.default_rng(2).normal(size=(N, 2))
+    terms, ref = _deviated_control(formation, t, w)
+    d_a = _deviation(t)[2]
+    plus, ref_p = _deviated_control(formation, t + h, w + h * terms.integral_rate)
+    minus, ref_m = _deviated_control(formation, t - h, w - h * terms.integral_rate)
     r_plus = law.matvec(ref_p.c, plus.rho)
     r_minus = law.matvec(ref_m.c, minus.rho)
     r_dot = (r_plus - r_minus) / (2 * h)
@@ -335,22 +336,14 @@ def test_velocity_heading_law_turns_along_the_reference_velocity():
 def test_reference_velocity_is_c_inverse_u_and_its_rate_is_exact(coupling):
     formation = _formation(coupling)
     t, h = 0.8, 1e-5
-    rng = np.random.default_rng(4)
-    w = 0.01 * rng.normal(size=(N, 2))
-
-    def at(s, w_s):
-        d_q, d_v, _ = _deviation(s)
-        r = formation.reference(s)
-        return _control(formation, s, r.q_desired + d_q, r.v_desired + d_v, w_s)
-
-    terms, ref = at(t, w)
+    w = 0.01 * np.random.default_rng(4).normal(size=(N, 2))
+    terms, ref = _deviated_control(formation, t, w)
     # rho = c^{-1} r = c^{-1} u - q' (eq. 11).
-    _, d_v, _ = _deviation(t)
     np.testing.assert_allclose(
-        terms.velocity - terms.rho, ref.v_desired + d_v, atol=1e-12
+        terms.velocity - terms.rho, ref.v_desired + _deviation(t)[1], atol=1e-12
     )
-    plus, _ = at(t + h, w + h * terms.integral_rate)
-    minus, _ = at(t - h, w - h * terms.integral_rate)
+    plus, _ = _deviated_control(formation, t + h, w + h * terms.integral_rate)
+    minus, _ = _deviated_control(formation, t - h, w - h * terms.integral_rate)
     np.testing.assert_allclose(
         terms.velocity_rate,
         (plus.velocity - minus.velocity) / (2 * h),
