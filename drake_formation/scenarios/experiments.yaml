@@ -89,7 +89,7 @@ _experiment_simulator: &experiment_simulator
 # triangle's circumcircle of radius R(t) (eq. 38: a = b = R, m = 1).
 _triangle: &triangle
   # s; the formation has settled by then (R(20 s) = 4.8 m to 1e-7), and the
-  # errors are inside 5 cm after about 7 s.
+  # position errors stay inside 5 cm from 3.4 s (sync) and 3.05 s (non-sync).
   duration: 30.0
   robots:
     <<: *p3dx
