@@ -20,10 +20,10 @@ import time
 
 import numpy as np
 
-from drake_formation import law
-from drake_formation.diagram import make_formation
+from drake_formation.model import law
+from drake_formation.model.formation import make_formation
+from drake_formation.run import simulate
 from drake_formation.scenario import load_scenario
-from drake_formation.simulation import simulate
 
 
 def scenario_for(n, duration, build):
@@ -51,7 +51,7 @@ def numpy_loop(scenario):
     """The same sampled closed loop in plain NumPy: returns final positions."""
     ctrl = scenario.controller
     n, h = scenario.robots.count, ctrl.period
-    formation = make_formation(scenario)
+    formation = make_formation(scenario.formation, scenario.robots.count)
     mass = np.repeat(scenario.masses()[:, None], 2, axis=1)
     links = law.ring_links(n, ctrl.topology)
     ref = formation.reference(0.0)

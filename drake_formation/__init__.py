@@ -7,7 +7,7 @@ Formations", IEEE Trans. Robotics 25(5):1074-1086, 2009.
 Typical use::
 
     from drake_formation.scenario import load_scenario
-    from drake_formation.simulation import simulate
+    from drake_formation.run import simulate
 
     result = simulate(load_scenario(name="paper_sync"))
 """

@@ -9,8 +9,8 @@ import os
 import sys
 import time
 
-from drake_formation import metrics
-from drake_formation.formation import FormationError
+from drake_formation.analysis import metrics
+from drake_formation.model.formation import FormationError
 from drake_formation.montecarlo import StudyError
 from drake_formation.scenario import (
     ScenarioError,
@@ -268,7 +268,7 @@ class _Progress:
 
 
 def _simulate(args) -> int:
-    from drake_formation.simulation import simulate
+    from drake_formation.run import simulate
 
     scenario = load_scenario(args.file, name=args.scenario, overrides=args.overrides)
     _check_output(args.output)
@@ -296,12 +296,12 @@ def _list(args) -> int:
 
 
 def _diagram(args) -> int:
-    from drake_formation import diagrams
+    from drake_formation import drawings
 
     scenarios = select_scenarios(
         args.source, name=args.scenario, overrides=args.overrides
     )
-    files, shared = diagrams.distinct_diagram_files(scenarios)
+    files, shared = drawings.distinct_diagram_files(scenarios)
     folder = args.output_dir
     if os.path.exists(folder) and not os.path.isdir(folder):
         raise InputError(f"--output-dir is not a folder: {folder}")
@@ -317,23 +317,23 @@ def _diagram(args) -> int:
     # The .dot files first: they need no Graphviz.
     for file in files:
         path = os.path.join(folder, f"{file.stem}.dot")
-        diagrams.write_atomically(path, file.dot.encode("utf-8"))
+        drawings.write_atomically(path, file.dot.encode("utf-8"))
         print(f"wrote {path} ({file.description})")
-    if not diagrams.graphviz_available():
-        raise InputError(diagrams.graphviz_missing_message())
+    if not drawings.graphviz_available():
+        raise InputError(drawings.graphviz_missing_message())
     for file in files:
         try:
-            svg = diagrams.render_svg(file.dot)
-        except (diagrams.GraphvizNotFoundError, diagrams.GraphvizError) as error:
+            svg = drawings.render_svg(file.dot)
+        except (drawings.GraphvizNotFoundError, drawings.GraphvizError) as error:
             raise InputError(str(error)) from error
         path = os.path.join(folder, f"{file.stem}.svg")
-        diagrams.write_atomically(path, svg)
+        drawings.write_atomically(path, svg)
         print(f"wrote {path} ({file.description})")
     return 0
 
 
 def _figures(args) -> int:
-    from drake_formation import figures
+    from drake_formation.plots import figures
 
     if args.list:
         for name, description in figures.FIGURES.items():
@@ -366,8 +366,8 @@ def _figures(args) -> int:
 
 
 def _animate(args) -> int:
-    from drake_formation import animation
-    from drake_formation.simulation import Result
+    from drake_formation.plots import animation
+    from drake_formation.run import Result
 
     if not os.path.isfile(args.run):
         raise InputError(f"RUN.npz not found: {args.run}")

@@ -29,7 +29,7 @@ import typing
 
 import numpy as np
 
-from drake_formation import metrics
+from drake_formation.analysis import metrics
 from drake_formation.scenario import (
     ControllerUncertainty,
     Fault,
@@ -90,7 +90,7 @@ def sample_scenario(scenario, index: int):
     """
     from pydrake.common import RandomGenerator
 
-    from drake_formation.diagram import make_formation
+    from drake_formation.model.formation import make_formation
 
     u = scenario.uncertainty
     n = scenario.robots.count
@@ -142,7 +142,11 @@ def sample_scenario(scenario, index: int):
     ).tolist()
     q0 = scenario.initial_positions()
     if q0 is None:
-        q0 = make_formation(scenario).reference(0.0).q_desired
+        q0 = (
+            make_formation(scenario.formation, scenario.robots.count)
+            .reference(0.0)
+            .q_desired
+        )
     offset = np.reshape(drawn["initial_position_offset"], (n, 2))
     out.robots.initial_position = (q0 + offset).tolist()
     out.robots.initial_heading_deg = (
@@ -193,7 +197,7 @@ def run_sample(job: dict) -> dict:
     receive it. Never raises for a failing sample: the row then has
     ``status`` "failed" and the one-line ``error``.
     """
-    from drake_formation.simulation import simulate
+    from drake_formation.run import simulate
 
     start = time.perf_counter()
     row = {

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from drake_formation import animation
+from drake_formation.plots import animation
+from drake_formation.run import simulate
 from drake_formation.scenario import load_scenario
-from drake_formation.simulation import simulate
 
 SMALL = ["robots.count=4", "robots.mass=1.0", "duration=0.5"]
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from drake_formation.diagram import build_diagram
+from drake_formation.build import build_diagram
+from drake_formation.run import simulate
 from drake_formation.scenario import list_bundled_scenarios, load_scenario
-from drake_formation.simulation import simulate
 
 COMPARED = (
     "q",

@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from drake_formation import law, metrics
+from drake_formation.analysis import metrics
+from drake_formation.model import law
+from drake_formation.model.schedules import Schedule
+from drake_formation.run import check_scenario, simulate
 from drake_formation.scenario import list_bundled_scenarios, load_scenario
-from drake_formation.schedules import Schedule
-from drake_formation.simulation import check_scenario, simulate
 
 BUNDLED = list_bundled_scenarios()
 

@@ -1,4 +1,4 @@
-"""Tests of drake_formation.figures: files, selection, the measured table."""
+"""Tests of drake_formation.plots.figures: files, selection, the measured table."""
 
 import csv
 import dataclasses
@@ -7,9 +7,10 @@ import io
 import numpy as np
 import pytest
 
-from drake_formation import figures, law
+from drake_formation.model import law
+from drake_formation.plots import figures
+from drake_formation.run import simulate
 from drake_formation.scenario import load_scenario
-from drake_formation.simulation import simulate
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 # Long enough for paper_malfunction (abandonment at 0.75 s), short enough to

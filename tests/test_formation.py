@@ -1,9 +1,13 @@
 import numpy as np
 import pytest
 
-from drake_formation import jet
-from drake_formation.formation import FormationError, Reference, SuperellipseFormation
-from drake_formation.schedules import Schedule
+from drake_formation.model import jet
+from drake_formation.model.formation import (
+    FormationError,
+    Reference,
+    SuperellipseFormation,
+)
+from drake_formation.model.schedules import Schedule
 
 
 def _paper_formation(coupling="inverse_shape", n=20):

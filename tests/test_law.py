@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from drake_formation import law
-from drake_formation.formation import SuperellipseFormation
-from drake_formation.schedules import Schedule
+from drake_formation.model import law
+from drake_formation.model.formation import SuperellipseFormation
+from drake_formation.model.schedules import Schedule
 
 GAINS = dict(beta=15.0, Lambda=35.0, K_eps=10.0)
 N = 5

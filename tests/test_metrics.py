@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from drake_formation import metrics
+from drake_formation.analysis import metrics
 
 
 def test_peak_and_rms_over_active_robots():

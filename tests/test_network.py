@@ -4,10 +4,11 @@ measurements."""
 import numpy as np
 import pytest
 
-from drake_formation import law, metrics
-from drake_formation.diagram import make_formation
+from drake_formation.analysis import metrics
+from drake_formation.model import law
+from drake_formation.model.formation import make_formation
+from drake_formation.run import simulate
 from drake_formation.scenario import ScenarioError
-from drake_formation.simulation import simulate
 from drake_formation.systems import layout
 from drake_formation.systems.controllers import SyncController
 from tests.test_systems import (
@@ -115,7 +116,9 @@ def test_a_dropped_link_leaves_the_formation_synchronized_but_offset(small_scena
         )
         assert metrics.peak(result.position_error) < 0.2  # bounded
         assert metrics.peak(result.sync_error[-20:]) < 1e-8  # synchronized
-        ref = make_formation(scenario).reference(result.t[-1])
+        ref = make_formation(scenario.formation, scenario.robots.count).reference(
+            result.t[-1]
+        )
         z = np.einsum("nij,nj->ni", ref.c, result.position_error[-1])
         offset = -15.0 * result.integral[-1].mean(axis=0)
         np.testing.assert_allclose(z, np.tile(offset, (4, 1)), atol=1e-6)
@@ -136,7 +139,7 @@ def test_delayed_neighbours_are_read_delay_steps_late(small_scenario):
     steps = 3
     scenario = small_scenario(f"network.delay_steps={steps}")
     result = simulate(scenario)
-    ref = make_formation(scenario).reference(result.t)
+    ref = make_formation(scenario.formation, scenario.robots.count).reference(result.t)
     k, i = 40, 2
     x = np.concatenate(
         [result.q, result.theta[..., None], result.v, result.omega[..., None]], axis=-1

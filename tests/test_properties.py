@@ -27,11 +27,12 @@ import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from drake_formation import cli, law
-from drake_formation.formation import FormationError, SuperellipseFormation
+from drake_formation import cli
+from drake_formation.model import law
+from drake_formation.model.formation import FormationError, SuperellipseFormation
+from drake_formation.model.schedules import PROFILES, Schedule
+from drake_formation.run import check_scenario
 from drake_formation.scenario import ScenarioError, load_scenario, scenario_to_yaml
-from drake_formation.schedules import PROFILES, Schedule
-from drake_formation.simulation import check_scenario
 
 FAST = settings(max_examples=150, deadline=None)
 

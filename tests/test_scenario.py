@@ -6,6 +6,8 @@ import re
 import numpy as np
 import pytest
 
+from drake_formation.model.formation import make_formation
+from drake_formation.model.schedules import Schedule
 from drake_formation.scenario import (
     Scenario,
     ScenarioError,
@@ -16,7 +18,6 @@ from drake_formation.scenario import (
     scenario_to_yaml,
     validate,
 )
-from drake_formation.schedules import Schedule
 
 PAPER_MASSES = 0.5 + 0.075 * (np.arange(20) + 1)
 
@@ -64,7 +65,7 @@ def test_paper_sync_values():
     assert config.use_error_control is False
     assert scenario.log_period == 0.005
     # Default angles 360 (i + 0.5) / 20 deg: 9, 27, ..., 351.
-    phases = scenario.phase_schedules_rad()
+    phases = make_formation(scenario.formation, scenario.robots.count).phases
     assert len(phases) == 20
     np.testing.assert_allclose(
         [phase.initial for phase in phases],
@@ -127,7 +128,12 @@ def test_bare_numbers_become_schedules_and_floats():
     assert scenario.controller.period == 0.005  # YAML 1.1 reads 5e-3 as a string
     np.testing.assert_allclose(scenario.initial_headings_rad(), np.full(3, math.pi / 2))
     np.testing.assert_allclose(
-        [phase.initial for phase in scenario.phase_schedules_rad()],
+        [
+            phase.initial
+            for phase in make_formation(
+                scenario.formation, scenario.robots.count
+            ).phases
+        ],
         np.radians([10.0, 100.0, 200.0]),
     )
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from drake_formation.schedules import (
+from drake_formation.model.schedules import (
     Schedule,
     degrees,
     evaluate_schedule,

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from drake_formation import metrics
+from drake_formation.analysis import metrics
+from drake_formation.run import simulate
 from drake_formation.scenario import ScenarioError
-from drake_formation.simulation import simulate
-from drake_formation.systems.sensors import BLOCK, NOISE_SIZE, MeasurementNoise
+from drake_formation.systems.sensors import NOISE_BLOCK, NOISE_SIZE, MeasurementNoise
 
 
 def _noise(**kwargs):
@@ -32,7 +32,7 @@ def test_noise_is_a_seeded_function_of_the_sample():
     # Constant within a period, new at the next sample, across blocks too.
     np.testing.assert_array_equal(a.noise(0.37), a.noise(0.375))
     assert not np.allclose(a.noise(0.37), a.noise(0.38))
-    late = (BLOCK + 3) * 0.01
+    late = (NOISE_BLOCK + 3) * 0.01
     np.testing.assert_array_equal(a.noise(late), b.noise(late))
     context = a.CreateDefaultContext()
     context.SetTime(t)
@@ -46,7 +46,7 @@ def test_noise_is_a_seeded_function_of_the_sample():
 
 def test_noise_statistics():
     system = _noise(count=50)
-    draws = np.stack([system.noise(k * 0.01) for k in range(2 * BLOCK)])
+    draws = np.stack([system.noise(k * 0.01) for k in range(2 * NOISE_BLOCK)])
     positions = draws[..., [0, 1, 4, 5, 8, 9]]
     velocities = draws[..., [2, 3, 6, 7, 10, 11]]
     assert np.std(positions) == pytest.approx(0.002, rel=0.03)

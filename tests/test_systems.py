@@ -10,9 +10,9 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort
 
-from drake_formation import law
-from drake_formation.formation import SuperellipseFormation
-from drake_formation.schedules import Schedule
+from drake_formation.model import law
+from drake_formation.model.formation import SuperellipseFormation
+from drake_formation.model.schedules import Schedule
 from drake_formation.systems import layout
 from drake_formation.systems.controllers import HeadingController, SyncController
 from drake_formation.systems.planner import (

@@ -1,1 +1,1 @@
-"""Thin Drake LeafSystems over the NumPy law in :mod:`drake_formation.law`."""
+"""Thin Drake LeafSystems over the NumPy law in :mod:`drake_formation.model.law`."""

@@ -3,7 +3,7 @@
 :class:`SyncController` is robot i's controller in the per-robot build; it
 reads its two ring neighbours. :class:`FleetSyncController` evaluates every
 robot's law at once for the ``fleet`` build. Both call the same NumPy law
-(:func:`drake_formation.law.synchronous_control`) and share the timing
+(:func:`drake_formation.model.law.synchronous_control`) and share the timing
 mechanism of :class:`_SyncControllerBase`. :class:`HeadingController`
 serves one robot or, with a ``count``, a whole fleet.
 """
@@ -12,20 +12,17 @@ import numpy as np
 from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
-from drake_formation import law
+from drake_formation.model import law
+from drake_formation.model.events import TIME_SLACK
 from drake_formation.systems import layout, sensors
-from drake_formation.systems.planner import TIME_SLACK
-
-MODES = ("continuous", "sampled")
-HEADING_TARGETS = ("goal", "velocity")  # see HeadingController
 
 # Numeric parameter entries of the sync controllers; K_r follows, per robot.
 _BETA, _LAMBDA, _K_EPS, _GAMMA, _K_R = range(5)
 
 
 def _check_timing(mode, period):
-    if mode not in MODES:
-        raise ValueError(f"controller.mode must be one of {MODES}, got {mode!r}")
+    if mode not in law.MODES:
+        raise ValueError(f"controller.mode must be one of {law.MODES}, got {mode!r}")
     if mode == "sampled" and not period > 0.0:
         raise ValueError(f"controller.period must be > 0, got {period!r}")
 
@@ -485,7 +482,7 @@ class FleetSyncController(_SyncControllerBase):
     what the robots know of each other (the same, or delayed); robot i's
     neighbours are i-1 and i+1 modulo n. The
     law and its timing are those of :class:`SyncController`, robot by robot
-    (:func:`drake_formation.law.fleet_synchronous_control`).
+    (:func:`drake_formation.model.law.fleet_synchronous_control`).
 
     Args:
         count: n robots.
@@ -606,9 +603,9 @@ class HeadingController(LeafSystem):
     ):
         super().__init__()
         _check_timing(mode, period)
-        if target not in HEADING_TARGETS:
+        if target not in law.HEADING_TARGETS:
             raise ValueError(
-                f"controller.heading_target must be one of {HEADING_TARGETS}, "
+                f"controller.heading_target must be one of {law.HEADING_TARGETS}, "
                 f"got {target!r}"
             )
         self._target = target

@@ -6,50 +6,16 @@ import numpy as np
 from pydrake.common.value import Value
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from drake_formation.formation import SuperellipseFormation
+from drake_formation.model.events import (
+    Abandonment,
+    Fault,
+    fleet_status,
+)
+from drake_formation.model.formation import SuperellipseFormation
 from drake_formation.systems import layout
 
-# Events scheduled at a time take effect from that time on; this slack (s)
-# keeps a sample time computed as k * period from missing an event by a
-# rounding error.
-TIME_SLACK = 1e-9
-
-
-class Fault(typing.NamedTuple):
-    robot: int
-    time: float  # s
-    actuator_gain: float
-
-
-class Abandonment(typing.NamedTuple):
-    robot: int
-    time: float  # s
-
-
 # Sample times whose references are computed together (see FormationPlanner).
-BLOCK = 256
-
-
-def fleet_status(t, count, faults=(), abandon=()):
-    """Returns (active, actuator_gain) at time(s) t (s), shape t.shape + (n,).
-
-    A fault sets robot k's actuator gain from its time on (the latest fault
-    that has begun wins); an abandoned robot is inactive (virtual, Remark 3)
-    and its gain is 0 from the abandonment time on.
-    """
-    t = np.asarray(t, dtype=float)
-    active = np.ones((*t.shape, count))
-    gain = np.ones((*t.shape, count))
-    for fault in sorted(faults, key=lambda f: f.time):
-        started = t >= fault.time - TIME_SLACK
-        gain[..., fault.robot] = np.where(
-            started, fault.actuator_gain, gain[..., fault.robot]
-        )
-    for item in abandon:
-        started = t >= item.time - TIME_SLACK
-        active[..., item.robot] = np.where(started, 0.0, active[..., item.robot])
-        gain[..., item.robot] = np.where(started, 0.0, gain[..., item.robot])
-    return active, gain
+REFERENCE_BLOCK = 256
 
 
 class FormationPlanner(LeafSystem):
@@ -79,7 +45,7 @@ class FormationPlanner(LeafSystem):
     effect (inf: never); ``abandon_times`` reads them.
 
     The desired motion is a pure function of time. With a ``sample_period`` h,
-    those at the sample times k h are computed BLOCK at a time in one
+    those at the sample times k h are computed REFERENCE_BLOCK at a time in one
     vectorized call and memoized (the controllers read them only there);
     other times are evaluated directly.
 
@@ -171,9 +137,11 @@ class FormationPlanner(LeafSystem):
         if self._period:
             k = round(t / self._period)
             if abs(t - k * self._period) <= 1e-12 * max(1.0, abs(t)):
-                block, offset = divmod(k, BLOCK)
+                block, offset = divmod(k, REFERENCE_BLOCK)
                 if self._memo[0] != block:
-                    times = (block * BLOCK + np.arange(BLOCK)) * self._period
+                    times = (
+                        block * REFERENCE_BLOCK + np.arange(REFERENCE_BLOCK)
+                    ) * self._period
                     self._memo = (block, self.references(times))
                 return self._memo[1][offset]
         return self.references(t)

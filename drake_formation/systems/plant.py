@@ -8,7 +8,7 @@ blocks one after the other (state: n blocks of 6, force: n blocks of 2, ...).
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from drake_formation import law
+from drake_formation.model import law
 from drake_formation.systems.layout import STATE_SIZE, WRENCH_SIZE
 
 

@@ -8,7 +8,7 @@ from pydrake.systems.framework import LeafSystem
 NOISE_SIZE = 12
 SELF, PREV, NEXT = slice(0, 4), slice(4, 8), slice(8, 12)
 # Control samples whose noise is drawn together.
-BLOCK = 256
+NOISE_BLOCK = 256
 
 
 class MeasurementNoise(LeafSystem):
@@ -26,7 +26,7 @@ class MeasurementNoise(LeafSystem):
     ``noise_i`` (12) is what robot i adds to its own position and velocity
     and to those of robots i-1 and i+1 when it reads them at the sample
     t_k = k h; ``fleet_noise`` is all of them (n x 12). The noise is a pure
-    function of k and ``seed``: samples are drawn BLOCK at a time from
+    function of k and ``seed``: samples are drawn NOISE_BLOCK at a time from
     ``numpy.random.default_rng([seed, block])`` and memoized, so every
     Context and both builds see the same numbers.
 
@@ -83,9 +83,9 @@ class MeasurementNoise(LeafSystem):
         if self._silent:
             return np.zeros((self._count, NOISE_SIZE))
         k = int(np.floor(t / self._period + 1e-9))
-        block, offset = divmod(k, BLOCK)
+        block, offset = divmod(k, NOISE_BLOCK)
         if self._memo[0] != block:
             rng = np.random.default_rng([self._seed, block])
-            draws = rng.standard_normal((BLOCK, self._count, NOISE_SIZE))
+            draws = rng.standard_normal((NOISE_BLOCK, self._count, NOISE_SIZE))
             self._memo = (block, draws * self._scale)
         return self._memo[1][offset]

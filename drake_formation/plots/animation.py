@@ -11,7 +11,7 @@
   small GIF for the README: robots as dots with a heading tick, short trails,
   desired points and curve, the time.
 
-Both take a :class:`~drake_formation.simulation.Result` (for a saved run,
+Both take a :class:`~drake_formation.run.Result` (for a saved run,
 ``Result.load(path)`` first), write atomically (a temporary file in the same
 folder, renamed) and return the path written; neither prints.
 """
@@ -28,9 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_formation.diagram import make_formation
-from drake_formation.formation import SuperellipseFormation
-from drake_formation.schedules import Schedule
+from drake_formation.model.formation import SuperellipseFormation, make_formation
+from drake_formation.model.schedules import Schedule
 
 # Colormap of the robots, sampled at i / n (cyclic, like the ring).
 COLORMAP = "hsv"
@@ -131,7 +130,7 @@ def superellipse_curves(scenario, times, *, points: int = CURVE_POINTS):
     ``points`` evenly spaced angles, so the curve is exactly the one the
     robots are asked to track.
     """
-    f = make_formation(scenario)
+    f = make_formation(scenario.formation, scenario.robots.count)
     angles = 2.0 * math.pi * (np.arange(points) + 0.5) / points
     curve = SuperellipseFormation(
         a=f.a,
@@ -321,7 +320,7 @@ def animate_html(
     until the next (0: none; also none if the result holds no scenario).
 
     Args:
-        result: a :class:`~drake_formation.simulation.Result`.
+        result: a :class:`~drake_formation.run.Result`.
         path: the .html file to write (replaced atomically).
         fps: frames per second of simulated time, 1/s.
         max_frames: most frames, >= 2, or None for no limit.
@@ -386,7 +385,7 @@ def animate_gif(
     robots grey with a cross.
 
     Args:
-        result: a :class:`~drake_formation.simulation.Result`.
+        result: a :class:`~drake_formation.run.Result`.
         path: the .gif file to write (replaced atomically).
         fps: frames per second, 1/s.
         max_frames: most frames, >= 2, or None for no limit.

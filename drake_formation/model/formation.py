@@ -15,7 +15,7 @@ matrix c_i(t) such that c_1 e_1 = ... = c_n e_n is the formation goal (eq. 6):
   singular for m < 2.
 
 Everything is vectorized over robots and differentiated exactly in time with
-:mod:`drake_formation.jet`. Pure NumPy; no Drake here.
+:mod:`drake_formation.model.jet`. Pure NumPy; no Drake here.
 """
 
 import dataclasses
@@ -24,9 +24,9 @@ import typing
 
 import numpy as np
 
-from drake_formation import jet
-from drake_formation.jet import Jet
-from drake_formation.schedules import Schedule, ScheduleBank
+from drake_formation.model import jet
+from drake_formation.model.jet import Jet
+from drake_formation.model.schedules import Schedule, ScheduleBank, degrees
 
 COUPLINGS = ("inverse_shape", "curve_frame")
 
@@ -207,3 +207,32 @@ class SuperellipseFormation:
                     f"t = {times[k]:g} s with m = {m_values[k]:g}; the desired "
                     "speed of a moving angle is unbounded there unless m = 1"
                 )
+
+
+def _schedule(value) -> Schedule:
+    return value if isinstance(value, Schedule) else Schedule(initial=float(value))
+
+
+def make_formation(config, count: int) -> SuperellipseFormation:
+    """Returns the formation of ``count`` robots that a scenario's
+    ``formation`` section describes (:class:`drake_formation.scenario.Formation`:
+    radii in m, angles ``phase_deg`` in degrees; a bare number is a constant
+    schedule). An empty ``phase_deg`` spaces the robots evenly at
+    360 (i + 0.5) / count degrees."""
+    phases = config.phase_deg
+    if len(phases) == 0:
+        phases = [360.0 * (i + 0.5) / count for i in range(count)]
+    if len(phases) != count:
+        raise FormationError(
+            f"formation.phase_deg has {len(phases)} entries, expected "
+            f"robots.count = {count}"
+        )
+    return SuperellipseFormation(
+        a=_schedule(config.a),
+        b=_schedule(config.b),
+        m=_schedule(config.m),
+        phases=[degrees(_schedule(phase)) for phase in phases],
+        center_x=_schedule(config.center_x),
+        center_y=_schedule(config.center_y),
+        coupling=config.coupling,
+    )

@@ -3,10 +3,11 @@ import os
 import numpy as np
 import pytest
 
-from drake_formation import law, metrics
-from drake_formation.formation import FormationError
+from drake_formation.analysis import metrics
+from drake_formation.model import law
+from drake_formation.model.formation import FormationError
+from drake_formation.run import RESULT_ARRAYS, Result, simulate
 from drake_formation.scenario import load_scenario
-from drake_formation.simulation import RESULT_ARRAYS, Result, simulate
 
 
 def test_result_arrays_shapes_and_round_trip(small_scenario, tmp_path):
@@ -45,9 +46,9 @@ def test_sampled_command_is_computed_from_the_state_at_each_sample(small_scenari
     scenario = small_scenario()
     result = simulate(scenario)
     mass = np.ones((len(result.t), 4, 2))
-    from drake_formation.diagram import make_formation
+    from drake_formation.model.formation import make_formation
 
-    formation = make_formation(scenario)
+    formation = make_formation(scenario.formation, scenario.robots.count)
     refs = [formation.reference(t) for t in result.t]
     c = np.stack([r.c for r in refs])
     terms = law.fleet_synchronous_control(
@@ -103,9 +104,11 @@ def test_fault_and_abandonment(small_scenario):
     assert np.all(result.force[k_abandon:, [0, 1, 3]] != 0.0)
     # Robot 2 is virtual from 0.25 s: its neighbours see c_2 e_2 = 0, so the
     # sync error eps_1 = c_1 e_1 - 0 and eps_2 = 0 - c_3 e_3.
-    from drake_formation.diagram import make_formation
+    from drake_formation.model.formation import make_formation
 
-    formation = make_formation(small_scenario())
+    formation = make_formation(
+        small_scenario().formation, small_scenario().robots.count
+    )
     k = 80
     r = formation.reference(result.t[k])
     z = np.einsum("nij,nj->ni", r.c, result.position_error[k])
@@ -250,8 +253,8 @@ def test_a_runaway_stops_the_run_and_keeps_what_was_logged(small_scenario, tmp_p
 def test_a_non_finite_state_stops_the_run(small_scenario):
     # Valid scenarios bound every number, so a runaway is caught first; the
     # monitor's non-finite branch is checked on a state set by hand.
-    from drake_formation.diagram import build_diagram
-    from drake_formation.simulation import _Watch
+    from drake_formation.build import build_diagram
+    from drake_formation.run import _Watch
 
     built = build_diagram(small_scenario())
     context = built.diagram.CreateDefaultContext()

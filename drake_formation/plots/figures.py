@@ -51,11 +51,12 @@ from matplotlib.colors import BoundaryNorm
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from drake_formation import law, metrics
-from drake_formation.formation import SuperellipseFormation
+from drake_formation.analysis import metrics
+from drake_formation.model import law
+from drake_formation.model.formation import SuperellipseFormation
+from drake_formation.model.schedules import Schedule
+from drake_formation.run import Result, simulate
 from drake_formation.scenario import Scenario, load_scenario
-from drake_formation.schedules import Schedule
-from drake_formation.simulation import Result, simulate
 
 # Settling bands of the table, m: the simulations of Section IV track to
 # micrometres, the experiments of Section V to centimetres.

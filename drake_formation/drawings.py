@@ -31,12 +31,12 @@ import tempfile
 
 import pydot
 
-from drake_formation.diagram import build_diagram
+from drake_formation.build import build_diagram
+from drake_formation.model.schedules import Schedule
 from drake_formation.scenario import (
     ScenarioError,
     validate,
 )
-from drake_formation.schedules import Schedule
 
 # Largest robot count drawn at full depth as is; larger scenarios are drawn
 # at full depth through their 3-robot variant.

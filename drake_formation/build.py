@@ -6,15 +6,15 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import DiscreteTimeDelay, Multiplexer, VectorLogSink
 
-from drake_formation import law
-from drake_formation.formation import SuperellipseFormation
+from drake_formation.model import law
+from drake_formation.model.formation import make_formation
 from drake_formation.systems import layout
 from drake_formation.systems.controllers import (
     FleetSyncController,
     HeadingController,
     SyncController,
 )
-from drake_formation.systems.planner import Abandonment, Fault, FormationPlanner
+from drake_formation.systems.planner import FormationPlanner
 from drake_formation.systems.plant import (
     DifferentialDrivePlant,
     PointMassPlant,
@@ -53,20 +53,6 @@ ROBOT_INPUTS = (
     "neighbor_state_next",
     "measurement_noise",
 )
-
-
-def make_formation(scenario) -> SuperellipseFormation:
-    """Returns the scenario's superellipse formation (angles in radians)."""
-    f = scenario.formation
-    return SuperellipseFormation(
-        a=f.a,
-        b=f.b,
-        m=f.m,
-        phases=scenario.phase_schedules_rad(),
-        center_x=f.center_x,
-        center_y=f.center_y,
-        coupling=f.coupling,
-    )
 
 
 def _add_vehicle(
@@ -290,11 +276,9 @@ class FormationDiagram:
 
 def _planner(scenario) -> FormationPlanner:
     return FormationPlanner(
-        formation=make_formation(scenario),
-        faults=[
-            Fault(f.robot, f.time, f.actuator_gain) for f in scenario.planner.faults
-        ],
-        abandon=[Abandonment(a.robot, a.time) for a in scenario.planner.abandon],
+        formation=make_formation(scenario.formation, scenario.robots.count),
+        faults=scenario.planner.faults,
+        abandon=scenario.planner.abandon,
         sample_period=(
             scenario.controller.period
             if scenario.controller.mode == "sampled"

@@ -10,18 +10,18 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import EventStatus
 
-from drake_formation import law
-from drake_formation.diagram import (
+from drake_formation.build import (
     HELD_FIELDS,
     TELEMETRY_FIELDS,
     TELEMETRY_SIZE,
     TELEMETRY_SLICES,
     build_diagram,
     logger_period,
-    make_formation,
 )
+from drake_formation.model import law
+from drake_formation.model.events import Abandonment, fleet_status
+from drake_formation.model.formation import make_formation
 from drake_formation.systems import layout
-from drake_formation.systems.planner import Abandonment, Fault, fleet_status
 
 # The arrays a Result holds, with their shapes (T log times, n robots).
 RESULT_ARRAYS = {
@@ -125,11 +125,11 @@ def check_scenario(scenario) -> None:
     SuperellipseFormation.check), at a grid of 2001 times and the log times,
     or if a desired trajectory or coupling is not finite at the 2001 times
     (e.g. |cos phi|^m underflowing to 0 for a large exponent m)."""
-    from drake_formation.formation import FormationError
+    from drake_formation.model.formation import FormationError
 
     times = np.linspace(0.0, scenario.duration, 2001)
     grid = np.union1d(times, _log_times(scenario.duration, scenario.log_period))
-    formation = make_formation(scenario)
+    formation = make_formation(scenario.formation, scenario.robots.count)
     formation.check(grid, axis_tolerance_deg=scenario.formation.axis_tolerance_deg)
     # About 10^6 robot-times at once, so that large fleets fit in memory.
     step = max(1, 1_000_000 // formation.count)
@@ -280,9 +280,9 @@ def analyze(scenario, t, telemetry, detected=None) -> Result:
 
     n = scenario.robots.count
     ctrl = scenario.controller
-    formation = make_formation(scenario)
-    faults = [Fault(f.robot, f.time, f.actuator_gain) for f in scenario.planner.faults]
-    abandon = [Abandonment(a.robot, a.time) for a in scenario.planner.abandon]
+    formation = make_formation(scenario.formation, scenario.robots.count)
+    faults = scenario.planner.faults
+    abandon = list(scenario.planner.abandon)
     if detected is not None:
         abandon += [
             Abandonment(int(i), float(detected[i]))

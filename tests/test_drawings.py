@@ -1,4 +1,4 @@
-"""Tests of drake_formation.diagrams and `drake-formation diagram`: stable
+"""Tests of drake_formation.drawings and `drake-formation diagram`: stable
 DOT text, the committed diagrams/ being up to date, what each diagram holds,
 the files the command writes and its one-line errors."""
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from pydrake.systems.primitives import ConstantVectorSource
 
-from drake_formation import cli, diagrams
+from drake_formation import cli, drawings
 from drake_formation.scenario import ScenarioError, load_scenario, select_scenarios
 
 REPO = Path(__file__).resolve().parents[1]
@@ -47,14 +47,14 @@ def _require_dot():
 @pytest.fixture(scope="module")
 def bundled_files():
     """The files `drake-formation diagram` writes for the bundled scenarios."""
-    files, shared = diagrams.distinct_diagram_files(select_scenarios())
+    files, shared = drawings.distinct_diagram_files(select_scenarios())
     return files, shared
 
 
 def test_dot_text_is_the_same_when_made_again_in_one_process(bundled_files):
     # Systems made in between shift Drake's system ids and memory addresses.
     keep = [ConstantVectorSource([1.0]) for _ in range(17)]
-    again, _ = diagrams.distinct_diagram_files(select_scenarios())
+    again, _ = drawings.distinct_diagram_files(select_scenarios())
     assert keep
     first, _ = bundled_files
     assert [f.stem for f in again] == [f.stem for f in first]
@@ -135,9 +135,9 @@ def test_full_depth_draws_three_robots_inside(bundled_files):
 
 def test_full_depth_of_a_small_scenario_is_the_scenario_itself():
     scenario = _scenario(3, "formation.phase_deg=[20, 140, 260]")
-    assert diagrams.full_depth_dot(scenario).count("name=plant\n") == 3
+    assert drawings.full_depth_dot(scenario).count("name=plant\n") == 3
     chain = _scenario(2, "controller.topology=chain")
-    assert _robot_names(diagrams.full_depth_dot(chain)) == ["robot_0", "robot_1"]
+    assert _robot_names(drawings.full_depth_dot(chain)) == ["robot_0", "robot_1"]
 
 
 def test_three_robot_variant_keeps_the_first_robots():
@@ -150,7 +150,7 @@ def test_three_robot_variant_keeps_the_first_robots():
             "planner.abandon=[{robot: 12, time: 2.0}]",
         ],
     )
-    variant = diagrams.three_robot_variant(scenario)
+    variant = drawings.three_robot_variant(scenario)
     assert variant.robots.count == 3
     assert list(variant.masses()) == list(scenario.masses()[:3])
     assert variant.robots.initial_heading_deg == [5.0, 5.0, 5.0]
@@ -160,12 +160,12 @@ def test_three_robot_variant_keeps_the_first_robots():
 
 
 def test_fleet_build_draws_one_diagram():
-    (only,) = diagrams.diagram_files("fleet", _scenario(4, "build=fleet"))
+    (only,) = drawings.diagram_files("fleet", _scenario(4, "build=fleet"))
     assert only.stem == "fleet"
     assert "name=sync_controller\n" in only.dot
     assert _robot_names(only.dot) == []
     with pytest.raises(ScenarioError, match="no robot sub-Diagrams"):
-        diagrams.robot_dot(_scenario(4, "build=fleet"))
+        drawings.robot_dot(_scenario(4, "build=fleet"))
 
 
 def test_normalize_dot_renumbers_ids_and_sorts_edges():
@@ -185,7 +185,7 @@ def test_normalize_dot_renumbers_ids_and_sorts_edges():
             "}",
         ]
     )
-    assert diagrams.normalize_dot(text) == "\n".join(
+    assert drawings.normalize_dot(text) == "\n".join(
         [
             "digraph _1 {",
             "subgraph cluster1diagram {",
@@ -205,15 +205,15 @@ def test_normalize_dot_renumbers_ids_and_sorts_edges():
 
 def test_render_svg_reports_a_graphviz_failure():
     _require_dot()
-    assert diagrams.render_svg("digraph g { a -> b }").lstrip().startswith(b"<?xml")
-    with pytest.raises(diagrams.GraphvizError, match="Graphviz `dot` failed"):
-        diagrams.render_svg("digraph g { a -> ")
+    assert drawings.render_svg("digraph g { a -> b }").lstrip().startswith(b"<?xml")
+    with pytest.raises(drawings.GraphvizError, match="Graphviz `dot` failed"):
+        drawings.render_svg("digraph g { a -> ")
 
 
 def test_write_atomically_replaces_and_leaves_no_temporary(tmp_path):
     path = tmp_path / "a.dot"
     path.write_text("old")
-    diagrams.write_atomically(str(path), b"new")
+    drawings.write_atomically(str(path), b"new")
     assert path.read_bytes() == b"new"
     assert os.listdir(tmp_path) == ["a.dot"]
 

@@ -13,7 +13,17 @@ import typing
 
 import numpy as np
 
+# The choices the law offers; the scenario schema and the systems check
+# against these.
+# Neighbour graph: a ring, or an open chain (Remark 2).
 TOPOLOGIES = ("ring", "chain")
+# When the law is evaluated: at every sample of a zero-order hold, or always.
+MODES = ("sampled", "continuous")
+# What the heading law turns a robot toward (see heading_law and
+# velocity_heading_law).
+HEADING_TARGETS = ("goal", "velocity")
+# The robot's dynamics: eq. 1, or the differential drive of eqs. 44-48.
+DRIVES = ("point_mass", "differential_drive")
 
 
 def matvec(c, x):

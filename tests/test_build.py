@@ -1,4 +1,4 @@
-"""Tests of drake_formation.diagram: names, ring wiring, the open chain.
+"""Tests of drake_formation.build: names, ring wiring, the open chain.
 
 Wiring is read through the Diagram API (``connection_map``,
 ``GetInputPortLocators``, ``get_output_port_locator``, ``AreConnected``),
@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from drake_formation import law
-from drake_formation.diagram import (
+from drake_formation.build import (
     ROBOT_INPUTS,
     TELEMETRY_SIZE,
     build_diagram,
-    make_formation,
 )
+from drake_formation.model import law
+from drake_formation.model.formation import make_formation
 from drake_formation.scenario import load_scenario
 from drake_formation.systems import layout
 from drake_formation.systems.controllers import HeadingController, SyncController
@@ -267,7 +267,7 @@ def test_forces_match_the_fleet_law(topology, mode):
     )
     built = build_diagram(scenario)
     context, x, refs = _set_states(built)
-    r = make_formation(scenario).reference(0.0)
+    r = make_formation(scenario.formation, scenario.robots.count).reference(0.0)
     n = len(built.robots)
     terms = law.fleet_synchronous_control(
         e=r.q_desired - x[:, layout.POSITION],
