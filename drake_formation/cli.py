@@ -10,6 +10,7 @@ import sys
 import time
 
 from drake_formation.analysis import metrics
+from drake_formation.io import write_bytes, write_text
 from drake_formation.model.formation import FormationError
 from drake_formation.montecarlo import StudyError
 from drake_formation.scenario import (
@@ -317,7 +318,7 @@ def _diagram(args) -> int:
     # The .dot files first: they need no Graphviz.
     for file in files:
         path = os.path.join(folder, f"{file.stem}.dot")
-        drawings.write_atomically(path, file.dot.encode("utf-8"))
+        write_text(path, file.dot)
         print(f"wrote {path} ({file.description})")
     if not drawings.graphviz_available():
         raise InputError(drawings.graphviz_missing_message())
@@ -327,7 +328,7 @@ def _diagram(args) -> int:
         except (drawings.GraphvizNotFoundError, drawings.GraphvizError) as error:
             raise InputError(str(error)) from error
         path = os.path.join(folder, f"{file.stem}.svg")
-        drawings.write_atomically(path, svg)
+        write_bytes(path, svg)
         print(f"wrote {path} ({file.description})")
     return 0
 

@@ -353,32 +353,3 @@ def render_svg(dot: str, *, program: str = LAYOUT_PROGRAM) -> bytes:
         detail = lines[0] if lines else f"exit code {process.returncode}"
         raise GraphvizError(f"Graphviz `{program}` failed: {detail}")
     return stdout
-
-
-def _file_mode(path: str) -> int:
-    """Returns the mode of the file at ``path``, or of a new file (0o666
-    less the umask) if there is none."""
-    try:
-        return os.stat(path).st_mode & 0o777
-    except FileNotFoundError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
-
-
-def write_atomically(path: str, data: bytes) -> None:
-    """Writes ``data`` to ``path`` through a temporary file in the same folder
-    and ``os.replace``, so that ``path`` is never left half written."""
-    folder = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(
-        dir=folder, prefix=f".{os.path.basename(path)}.", suffix=".tmp"
-    )
-    try:
-        with os.fdopen(handle, "wb") as file:
-            file.write(data)
-        os.chmod(temporary, _file_mode(path))
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.remove(temporary)
-        raise

@@ -21,7 +21,6 @@ import logging
 import math
 import os
 import signal
-import tempfile
 import threading
 import time
 import traceback
@@ -30,6 +29,7 @@ import typing
 import numpy as np
 
 from drake_formation.analysis import metrics
+from drake_formation.io import atomic_write, write_text
 from drake_formation.scenario import (
     ControllerUncertainty,
     Fault,
@@ -270,15 +270,8 @@ def _write_row(folder: str, row: dict, schema) -> None:
             full[name] = math.nan
     table = pa.Table.from_pylist([full], schema=schema)
     final = os.path.join(folder, f"{row['variant']}-{row['sample']:07d}.parquet")
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".parquet")
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp)
-        os.replace(tmp, final)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    with atomic_write(final) as temporary:
+        pq.write_table(table, temporary)
 
 
 def read_results(folder: str):
@@ -325,10 +318,7 @@ def _prepare(study: Study, folder: str, resume: bool) -> set:
     elif resume and os.path.isdir(folder) and os.listdir(folder):
         raise StudyError(f"--resume: {folder} holds no study.yaml")
     os.makedirs(os.path.join(folder, "results"), exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(yaml_dump(record))
-    os.replace(tmp, path)
+    write_text(path, yaml_dump(record))
     done = read_results(folder)
     if done.empty:
         return set()
@@ -579,8 +569,8 @@ def write_summary(folder: str) -> tuple[dict, str]:
     frame = read_results(folder)
     summary = summarize(frame)
     markdown = summary_markdown(summary)
-    _atomic_text(os.path.join(folder, "summary.json"), json.dumps(summary, indent=2))
-    _atomic_text(os.path.join(folder, "summary.md"), markdown)
+    write_text(os.path.join(folder, "summary.json"), json.dumps(summary, indent=2))
+    write_text(os.path.join(folder, "summary.md"), markdown)
     if frame.empty:
         return summary, markdown
     plots = os.path.join(folder, "plots")
@@ -602,8 +592,8 @@ def write_summary(folder: str) -> tuple[dict, str]:
         box.set_ylabel(_label(name))
         fig.tight_layout()
         path = os.path.join(plots, f"{name}.png")
-        fig.savefig(path + ".tmp.png", dpi=100)
-        os.replace(path + ".tmp.png", path)
+        with atomic_write(path) as temporary:
+            fig.savefig(temporary, dpi=100)
     return summary, markdown
 
 
@@ -616,10 +606,3 @@ def _label(name: str) -> str:
         else "coupled units"
     )
     return f"{name.replace('_', ' ')} ({unit})"
-
-
-def _atomic_text(path: str, text: str) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)

@@ -2,8 +2,6 @@
 
 import dataclasses
 import math
-import os
-import tempfile
 import typing
 
 import numpy as np
@@ -18,6 +16,7 @@ from drake_formation.build import (
     build_diagram,
     logger_period,
 )
+from drake_formation.io import atomic_write
 from drake_formation.model import law
 from drake_formation.model.events import Abandonment, fleet_status
 from drake_formation.model.formation import make_formation
@@ -85,23 +84,14 @@ class Result:
 
     def save(self, path) -> None:
         """Writes the result as .npz atomically (a temporary file renamed)."""
-        path = os.fspath(path)
-        folder = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez_compressed(
-                    f,
-                    **{k: getattr(self, k) for k in RESULT_ARRAYS},
-                    scenario=np.array(self.scenario),
-                    complete=np.array(self.complete),
-                    stop_reason=np.array(self.stop_reason),
-                )
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_write(path) as temporary, open(temporary, "wb") as f:
+            np.savez_compressed(
+                f,
+                **{k: getattr(self, k) for k in RESULT_ARRAYS},
+                scenario=np.array(self.scenario),
+                complete=np.array(self.complete),
+                stop_reason=np.array(self.stop_reason),
+            )
 
     @staticmethod
     def load(path) -> "Result":

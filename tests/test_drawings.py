@@ -210,14 +210,6 @@ def test_render_svg_reports_a_graphviz_failure():
         drawings.render_svg("digraph g { a -> ")
 
 
-def test_write_atomically_replaces_and_leaves_no_temporary(tmp_path):
-    path = tmp_path / "a.dot"
-    path.write_text("old")
-    drawings.write_atomically(str(path), b"new")
-    assert path.read_bytes() == b"new"
-    assert os.listdir(tmp_path) == ["a.dot"]
-
-
 def test_cli_writes_dot_and_svg(capsys, tmp_path):
     _require_dot()
     out_dir = tmp_path / "new"  # created: its parent exists

@@ -20,14 +20,12 @@ import contextlib
 import logging
 import math
 import numbers
-import os
-import tempfile
 import traceback
-import typing
 from pathlib import Path
 
 import numpy as np
 
+from drake_formation.io import atomic_write, write_text
 from drake_formation.model.formation import SuperellipseFormation, make_formation
 from drake_formation.model.schedules import Schedule
 
@@ -173,23 +171,6 @@ def scene_bounds(*point_sets) -> tuple[np.ndarray, np.ndarray]:
 
 # ---------------------------------------------------------------------------
 # Writing files.
-
-
-def _write_atomically(path, write: typing.Callable[[str], None], suffix: str) -> Path:
-    """Calls write(temporary path) and renames the file to ``path``."""
-    path = Path(os.fspath(path))
-    folder = path.absolute().parent
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 # ---------------------------------------------------------------------------
@@ -355,11 +336,8 @@ def animate_html(
         1,
     )
 
-    def write(tmp):
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(html)
-
-    return _write_atomically(path, write, ".html")
+    write_text(path, html)
+    return Path(path)
 
 
 # ---------------------------------------------------------------------------
@@ -464,11 +442,9 @@ def animate_gif(
         crosses.set_offsets(q[~on] if (~on).any() else np.empty((0, 2)))
         stamp.set_text(f"t = {times[k]:5.2f} s")
 
-    def write(tmp):
-        writer = PillowWriter(fps=fps)
-        with writer.saving(fig, tmp, dpi=dpi):
-            for k, row in enumerate(rows):
-                draw(k, int(row))
-                writer.grab_frame()
-
-    return _write_atomically(path, write, ".gif")
+    writer = PillowWriter(fps=fps)
+    with atomic_write(path) as temporary, writer.saving(fig, temporary, dpi=dpi):
+        for k, row in enumerate(rows):
+            draw(k, int(row))
+            writer.grab_frame()
+    return Path(path)

@@ -39,8 +39,6 @@ import csv
 import dataclasses
 import io
 import math
-import os
-import tempfile
 import typing
 from pathlib import Path
 
@@ -52,6 +50,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from drake_formation.analysis import metrics
+from drake_formation.io import atomic_write, write_text
 from drake_formation.model import law
 from drake_formation.model.formation import SuperellipseFormation
 from drake_formation.model.schedules import Schedule
@@ -268,21 +267,6 @@ def _curve(scenario: Scenario, time: float, points: int = 721) -> np.ndarray:
         return curve.reference(time).q_desired
 
 
-def _write_atomic(path: Path, write: typing.Callable[[typing.BinaryIO], None]):
-    """Writes a file through ``write(binary file)`` atomically."""
-    fd, tmp = tempfile.mkstemp(
-        dir=path.parent, prefix=f".tmp-{path.stem}-", suffix=path.suffix
-    )
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_figure(fig: Figure, output_dir, name: str) -> list[Path]:
     """Writes ``fig`` as ``name``.png and ``name``.svg in ``output_dir``
     atomically; returns the two paths."""
@@ -295,12 +279,8 @@ def save_figure(fig: Figure, output_dir, name: str) -> list[Path]:
         path = Path(output_dir) / f"{name}.{fmt}"
         metadata = {"Date": None} if fmt == "svg" else {"Software": None}
         with matplotlib.rc_context(_STYLE):
-            _write_atomic(
-                path,
-                lambda f, fmt=fmt, metadata=metadata: fig.savefig(
-                    f, format=fmt, dpi=_DPI, metadata=metadata
-                ),
-            )
+            with atomic_write(path) as temporary:
+                fig.savefig(temporary, format=fmt, dpi=_DPI, metadata=metadata)
         paths.append(path)
     return paths
 
@@ -812,7 +792,7 @@ def write_table(rows, output_dir) -> tuple[list[Path], str]:
     paths = []
     for name, text in zip(TABLE_FILES, (table_csv(rows), markdown), strict=True):
         path = Path(output_dir) / name
-        _write_atomic(path, lambda f, text=text: f.write(text.encode("utf-8")))
+        write_text(path, text)
         paths.append(path)
     return paths, markdown
 
