@@ -38,11 +38,13 @@ def test_the_paper_scenarios_are_bundled():
 
 
 def test_malfunction_is_paper_sync_with_a_fault_and_an_abandonment():
-    assert load_scenario(name="paper_malfunction") == load_scenario(
+    malfunction = load_scenario(name="paper_malfunction")
+    assert malfunction == load_scenario(
         name="paper_sync",
         overrides=[
             "planner.faults=[{robot: 17, time: 0.05, actuator_gain: 0.0}]",
             "planner.abandon=[{robot: 17, time: 0.75}]",
+            f"description={malfunction.description!r}",
         ],
     )
 
@@ -82,8 +84,14 @@ def test_triangle_values():
 
 
 def test_triangle_nonsync_differs_only_in_the_sync_gains():
-    assert load_scenario(name="paper_triangle_nonsync") == load_scenario(
-        name="paper_triangle", overrides=["controller.beta=0", "controller.K_eps=0"]
+    nonsync = load_scenario(name="paper_triangle_nonsync")
+    assert nonsync == load_scenario(
+        name="paper_triangle",
+        overrides=[
+            "controller.beta=0",
+            "controller.K_eps=0",
+            f"description={nonsync.description!r}",
+        ],
     )
 
 

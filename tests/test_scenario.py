@@ -82,7 +82,12 @@ def test_paper_nonsync_differs_only_in_sync_gains():
     nonsync = load_scenario(name="paper_nonsync")
     assert (nonsync.controller.beta, nonsync.controller.K_eps) == (0.0, 0.0)
     assert nonsync == load_scenario(
-        name="paper_sync", overrides=["controller.beta=0", "controller.K_eps=0"]
+        name="paper_sync",
+        overrides=[
+            "controller.beta=0",
+            "controller.K_eps=0",
+            f"description={nonsync.description!r}",
+        ],
     )
     assert nonsync != sync
 

@@ -296,6 +296,8 @@ def _default_scenario_simulator_config() -> SimulatorConfig:
 class Scenario:
     """One run: robots, formation, controller, planner events and simulator."""
 
+    # One line on what the run shows (`drake-formation list` prints it).
+    description: str = ""
     # Simulated time, s.
     duration: float = 10.0
     # The robots (units per field of Robots).

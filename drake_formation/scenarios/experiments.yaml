@@ -153,6 +153,7 @@ _triangle: &triangle
 
 paper_triangle:
   <<: *triangle
+  description: "Section V-A, Figs. 9-13: 3 differential-drive robots keep a turning triangle, synchronous"
   controller:
     <<: *triangle_controller
     beta: 1.0                     # paper
@@ -160,6 +161,7 @@ paper_triangle:
 
 paper_triangle_nonsync:
   <<: *triangle
+  description: "Section V-A, Fig. 11: paper_triangle without synchronization"
   controller:
     <<: *triangle_controller
     beta: 0.0                     # paper: the non-synchronous baseline
@@ -167,6 +169,7 @@ paper_triangle_nonsync:
 
 # Case 2 (Section V-B): parts of growing ellipses, inertia unknown.
 paper_ellipse_adaptive:
+  description: "Section V-B, Figs. 14-16: growing ellipses with masses estimated from zero (eqs. 28-29)"
   duration: 30.0                  # s; as Case 1 (the paper gives no length)
   robots:
     <<: *p3dx

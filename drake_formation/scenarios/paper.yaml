@@ -62,6 +62,7 @@ _paper: &paper
 
 paper_sync:
   <<: *paper
+  description: "Section IV, Fig. 5: 20 point masses, ellipse to rounded rectangle, synchronous control"
   controller:
     <<: *paper_controller
     beta: 15.0                    # paper
@@ -69,6 +70,7 @@ paper_sync:
 
 paper_nonsync:
   <<: *paper
+  description: "Section IV, Fig. 6: paper_sync without synchronization (beta = K_eps = 0)"
   controller:
     <<: *paper_controller
     beta: 0.0                     # paper: the non-synchronous baseline
@@ -96,6 +98,7 @@ paper_nonsync:
 # opened at the virtual robot.
 paper_malfunction:
   <<: *paper
+  description: "Fig. 7: robot 17 loses its actuators at 0.05 s and is abandoned at 0.75 s"
   controller:
     <<: *paper_controller
     beta: 15.0                    # paper (synchronous control)
