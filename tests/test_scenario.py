@@ -413,3 +413,54 @@ def test_uncertainty_distributions_load_round_trip_and_compare():
 def test_bad_distributions_name_the_field(override, message):
     with pytest.raises(ScenarioError, match=re.escape(message)):
         load_scenario(name="paper_sync", overrides=[override])
+
+
+def test_a_key_given_twice_is_an_error_naming_it_and_both_lines():
+    text = "a:\n  robots:\n    count: 3\n    mass: 1.0\n    count: 4\n"
+    with pytest.raises(
+        ScenarioError,
+        match=r"line 5: key 'a\.robots\.count' is given twice \(first on line 3\)",
+    ):
+        load_scenario(data=text, name="a")
+
+
+def test_a_key_given_twice_in_an_override_value_is_an_error():
+    with pytest.raises(ScenarioError, match="VALUE: line 1: key 'count' is given"):
+        load_scenario(name="paper_sync", overrides=["robots={count: 3, count: 4}"])
+
+
+def test_a_merged_key_may_be_overridden():
+    text = "_base: &base\n  duration: 1.0\na:\n  <<: *base\n  duration: 2.0\n"
+    assert load_scenario(data=text, name="a").duration == 2.0
+
+
+def test_a_tab_in_the_indentation_says_how_to_fix_it():
+    with pytest.raises(
+        ScenarioError, match=r"line 2: a tab character; YAML indents with spaces"
+    ):
+        load_scenario(data="a:\n\tduration: 1.0\n", name="a")
+
+
+def test_a_new_count_names_every_per_robot_list_to_change():
+    overrides = [
+        "robots.count=4",
+        "formation.phase_deg=[10, 100, 200]",
+        "controller.K_r=[1, 2, 3, 4, 5]",
+    ]
+    with pytest.raises(ScenarioError) as error:
+        load_scenario(name="paper_sync", overrides=overrides)
+    message = str(error.value)
+    assert message.startswith("robots.count is 4, but per-robot lists")
+    assert "robots.mass has 20 entries (give 4, or one number)" in message
+    assert "formation.phase_deg has 3 entries (give 4, or []: evenly spaced)" in message
+    assert "controller.K_r has 5 entries" in message
+    assert "\n" not in message
+
+
+def test_a_scalar_broadcasts_to_every_robot():
+    scenario = load_scenario(
+        name="paper_sync",
+        overrides=["robots.count=8", "robots.mass=1.5", "controller.K_r=50"],
+    )
+    np.testing.assert_array_equal(scenario.masses(), np.full(8, 1.5))
+    np.testing.assert_array_equal(scenario.K_r_values(), np.full(8, 50.0))

@@ -223,12 +223,7 @@ def _apply_override(raw: dict, override: str) -> None:
             f"override {override!r} must have the form KEY=VALUE, "
             "e.g. controller.beta=0"
         )
-    try:
-        value = yaml_load_data(value_text, private=True)
-    except yaml.YAMLError as error:
-        raise ScenarioError(
-            f"override {override!r}: VALUE is not valid YAML: {one_line(error)}"
-        ) from error
+    value = _load_yaml(value_text, origin=f"override {override!r}: VALUE", private=True)
     parts = key.split(".")
     node, schema, path = raw, Scenario, ""
     default = Scenario()
@@ -262,6 +257,55 @@ def _apply_override(raw: dict, override: str) -> None:
         node, schema = child, sub_schema
 
 
+def _load_yaml(text: str, *, origin: str, private: bool = False):
+    """Returns the data of YAML ``text`` (``yaml_load_data``), refusing what
+    PyYAML accepts or reports obscurely: a key given twice in one mapping
+    (PyYAML keeps the last one silently) and a tab used for indentation."""
+    try:
+        data = yaml_load_data(text, private=private)
+        _check_unique_keys(yaml.compose(text, Loader=yaml.SafeLoader), origin)
+    except yaml.YAMLError as error:
+        problem = getattr(error, "problem", "") or ""
+        mark = getattr(error, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        if "'\\t'" in problem:
+            raise ScenarioError(
+                f"{origin}: {where}a tab character; YAML indents with spaces "
+                "only (replace the tab with spaces)"
+            ) from error
+        raise ScenarioError(f"{origin}: invalid YAML: {one_line(error)}") from error
+    return data
+
+
+def _check_unique_keys(root, origin: str) -> None:
+    """Raises ScenarioError for a mapping that gives one key twice. Keys
+    merged in with ``<<: *anchor`` may be overridden; that is YAML's rule."""
+    seen, stack = set(), [(root, "")]
+    while stack:
+        node, path = stack.pop()
+        # An alias reuses its anchor's node; each node is checked once.
+        if node is None or id(node) in seen:
+            continue
+        seen.add(id(node))
+        if isinstance(node, yaml.SequenceNode):
+            stack.extend((item, f"{path}[{k}]") for k, item in enumerate(node.value))
+        elif isinstance(node, yaml.MappingNode):
+            lines = {}
+            for key, value in node.value:
+                name = key.value if isinstance(key, yaml.ScalarNode) else None
+                if name == "<<" or name is None:
+                    stack.append((value, path))
+                    continue
+                if name in lines:
+                    raise ScenarioError(
+                        f"{origin}: line {key.start_mark.line + 1}: key "
+                        f"{join(path, name)!r} is given twice (first on line "
+                        f"{lines[name]}); YAML would keep only the last"
+                    )
+                lines[name] = key.start_mark.line + 1
+                stack.append((value, join(path, name)))
+
+
 def _parse_document(text: str, *, origin: str, stem: str) -> dict:
     """Returns {scenario name: raw scenario} of one YAML document."""
     if len(text) > MAX_DOCUMENT_CHARS:
@@ -269,10 +313,7 @@ def _parse_document(text: str, *, origin: str, stem: str) -> dict:
             f"{origin} must be at most {MAX_DOCUMENT_CHARS:,} characters of "
             f"YAML, got {len(text):,}"
         )
-    try:
-        document = yaml_load_data(text)
-    except yaml.YAMLError as error:
-        raise ScenarioError(f"{origin}: invalid YAML: {one_line(error)}") from error
+    document = _load_yaml(text, origin=origin)
     if document is None:
         return {}
     if not isinstance(document, dict):

@@ -27,6 +27,22 @@ from drake_formation.scenario._common import (
 # How the diagram is built (drake_formation.build).
 BUILDS = ("per_robot", "fleet")
 
+# The per-robot fields: a list of robots.count entries or, as written
+# here, one number for all robots (a scalar broadcasts) and/or an empty list
+# that means the default named.
+PER_ROBOT_FIELDS = {
+    "robots.mass": "one number",
+    "robots.rotational_inertia": "one number",
+    "robots.initial_position": "[]: the desired positions at t = 0",
+    "robots.initial_heading_deg": "one number",
+    "robots.max_force": "one number, or []: no limit",
+    "robots.max_heading_torque": "one number, or []: no limit",
+    "formation.phase_deg": "[]: evenly spaced",
+    "controller.K_r": "one number",
+    "controller.initial_mass_estimate": "one number, or []: the true masses",
+    "controller.rotational_inertia_estimate": "one number, or []: the true inertias",
+}
+
 __all__ = [
     "BUILDS",
     "COUPLINGS",
@@ -35,6 +51,7 @@ __all__ = [
     "HEADING_TARGETS",
     "MODES",
     "NEIGHBORS",
+    "PER_ROBOT_FIELDS",
     "TOPOLOGIES",
     "Abandonment",
     "Controller",

@@ -29,6 +29,7 @@ from drake_formation.scenario.schema import (
     HEADING_TARGETS,
     MODES,
     NEIGHBORS,
+    PER_ROBOT_FIELDS,
     TOPOLOGIES,
     Controller,
     Formation,
@@ -338,6 +339,27 @@ def _validate_run_size(scenario: Scenario) -> None:
         )
 
 
+def _check_per_robot_counts(scenario: Scenario) -> None:
+    """Raises ScenarioError naming every per-robot list whose length is not
+    robots.count (after a ``--set robots.count=N`` on a scenario written for
+    another count, all of them need changing, not just the first)."""
+    n = scenario.robots.count
+    wrong = []
+    for path, alternatives in PER_ROBOT_FIELDS.items():
+        section, name = path.split(".")
+        value = getattr(getattr(scenario, section), name)
+        empty_ok = "[]" in alternatives
+        if is_sequence(value) and len(value) != n and (len(value) or not empty_ok):
+            wrong.append(
+                f"{path} has {len(value)} entries (give {n}, or {alternatives})"
+            )
+    if wrong:
+        raise ScenarioError(
+            f"robots.count is {n}, but per-robot lists have other lengths: "
+            f"{'; '.join(wrong)}"
+        )
+
+
 def validate(scenario: Scenario) -> None:
     """Raises ScenarioError for the first out-of-range or inconsistent field.
 
@@ -350,6 +372,8 @@ def validate(scenario: Scenario) -> None:
     """
     _check_positive("duration", scenario.duration)
     duration = scenario.duration
+    _check_integer("robots.count", scenario.robots.count, 1)
+    _check_per_robot_counts(scenario)
     _validate_robots(scenario.robots)
     count = scenario.robots.count
     _validate_formation(scenario.formation, count)
