@@ -7,13 +7,11 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import DiscreteTimeDelay, Multiplexer, VectorLogSink
 
 from drake_formation.model import law
+from drake_formation.model.events import links_down
 from drake_formation.model.formation import make_formation
 from drake_formation.systems import layout
-from drake_formation.systems.controllers import (
-    FleetSyncController,
-    HeadingController,
-    SyncController,
-)
+from drake_formation.systems.controllers import FleetSyncController, SyncController
+from drake_formation.systems.heading_controller import HeadingController
 from drake_formation.systems.planner import FormationPlanner
 from drake_formation.systems.plant import (
     DifferentialDrivePlant,
@@ -45,6 +43,46 @@ def _slices(fields):
 
 TELEMETRY_SLICES = _slices(TELEMETRY_FIELDS)
 
+
+@dataclasses.dataclass(frozen=True)
+class RobotValues:
+    """The per-robot numbers of a scenario, each of shape (n,) (or a float
+    for one robot, see :meth:`row`): true mass (kg) and rotational inertia
+    (kg m^2), the heading controller's inertia estimate (kg m^2), K_r
+    (N s/m), the initial mass estimate (kg) and the actuator limits (N, N m;
+    inf: none)."""
+
+    mass: np.ndarray
+    inertia: np.ndarray
+    inertia_estimate: np.ndarray
+    K_r: np.ndarray
+    initial_mass_estimate: np.ndarray
+    max_force: np.ndarray
+    max_torque: np.ndarray
+
+    @staticmethod
+    def of(scenario) -> "RobotValues":
+        """Returns a scenario's per-robot values (one-number fields broadcast)."""
+        return RobotValues(
+            mass=scenario.masses(),
+            inertia=scenario.rotational_inertias(),
+            inertia_estimate=scenario.rotational_inertia_estimates(),
+            K_r=scenario.K_r_values(),
+            initial_mass_estimate=scenario.initial_mass_estimates(),
+            max_force=scenario.max_forces(),
+            max_torque=scenario.max_heading_torques(),
+        )
+
+    def row(self, i: int) -> "RobotValues":
+        """Returns robot i's values as floats."""
+        return RobotValues(
+            **{
+                field.name: float(getattr(self, field.name)[i])
+                for field in dataclasses.fields(self)
+            }
+        )
+
+
 ROBOT_INPUTS = (
     "reference",
     "neighbor_reference_prev",
@@ -55,29 +93,18 @@ ROBOT_INPUTS = (
 )
 
 
-def _add_vehicle(
-    builder,
-    scenario,
-    sync,
-    *,
-    mass,
-    inertia,
-    inertia_estimate,
-    max_force,
-    max_torque,
-    count=1,
-):
+def _add_vehicle(builder, sync, robots, ctrl, values: RobotValues, count=1):
     """Adds the plant (true mass and inertia) and the heading controller (its
     inertia estimate) of one robot or a fleet that ``sync`` drives, wires
-    them and returns both."""
-    robots, ctrl = scenario.robots, scenario.controller
+    them and returns both. ``robots`` and ``ctrl`` are the scenario's
+    ``robots`` and ``controller`` sections; ``values`` the robots' numbers."""
     heading = builder.AddNamedSystem(
         "heading_controller",
         HeadingController(
             mode=ctrl.mode,
             period=ctrl.period,
-            rotational_inertia=inertia_estimate,
-            max_torque=max_torque,
+            rotational_inertia=values.inertia_estimate,
+            max_torque=values.max_torque,
             k_p=ctrl.k_p,
             k_v=ctrl.k_v,
             deadband=ctrl.heading_deadband,
@@ -93,15 +120,15 @@ def _add_vehicle(
         plant = builder.AddNamedSystem(
             "plant",
             DifferentialDrivePlant(
-                mass=mass,
-                rotational_inertia=inertia,
+                mass=values.mass,
+                rotational_inertia=values.inertia,
                 no_slip=robots.no_slip,
                 **geometry,
             ),
         )
         wheels = builder.AddNamedSystem(
             "wheel_torque_map",
-            WheelTorqueMap(**geometry, count=count, max_force=max_force),
+            WheelTorqueMap(**geometry, count=count, max_force=values.max_force),
         )
         builder.Connect(sync.get_force_output_port(), wheels.get_force_input_port())
         builder.Connect(
@@ -115,7 +142,8 @@ def _add_vehicle(
         )
     else:
         plant = builder.AddNamedSystem(
-            "plant", PointMassPlant(mass=mass, rotational_inertia=inertia)
+            "plant",
+            PointMassPlant(mass=values.mass, rotational_inertia=values.inertia),
         )
         builder.Connect(sync.get_force_output_port(), plant.get_force_input_port())
         builder.Connect(
@@ -146,45 +174,38 @@ def _telemetry_ports(plant, sync, heading):
     )
 
 
-def make_robot(scenario, i: int) -> Diagram:
+def make_robot(i: int, *, robots, controller, network, values: RobotValues) -> Diagram:
     """Returns robot i's Diagram ``robot_<i>``: plant and its two controllers.
+
+    ``robots``, ``controller`` and ``network`` are the scenario's sections;
+    ``values`` robot i's numbers (:meth:`RobotValues.row`).
 
     Exported inputs: ``reference``, ``neighbor_reference_prev``,
     ``neighbor_reference_next``, ``neighbor_state_prev``,
     ``neighbor_state_next``. Exported outputs: ``state`` and ``telemetry``
     (state, commands, integral, mass estimate; see TELEMETRY_FIELDS).
     """
-    ctrl = scenario.controller
-    links = law.ring_links(scenario.robots.count, ctrl.topology)
+    links = law.ring_links(robots.count, controller.topology)
     builder = DiagramBuilder()
     sync = builder.AddNamedSystem(
         "sync_controller",
         SyncController(
-            mode=ctrl.mode,
-            period=ctrl.period,
+            mode=controller.mode,
+            period=controller.period,
             link_next=links[i],
             link_prev=links[i - 1],
-            beta=ctrl.beta,
-            Lambda=ctrl.Lambda,
-            K_eps=ctrl.K_eps,
-            K_r=scenario.K_r_values()[i],
-            adaptation_gain=ctrl.adaptation_gain,
-            initial_mass_estimate=scenario.initial_mass_estimates()[i],
-            max_force=scenario.max_forces()[i],
-            links_down=_links_down(scenario, robots=[i]),
-            link_timeout=scenario.network.link_timeout,
+            beta=controller.beta,
+            Lambda=controller.Lambda,
+            K_eps=controller.K_eps,
+            K_r=values.K_r,
+            adaptation_gain=controller.adaptation_gain,
+            initial_mass_estimate=values.initial_mass_estimate,
+            max_force=values.max_force,
+            links_down=links_down(network.drops, robots=[i]),
+            link_timeout=network.link_timeout,
         ),
     )
-    plant, heading = _add_vehicle(
-        builder,
-        scenario,
-        sync,
-        mass=scenario.masses()[i],
-        inertia=scenario.rotational_inertias()[i],
-        inertia_estimate=scenario.rotational_inertia_estimates()[i],
-        max_force=scenario.max_forces()[i],
-        max_torque=scenario.max_heading_torques()[i],
-    )
+    plant, heading = _add_vehicle(builder, sync, robots, controller, values)
     reference = builder.ExportInput(sync.get_reference_input_port(), "reference")
     builder.ConnectInput(reference, heading.get_reference_input_port())
     builder.ExportInput(
@@ -274,80 +295,93 @@ class FormationDiagram:
         return np.concatenate(parts, axis=2)
 
 
-def _planner(scenario) -> FormationPlanner:
+def _planner(formation, events, controller, *, count, log_period) -> FormationPlanner:
+    """The planner of a scenario's ``formation``, ``planner`` (events) and
+    ``controller`` sections for ``count`` robots."""
+    sampled = controller.mode == "sampled"
     return FormationPlanner(
-        formation=make_formation(scenario.formation, scenario.robots.count),
-        faults=scenario.planner.faults,
-        abandon=scenario.planner.abandon,
-        sample_period=(
-            scenario.controller.period
-            if scenario.controller.mode == "sampled"
-            else None
-        ),
-        detect_position_error=scenario.planner.detect_position_error,
-        detect_dwell=scenario.planner.detect_dwell,
-        period=(
-            scenario.controller.period
-            if scenario.controller.mode == "sampled"
-            else scenario.log_period
-        ),
+        formation=make_formation(formation, count),
+        faults=events.faults,
+        abandon=events.abandon,
+        sample_period=controller.period if sampled else None,
+        detect_position_error=events.detect_position_error,
+        detect_dwell=events.detect_dwell,
+        period=controller.period if sampled else log_period,
     )
 
 
-def logger_period(scenario) -> float:
+def logger_period(controller, log_period: float) -> float:
     """The logger's publish period, s: every control period when sampled
     (the simulation needs each sample to align held commands), else
-    ``log_period``."""
-    ctrl = scenario.controller
-    return ctrl.period if ctrl.mode == "sampled" else scenario.log_period
+    ``log_period``; ``controller`` is the scenario's controller section."""
+    return controller.period if controller.mode == "sampled" else log_period
 
 
-def _links_down(scenario, robots):
-    """(row, side, start, end) of the dropped links of ``robots`` (their row
-    is their position in ``robots``; side 0 is robot i-1, 1 is i+1)."""
-    rows = {robot: row for row, robot in enumerate(robots)}
-    return [
-        (rows[d.robot], 0 if d.neighbor == "prev" else 1, d.start, d.end)
-        for d in scenario.network.drops
-        if d.robot in rows
-    ]
-
-
-def _delayed(builder, scenario, port, name):
-    """Returns ``port``, or a DiscreteTimeDelay of it by network.delay_steps
-    control periods (the neighbour measurements' transport delay)."""
-    steps = scenario.network.delay_steps
+def _delayed(builder, port, name, *, steps: int, period: float):
+    """Returns ``port``, or a DiscreteTimeDelay of it by ``steps`` control
+    periods of ``period`` s (the neighbour measurements' transport delay)."""
     if steps == 0:
         return port
     # The delay's own update at t_k sees its input before t_k's updates, like
     # the controllers, so steps - 1 buffered updates make a delay of steps.
     delay = builder.AddNamedSystem(
-        name, DiscreteTimeDelay(scenario.controller.period, steps - 1, port.size())
+        name, DiscreteTimeDelay(period, steps - 1, port.size())
     )
     builder.Connect(port, delay.get_input_port())
     return delay.get_output_port()
 
 
-def _sensors(scenario) -> MeasurementNoise:
-    m = scenario.measurement
+def _sensors(measurement, *, count: int, period: float, seed: int) -> MeasurementNoise:
+    """The measurement noise of a scenario's ``measurement`` section."""
     return MeasurementNoise(
-        count=scenario.robots.count,
-        period=scenario.controller.period,
-        position_noise=m.position_noise,
-        velocity_noise=m.velocity_noise,
-        seed=scenario.random_seed,
+        count=count,
+        period=period,
+        position_noise=measurement.position_noise,
+        velocity_noise=measurement.velocity_noise,
+        seed=seed,
     )
 
 
-def _add_logger(builder, scenario, ports, sizes):
+def _add_logger(builder, ports, sizes, period: float):
     mux = builder.AddNamedSystem("telemetry", Multiplexer(list(sizes)))
     for k, port in enumerate(ports):
         builder.Connect(port, mux.get_input_port(k))
-    logger = builder.AddNamedSystem(
-        "logger", VectorLogSink(sum(sizes), logger_period(scenario))
-    )
+    logger = builder.AddNamedSystem("logger", VectorLogSink(sum(sizes), period))
     builder.Connect(mux.get_output_port(0), logger.get_input_port())
     return logger
+
+
+def _add_shared(builder, scenario):
+    """Adds what both builds share, the planner and the sensors; returns
+    them and a function that delays a port as the network does."""
+    n, ctrl = scenario.robots.count, scenario.controller
+    planner = builder.AddNamedSystem(
+        "planner",
+        _planner(
+            scenario.formation,
+            scenario.planner,
+            ctrl,
+            count=n,
+            log_period=scenario.log_period,
+        ),
+    )
+    sensors = builder.AddNamedSystem(
+        "sensors",
+        _sensors(
+            scenario.measurement, count=n, period=ctrl.period, seed=scenario.random_seed
+        ),
+    )
+
+    def delayed(port, name):
+        return _delayed(
+            builder,
+            port,
+            name,
+            steps=scenario.network.delay_steps,
+            period=ctrl.period,
+        )
+
+    return planner, sensors, delayed
 
 
 def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
@@ -364,22 +398,28 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
     if scenario.build == "fleet":
         return _build_fleet(scenario, log=log)
     n = scenario.robots.count
+    values = RobotValues.of(scenario)
     builder = DiagramBuilder()
-    planner = builder.AddNamedSystem("planner", _planner(scenario))
-    sensors = builder.AddNamedSystem("sensors", _sensors(scenario))
-    robots = [builder.AddSystem(make_robot(scenario, i)) for i in range(n)]
+    planner, sensors, delayed = _add_shared(builder, scenario)
+    robots = [
+        builder.AddSystem(
+            make_robot(
+                i,
+                robots=scenario.robots,
+                controller=scenario.controller,
+                network=scenario.network,
+                values=values.row(i),
+            )
+        )
+        for i in range(n)
+    ]
     received = [
-        _delayed(builder, scenario, robot.GetOutputPort("state"), f"delay_{i}")
+        delayed(robot.GetOutputPort("state"), f"delay_{i}")
         for i, robot in enumerate(robots)
     ]
     # What robot j's neighbours know of it: its state and reference, late.
     received_reference = [
-        _delayed(
-            builder,
-            scenario,
-            planner.get_reference_output_port(i),
-            f"reference_delay_{i}",
-        )
+        delayed(planner.get_reference_output_port(i), f"reference_delay_{i}")
         for i in range(n)
     ]
     if scenario.planner.detect_position_error > 0:
@@ -406,9 +446,9 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
     if log:
         logger = _add_logger(
             builder,
-            scenario,
             [r.GetOutputPort("telemetry") for r in robots],
             [TELEMETRY_SIZE] * n,
+            logger_period(scenario.controller, scenario.log_period),
         )
     diagram = builder.Build()
     diagram.set_name("formation")
@@ -418,9 +458,10 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
 
 def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
     n = scenario.robots.count
-    ctrl = scenario.controller
+    ctrl, network = scenario.controller, scenario.network
+    values = RobotValues.of(scenario)
     builder = DiagramBuilder()
-    planner = builder.AddNamedSystem("planner", _planner(scenario))
+    planner, sensors, delayed = _add_shared(builder, scenario)
     sync = builder.AddNamedSystem(
         "sync_controller",
         FleetSyncController(
@@ -431,27 +472,17 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
             beta=ctrl.beta,
             Lambda=ctrl.Lambda,
             K_eps=ctrl.K_eps,
-            K_r=scenario.K_r_values(),
+            K_r=values.K_r,
             adaptation_gain=ctrl.adaptation_gain,
-            initial_mass_estimate=scenario.initial_mass_estimates(),
-            max_force=scenario.max_forces(),
-            links_down=_links_down(scenario, robots=range(n)),
-            link_timeout=scenario.network.link_timeout,
+            initial_mass_estimate=values.initial_mass_estimate,
+            max_force=values.max_force,
+            links_down=links_down(network.drops, robots=range(n)),
+            link_timeout=network.link_timeout,
         ),
     )
-    plant, heading = _add_vehicle(
-        builder,
-        scenario,
-        sync,
-        mass=scenario.masses(),
-        inertia=scenario.rotational_inertias(),
-        inertia_estimate=scenario.rotational_inertia_estimates(),
-        max_force=scenario.max_forces(),
-        max_torque=scenario.max_heading_torques(),
-        count=n,
-    )
+    plant, heading = _add_vehicle(builder, sync, scenario.robots, ctrl, values, n)
     builder.Connect(
-        _delayed(builder, scenario, plant.get_state_output_port(), "delay"),
+        delayed(plant.get_state_output_port(), "delay"),
         sync.get_neighbor_state_input_port(),
     )
     if scenario.planner.detect_position_error > 0:
@@ -460,12 +491,11 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
         )
     reference = planner.get_fleet_reference_output_port()
     builder.Connect(
-        _delayed(builder, scenario, reference, "reference_delay"),
+        delayed(reference, "reference_delay"),
         sync.get_neighbor_reference_input_port(),
     )
     builder.Connect(reference, sync.get_reference_input_port())
     builder.Connect(reference, heading.get_reference_input_port())
-    sensors = builder.AddNamedSystem("sensors", _sensors(scenario))
     noise = sensors.get_fleet_noise_output_port()
     builder.Connect(noise, sync.get_measurement_noise_input_port())
     builder.Connect(noise, heading.get_measurement_noise_input_port())
@@ -473,9 +503,9 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
     if log:
         logger = _add_logger(
             builder,
-            scenario,
             _telemetry_ports(plant, sync, heading),
             [size * n for _, size in TELEMETRY_FIELDS],
+            logger_period(ctrl, scenario.log_period),
         )
     diagram = builder.Build()
     diagram.set_name("formation")

@@ -2,8 +2,9 @@
 
 For a per-robot scenario (``build: per_robot``) three diagrams are drawn:
 
-- ``<name>``: the whole closed loop with every robot collapsed to one box
-  (``GetGraphvizString(max_depth=1)``), readable for 20 robots;
+- ``<name>``: the whole closed loop drawn as a ring (:func:`ring_dot`):
+  one box per robot where the formation puts it, the planner at the
+  centre, readable for 20 robots at about 800 px wide;
 - ``<name>_robot``: the inside of ``robot_0`` (plant, synchronous and heading
   controllers, telemetry multiplexer);
 - ``<name>_full``: the closed loop at full depth, drawn for the scenario
@@ -14,29 +15,34 @@ For a per-robot scenario (``build: per_robot``) three diagrams are drawn:
 A fleet scenario (``build: fleet``) has no sub-Diagrams; only ``<name>`` is
 drawn, and it is already at full depth.
 
-Drake numbers its graph nodes by system id, which depends on how many
-systems the process created before, and lists edges in the order of the
-systems' memory addresses; :func:`normalize_dot` renumbers the ids in order
-of declaration and sorts the edges, so the same scenario gives the same text
-in any process. Functions here return text or bytes and print nothing;
-rendering needs Graphviz's ``dot`` program.
+Every drawing but the ring is Drake's own (with each class named without
+its module path, for narrower boxes). Drake numbers its graph nodes by
+system id, which depends on how many systems the process created before,
+and lists edges in the order of the systems' memory addresses;
+:func:`normalize_dot` renumbers the ids in order of declaration and sorts
+the edges, so the same scenario gives the same text in any process. The
+ring is written from system and port names with whole-point positions, so
+it is the same text everywhere too. Functions here return text or bytes and
+print nothing; rendering needs Graphviz's ``dot`` program.
 """
 
 import copy
 import dataclasses
+import html
+import math
 import os
 import re
 import shutil
 import tempfile
 
 import pydot
+from pydrake.systems.primitives import DiscreteTimeDelay
 
 from drake_formation.build import build_diagram
+from drake_formation.model import law
 from drake_formation.model.schedules import Schedule
-from drake_formation.scenario import (
-    ScenarioError,
-    validate,
-)
+from drake_formation.scenario import ScenarioError, validate
+from drake_formation.scenario.schema import PER_ROBOT_FIELDS
 
 # Largest robot count drawn at full depth as is; larger scenarios are drawn
 # at full depth through their 3-robot variant.
@@ -45,8 +51,29 @@ FULL_DEPTH_ROBOTS = 3
 # more off the axes (the default 60, 180, 300 puts robot 1 on the x axis,
 # where the inverse_shape coupling is singular).
 VARIANT_PHASES_DEG = (15.0, 135.0, 255.0)
-# The Graphviz program that lays out and renders the diagrams.
+# The Graphviz program run to render the diagrams. The ring's DOT names its
+# own engine (`layout=nop`: the positions it gives, as `neato -n`), which
+# Graphviz takes over the program's.
 LAYOUT_PROGRAM = "dot"
+# The ring drawing (ring_dot), lengths in points: arc length per robot on
+# the ring, smallest ring radius, gap from the ring's lowest box to the row
+# of other systems and spacing of that row.
+RING_SPACING = 76.0
+RING_MIN_RADIUS = 130.0
+RING_WIDENING = 1.1
+ROW_GAP = 80
+ROW_SPACING = 190
+FONT = "Helvetica"
+FONT_SIZE = 12
+NOTE_FONT_SIZE = 9
+LEGEND_FONT_SIZE = 10
+ROBOT_FILL = "#dce8f7"
+PLANNER_FILL = "#fbe9c6"
+OTHER_FILL = "#eeeeee"
+RING_COLOR = "#1f4e99"
+SPOKE_COLOR = "#c08a2e"
+UNUSED_COLOR = "#999999"
+ARROW = "\N{RIGHTWARDS ARROW}"
 # First line of every DOT file written.
 HEADER = "// Written by `drake-formation diagram`; regenerate it, do not edit."
 
@@ -56,10 +83,9 @@ _ID = re.compile(r"(?<![\w.])(_|clusters|cluster|s)(\d+)(diagram|subsystems|in|o
 # Lines that hold identifiers (the rest is label text, left alone).
 _STRUCTURAL = re.compile(r"^(digraph |subgraph |\S+ \[shape=|\S+ -> \S+)")
 _EDGE_STATEMENT = re.compile(r"^(\S+) -> (\S+)(.*)$")
-_NODE = re.compile(r"^(\S+) \[shape=")
-_NAME = re.compile(r"^name=(.*)$")
-_EDGE = re.compile(r"^(\w+):\w+:e -> (\w+):\w+:w$")
-_ROBOT_NAME = re.compile(r"robot_\d+")
+# A system's class in Drake's labels, with its module path:
+# `<B>drake_formation.systems.plant.PointMassPlant</B>`.
+_CLASS = re.compile(r"<B>(?:\w+\.)+(\w+)</B>")
 # What a file name may hold; other characters of a scenario name become `_`.
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]")
 
@@ -150,42 +176,271 @@ def _edge_key(line: str) -> tuple:
     return _natural(destination), _natural(source), rest
 
 
-def _node_names(text: str) -> dict[str, str]:
-    """Returns {node id: system name} of the node statements of DOT text."""
-    names, node = {}, None
-    for line in text.splitlines():
-        match = _NODE.match(line)
-        if match:
-            node = match.group(1)
-        elif line.startswith(("subgraph ", "label=")):
-            node = None  # a cluster's label names the cluster, not a node
-        elif node is not None and (match := _NAME.match(line)):
-            names[node] = match.group(1)
-            node = None
-    return names
+@dataclasses.dataclass(frozen=True)
+class Wire:
+    """One connection between two direct subsystems of a Diagram, by name.
+
+    A DiscreteTimeDelay in between is folded into the wire: ``source`` and
+    ``output`` are what feeds the delay, and ``delayed`` is true.
+    """
+
+    source: str
+    output: str
+    destination: str
+    input: str
+    input_index: int
+    delayed: bool
 
 
-def _ring_layout(text: str) -> str:
-    """Returns DOT text whose robot-to-robot edges do not constrain the
-    ranking, so that ``dot`` stacks the robots in one column between the
-    planner and the telemetry instead of a staircase around the ring."""
-    robots = {
-        node for node, name in _node_names(text).items() if _ROBOT_NAME.fullmatch(name)
+def wires(diagram) -> list[Wire]:
+    """Returns the connections among ``diagram``'s direct subsystems, each
+    DiscreteTimeDelay folded into the wire through it, sorted by destination
+    (natural order of names) and input port."""
+    feeds = {
+        (system.get_name(), int(port)): (source, int(output))
+        for (system, port), (source, output) in diagram.connection_map().items()
     }
-    lines = text.splitlines()
-    for k, line in enumerate(lines):
-        match = _EDGE.match(line)
-        if match and match.group(1) in robots and match.group(2) in robots:
-            lines[k] = f"{line} [constraint=false]"
-    return "\n".join(lines) + "\n"
+    delays = {
+        system.get_name(): system
+        for system in diagram.GetSystems()
+        if isinstance(system, DiscreteTimeDelay)
+    }
+    found = []
+    for (destination, port), (source, output) in feeds.items():
+        if destination in delays:
+            continue
+        delayed = source.get_name() in delays
+        if delayed:
+            source, output = feeds[(source.get_name(), 0)]
+        system = diagram.GetSubsystemByName(destination)
+        found.append(
+            Wire(
+                source.get_name(),
+                source.get_output_port(output).get_name(),
+                destination,
+                system.get_input_port(port).get_name(),
+                port,
+                delayed,
+            )
+        )
+    return sorted(found, key=lambda w: (_natural(w.destination), w.input_index))
 
 
-def _finish(text: str, name: str) -> str:
-    """Returns DOT text with the header line and the graph named ``name``
-    (the title of the SVG) instead of by number."""
+def _ring_positions(count: int, closed: bool) -> list[tuple[int, int]]:
+    """Returns each robot's box centre (points, y up, the ring's centre at
+    the origin) on an ellipse RING_WIDENING times wider than tall: robot i
+    at 360 (i + 0.5) / count deg counterclockwise from +x, where the default
+    formation puts it. An open chain gets one empty slot, at +x, so that
+    the gap between its ends shows."""
+    slots = count if closed else count + 1
+    radius = max(RING_MIN_RADIUS, RING_SPACING * slots / (2 * math.pi))
+    offset = 0.5 if closed else 1.0
+    angles = [2 * math.pi * (i + offset) / slots for i in range(count)]
+    # Whole points: the text must not depend on the last bits of a
+    # platform's sin and cos.
+    return [
+        (round(RING_WIDENING * radius * math.cos(a)), round(radius * math.sin(a)))
+        for a in angles
+    ]
+
+
+def _quote(text: str) -> str:
+    """Returns ``text`` as a DOT double-quoted string."""
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _ports(group: list[Wire], side: str) -> str:
+    """Returns the distinct port names on one ``side`` ("output" or
+    "input") of ``group``, in input port order; an input fed through a
+    delay is marked."""
+    names: dict[str, None] = {}
+    for wire in sorted(group, key=lambda w: w.input_index):
+        mark = " (delayed)" if wire.delayed and side == "input" else ""
+        names[getattr(wire, side) + mark] = None
+    return ", ".join(names)
+
+
+def _whom(names, robots: list[str]) -> str:
+    """Returns "every robot" if ``names`` are all the ``robots``, else the
+    names."""
+    names = sorted(set(names), key=_natural)
+    return "every robot" if names == robots else ", ".join(names)
+
+
+def _notes(name: str, group: list[Wire], robots: list[str]) -> list[str]:
+    """Returns one line per system that ``group``'s wires join to system
+    ``name`` (the robots count as one): "<outputs> of <whom> ->" for what
+    ``name`` receives, then "-> <inputs> of <whom>" for what it sends."""
+    lines = []
+    for sends in (False, True):
+        by_other: dict[str, list[Wire]] = {}
+        for wire in group:
+            if (wire.source == name) == sends:
+                other = wire.destination if sends else wire.source
+                by_other.setdefault("" if other in robots else other, []).append(wire)
+        for part in by_other.values():
+            if sends:
+                whom = _whom((w.destination for w in part), robots)
+                lines.append(f"{ARROW} {_ports(part, 'input')} of {whom}")
+            else:
+                whom = _whom((w.source for w in part), robots)
+                lines.append(f"{_ports(part, 'output')} of {whom} {ARROW}")
+    return lines
+
+
+def _label(name: str, lines: list[str]) -> str:
+    """Returns an HTML-like DOT label: ``name`` in bold over small lines."""
+    small = "".join(
+        f'<BR/><FONT POINT-SIZE="{NOTE_FONT_SIZE}">{html.escape(line)}</FONT>'
+        for line in lines
+    )
+    return f"<<B>{html.escape(name)}</B>{small}>"
+
+
+def _legend(rows: list[tuple[str, str, str]]) -> str:
+    """Returns an HTML-like DOT label: one row per (colour, glyph, text)."""
+    cells = "".join(
+        f'<TR><TD><FONT COLOR="{color}" POINT-SIZE="{FONT_SIZE}"><B>{glyph}</B>'
+        "</FONT></TD>"
+        f'<TD ALIGN="LEFT">{html.escape(text)}</TD></TR>'
+        for color, glyph, text in rows
+    )
+    return f'<<TABLE BORDER="0" CELLSPACING="0">{cells}</TABLE>>'
+
+
+def ring_dot(built, links) -> str:
+    """Returns DOT text drawing a per-robot build (``build_diagram``'s
+    result ``built``) as a ring: one box per robot sub-Diagram, placed where
+    the default formation puts the robot, the planner at the centre, the
+    other systems in a row below.
+
+    Edges: one per pair of robots that read each other (both arrowheads;
+    dashed grey where ``links``, ``law.ring_links``, zeroes the link, as at
+    the open end of a chain), one from the planner to each robot, and the
+    wires among the systems of the row. The wires between the row and the
+    robots or the planner are not drawn (one per robot would cross the
+    ring): the row's boxes list them. A legend names the ports that the
+    ring's and the planner's edges join. Positions are fixed
+    (``layout=nop``, i.e. ``neato -n``), so that any Graphviz program draws
+    the same picture.
+    """
+    diagram = built.diagram
+    robots = [robot.get_name() for robot in built.robots]
+    index = {name: i for i, name in enumerate(robots)}
+    planner = built.planner.get_name()
+    systems = [
+        system
+        for system in diagram.GetSystems()
+        if not isinstance(system, DiscreteTimeDelay)  # folded into the wires
+    ]
+    kinds = {system.get_name(): type(system).__name__ for system in systems}
+    row = [name for name in kinds if name != planner and name not in index]
+    ring: dict[tuple[str, str], list[Wire]] = {}
+    spokes, drawn = [], []
+    listed: dict[str, list[Wire]] = {name: [] for name in [planner, *row]}
+    for wire in wires(diagram):
+        if wire.source in index and wire.destination in index:
+            pair = tuple(sorted((wire.source, wire.destination), key=index.get))
+            ring.setdefault(pair, []).append(wire)
+        elif wire.source == planner and wire.destination in index:
+            spokes.append(wire)
+        elif wire.source in row and wire.destination in row:
+            drawn.append(wire)
+        elif wire.source in row or wire.destination in row:
+            listed[wire.source if wire.source in row else wire.destination].append(wire)
+        else:
+            listed[planner].append(wire)  # a robot straight into the planner
+
+    positions = dict(zip(robots, _ring_positions(len(robots), all(links)), strict=True))
+    row_y = min(y for _, y in positions.values()) - ROW_GAP
+    for k, name in enumerate(row):
+        positions[name] = (round((k - (len(row) - 1) / 2) * ROW_SPACING), row_y)
+    positions[planner] = (0, 0)
+    fills = {planner: PLANNER_FILL} | dict.fromkeys(robots, ROBOT_FILL)
+    lines = [
+        f"digraph {_quote(diagram.get_name())} {{",
+        "layout=nop",  # the positions below are final, in points (neato -n)
+        "outputorder=edgesfirst",  # edges pass under the boxes
+        f"fontname={FONT}",
+        f"fontsize={LEGEND_FONT_SIZE}",
+        f'node [shape=box, style="rounded,filled", fontname={FONT}, '
+        f'fontsize={FONT_SIZE}, margin="0.06,0.03", width=0.5, height=0.3]',
+        f'edge [arrowsize=0.6, color="{SPOKE_COLOR}"]',
+    ]
+    for name in [planner, *robots, *row]:
+        notes = (
+            [] if name in index else [kinds[name], *_notes(name, listed[name], robots)]
+        )
+        x, y = positions[name]
+        lines.append(
+            f"{_quote(name)} [label={_label(name, notes)}, "
+            f'pos="{x},{y}", fillcolor="{fills.get(name, OTHER_FILL)}"]'
+        )
+    for name in dict.fromkeys(w.destination for w in spokes):
+        lines.append(f"{_quote(planner)} -> {_quote(name)}")
+    for (a, b), group in ring.items():
+        lines.append(_ring_edge(a, b, group, index, links))
+    for source, destination in dict.fromkeys((w.source, w.destination) for w in drawn):
+        lines.append(f"{_quote(source)} -> {_quote(destination)}")
+    legend = []
+    if ring:
+        group = [wire for part in ring.values() for wire in part]
+        legend.append(
+            (
+                RING_COLOR,
+                "\N{LEFT RIGHT ARROW}",
+                f"{_ports(group, 'output')} of each robot {ARROW} "
+                f"{_ports(group, 'input')} of its neighbours",
+            )
+        )
+    if spokes:
+        legend.append(
+            (
+                SPOKE_COLOR,
+                ARROW,
+                f"{planner} {ARROW} {_ports(spokes, 'input')} of "
+                f"{_whom((w.destination for w in spokes), robots)}",
+            )
+        )
+    if not all(links):
+        legend.append(
+            (UNUSED_COLOR, "- -", "wired, but zeroed by the law: the open chain's ends")
+        )
+    lines += [f"label={_legend(legend)}", "}"]
+    return f"{HEADER}\n" + "\n".join(lines) + "\n"
+
+
+def _ring_edge(a: str, b: str, group: list[Wire], index: dict, links) -> str:
+    """Returns the DOT edge statement of the wires ``group`` between robots
+    ``a`` and ``b`` (``index``: robot name to ring position): both
+    arrowheads if each reads the other, dashed grey if ``links`` zeroes
+    every link between them."""
+    i, j, n = index[a], index[b], len(index)
+    # Link k joins robots k and k + 1 (mod n).
+    between = [links[k] for k, m in ((i, j), (j, i)) if (k + 1) % n == m]
+    directions = {(wire.source, wire.destination) for wire in group}
+    unused = bool(between) and not any(between)
+    style = [f'color="{UNUSED_COLOR if unused else RING_COLOR}"', "penwidth=1.6"]
+    if unused:
+        style.append("style=dashed")
+    if len(directions) == 2:
+        style.append("dir=both")
+    elif (a, b) not in directions:
+        a, b = b, a
+    return f"{_quote(a)} -> {_quote(b)} [{', '.join(style)}]"
+
+
+def drake_dot(diagram, max_depth: int | None = None) -> str:
+    """Returns Drake's DOT text of ``diagram`` (``GetGraphvizString``, to
+    ``max_depth`` levels of sub-Diagrams if given) made independent of the
+    process (:func:`normalize_dot`), the graph named after the diagram (the
+    title of the SVG) instead of by number, each system's class without its
+    module path (narrower boxes), and the header line first."""
+    depth = {} if max_depth is None else {"max_depth": max_depth}
+    text = _CLASS.sub(r"<B>\1</B>", normalize_dot(diagram.GetGraphvizString(**depth)))
     first, rest = text.split("\n", 1)
     if re.fullmatch(r"digraph _\d+ \{", first):
-        first = f'digraph "{name}" {{'
+        first = f"digraph {_quote(diagram.get_name())} {{"
     return f"{HEADER}\n{first}\n{rest}"
 
 
@@ -195,13 +450,15 @@ def _per_robot(scenario):
 
 
 def overview_dot(scenario) -> str:
-    """Returns the DOT text of the whole diagram, robots collapsed to one box
-    each (``max_depth=1``)."""
-    diagram = build_diagram(scenario).diagram
-    text = normalize_dot(diagram.GetGraphvizString(max_depth=1))
+    """Returns the DOT text of the whole diagram with every robot collapsed
+    to one box: for a per-robot build the ring drawing of :func:`ring_dot`,
+    for a fleet build Drake's own drawing (``max_depth=1``, which is already
+    full depth)."""
+    built = build_diagram(scenario)
     if _per_robot(scenario):
-        text = _ring_layout(text)
-    return _finish(text, diagram.get_name())
+        links = law.ring_links(scenario.robots.count, scenario.controller.topology)
+        return ring_dot(built, links)
+    return drake_dot(built.diagram, max_depth=1)
 
 
 def robot_dot(scenario, robot: int = 0) -> str:
@@ -213,33 +470,44 @@ def robot_dot(scenario, robot: int = 0) -> str:
     count = scenario.robots.count
     if not (isinstance(robot, int) and 0 <= robot < count):
         raise ValueError(f"robot must be in [0, {count}), got {robot!r}")
-    diagram = build_diagram(scenario).robots[robot]
-    return _finish(normalize_dot(diagram.GetGraphvizString()), diagram.get_name())
+    return drake_dot(build_diagram(scenario).robots[robot])
 
 
 def three_robot_variant(scenario):
-    """Returns a copy of ``scenario`` with 3 robots: the first three robots'
-    values of every per-robot field, constant angles
-    :data:`VARIANT_PHASES_DEG` and the planner events of those robots.
+    """Returns a copy of ``scenario`` cut to its first
+    :data:`FULL_DEPTH_ROBOTS` robots.
 
-    The structure of the diagram (systems, ports, wiring) is that of the
-    scenario; only the ring is shorter.
+    Every per-robot field (``PER_ROBOT_FIELDS`` of the schema) that lists
+    robots.count entries keeps its first entries; one number (and an empty
+    list) stays as it is. Events (any section's list of items with a
+    ``robot``: faults, abandonments, link drops) of the robots cut off are
+    dropped. An empty ``formation.phase_deg`` becomes
+    :data:`VARIANT_PHASES_DEG`, since the default spacing of 3 robots puts
+    one on an axis. Everything else (topology, build, gains) is kept, so the
+    structure of the diagram is that of the scenario with a shorter ring.
+
+    Raises:
+        ScenarioError: the cut scenario is not valid.
     """
-    n = FULL_DEPTH_ROBOTS
+    n, count = FULL_DEPTH_ROBOTS, scenario.robots.count
     variant = copy.deepcopy(scenario)
-    robots, controller = variant.robots, variant.controller
-    robots.count = n
-    robots.mass = [float(m) for m in scenario.masses()[:n]]
-    robots.rotational_inertia = [float(i) for i in scenario.rotational_inertias()[:n]]
-    robots.initial_position = [list(p) for p in robots.initial_position[:n]]
-    if isinstance(robots.initial_heading_deg, list):
-        robots.initial_heading_deg = robots.initial_heading_deg[:n]
-    controller.K_r = [float(k) for k in scenario.K_r_values()[:n]]
-    if isinstance(controller.initial_mass_estimate, list):
-        controller.initial_mass_estimate = controller.initial_mass_estimate[:n]
-    variant.formation.phase_deg = [Schedule(initial=p) for p in VARIANT_PHASES_DEG]
-    variant.planner.faults = [f for f in variant.planner.faults if f.robot < n]
-    variant.planner.abandon = [a for a in variant.planner.abandon if a.robot < n]
+    variant.robots.count = n
+    for path in PER_ROBOT_FIELDS:
+        section, name = path.split(".")
+        part = getattr(variant, section)
+        value = getattr(part, name)
+        if isinstance(value, list) and len(value) == count:
+            setattr(part, name, value[:n])
+    if not variant.formation.phase_deg:
+        variant.formation.phase_deg = [Schedule(initial=p) for p in VARIANT_PHASES_DEG]
+    for section in dataclasses.fields(variant):
+        part = getattr(variant, section.name)
+        if not dataclasses.is_dataclass(part):
+            continue
+        for field in dataclasses.fields(part):
+            value = getattr(part, field.name)
+            if value and isinstance(value, list) and hasattr(value[0], "robot"):
+                setattr(part, field.name, [e for e in value if e.robot < n])
     try:
         validate(variant)
     except ScenarioError as error:
@@ -255,8 +523,7 @@ def full_depth_dot(scenario) -> str:
     :func:`three_robot_variant`."""
     if scenario.robots.count > FULL_DEPTH_ROBOTS:
         scenario = three_robot_variant(scenario)
-    diagram = build_diagram(scenario).diagram
-    return _finish(normalize_dot(diagram.GetGraphvizString()), diagram.get_name())
+    return drake_dot(build_diagram(scenario).diagram)
 
 
 def file_stem(name: str) -> str:

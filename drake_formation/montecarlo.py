@@ -598,11 +598,7 @@ def write_summary(folder: str) -> tuple[dict, str]:
 
 
 def _label(name: str) -> str:
-    unit = (
-        "s"
-        if name == "settling_time"
-        else "m"
-        if "position" in name or name == "min_distance"
-        else "coupled units"
-    )
+    # Every metric is an error or a distance (m: the sync error is c e with a
+    # dimensionless coupling c), but the settling time.
+    unit = "s" if name == "settling_time" else "m"
     return f"{name.replace('_', ' ')} ({unit})"

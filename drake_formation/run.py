@@ -175,7 +175,7 @@ def simulate(
     # so the commands computed at t_k appear in the sample at t_k + h: run
     # past the end to have them for the last log time (by 1.5 h, so that
     # rounding of the sample times cannot drop that sample).
-    h = logger_period(scenario)
+    h = logger_period(scenario.controller, scenario.log_period)
     end = scenario.duration + (1.5 * h if sampled else 0.0)
     # Advance in chunks (for progress) that end on sample times, so that the
     # integration steps, and hence the results, do not depend on them.

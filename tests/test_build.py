@@ -18,7 +18,8 @@ from drake_formation.model import law
 from drake_formation.model.formation import make_formation
 from drake_formation.scenario import load_scenario
 from drake_formation.systems import layout
-from drake_formation.systems.controllers import HeadingController, SyncController
+from drake_formation.systems.controllers import SyncController
+from drake_formation.systems.heading_controller import HeadingController
 from drake_formation.systems.planner import FormationPlanner
 from drake_formation.systems.plant import (
     DifferentialDrivePlant,

@@ -2,16 +2,27 @@
 DOT text, the committed diagrams/ being up to date, what each diagram holds,
 the files the command writes and its one-line errors."""
 
+import dataclasses
+import itertools
+import math
 import os
 import re
 import shutil
+import typing
 from pathlib import Path
 
 import pytest
 from pydrake.systems.primitives import ConstantVectorSource
 
 from drake_formation import cli, drawings
-from drake_formation.scenario import ScenarioError, load_scenario, select_scenarios
+from drake_formation.scenario import (
+    PER_ROBOT_FIELDS,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    select_scenarios,
+    validate,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 COMMITTED = REPO / "diagrams"
@@ -106,16 +117,133 @@ def _file(bundled_files, stem):
     return next(f for f in bundled_files[0] if f.stem == stem)
 
 
-def test_overview_has_one_box_per_robot(bundled_files):
+def _ring_robots(dot):
+    """{robot name: (x, y)} of the robot boxes of a ring drawing."""
+    return {
+        name: (int(x), int(y))
+        for name, x, y in re.findall(
+            r'^"(robot_\d+)" \[label=.*pos="(-?\d+),(-?\d+)"', dot, flags=re.M
+        )
+    }
+
+
+def _edges(dot):
+    """[(source, destination, attributes)] of the edge statements."""
+    return re.findall(r'^"(\w+)" -> "(\w+)"(?: \[(.*)\])?$', dot, flags=re.M)
+
+
+def _svg_size(svg):
+    width, height = re.search(r'<svg width="(\d+)pt" height="(\d+)pt"', svg).groups()
+    return int(width), int(height)
+
+
+def test_overview_draws_the_ring_with_the_planner_at_the_centre(bundled_files):
     overview = _file(bundled_files, "paper_sync").dot
-    assert _robot_names(overview) == [f"robot_{i}" for i in range(20)]
-    # Collapsed: no robot's inside, one cluster for the root diagram.
+    positions = _ring_robots(overview)
+    assert list(positions) == [f"robot_{i}" for i in range(20)]
+    assert "layout=nop" in overview  # fixed positions, whatever program draws it
+    assert '"planner" [label=<<B>planner</B>' in overview
+    assert 'pos="0,0"' in overview.split('"planner" [', 1)[1].split("\n", 1)[0]
+    # Collapsed: no robot's inside.
     assert "sync_controller" not in overview
-    assert overview.count("subgraph cluster") == 2
-    for name in ("name=planner", "name=telemetry", "name=logger"):
-        assert name in overview
-    # The ring's edges do not rank the robots (40 of them), so they stack.
-    assert overview.count("[constraint=false]") == 40
+    edges = _edges(overview)
+    ring = [(a, b) for a, b, style in edges if "dir=both" in style]
+    assert sorted(ring) == sorted(
+        tuple(sorted((f"robot_{i}", f"robot_{(i + 1) % 20}"), key=_number))
+        for i in range(20)
+    )
+    spokes = [b for a, b, _ in edges if a == "planner"]
+    assert spokes == [f"robot_{i}" for i in range(20)]
+    # The logger and the multiplexer feeding it sit in the row below, with
+    # the per-robot wires listed in their boxes rather than drawn.
+    assert ("telemetry", "logger", "") in edges
+    assert len(edges) == 41
+    assert "telemetry of every robot" in overview
+    assert "measurement_noise of every robot" in overview
+    assert "neighbor_state_prev, neighbor_state_next of its neighbours" in overview
+    low = min(y for _, y in positions.values())
+    for name in ("sensors", "telemetry", "logger"):
+        y = re.search(rf'^"{name}" \[label=.*pos="-?\d+,(-?\d+)"', overview, re.M)
+        assert int(y.group(1)) < low, name
+
+
+def _number(name):
+    return int(name.split("_")[1])
+
+
+def test_overview_boxes_of_neighbours_do_not_overlap(bundled_files):
+    # A robot box is about 70 x 22 points at fontsize 12.
+    positions = list(_ring_robots(_file(bundled_files, "paper_sync").dot).values())
+    for (x0, y0), (x1, y1) in zip(
+        positions, positions[1:] + positions[:1], strict=True
+    ):
+        assert abs(x1 - x0) >= 75 or abs(y1 - y0) >= 30, ((x0, y0), (x1, y1))
+
+
+def test_overview_reads_at_the_readme_width(bundled_files):
+    # GitHub shows a README at about 830 px (622 pt) wide; a wider SVG is
+    # scaled down, and its 12 pt labels with it.
+    _require_dot()
+    width, height = _svg_size(
+        drawings.render_svg(_file(bundled_files, "paper_sync").dot).decode()
+    )
+    assert width <= 622 and height <= 700, (width, height)
+    # The committed rendering too (its size depends on the fonts Graphviz
+    # found where it was made, so it is not compared with this one).
+    committed = (COMMITTED / "paper_sync.svg").read_text(encoding="utf-8")
+    assert _svg_size(committed)[0] <= 622
+
+
+def test_overview_of_a_chain_leaves_its_ends_apart():
+    dot = drawings.overview_dot(_scenario(4, "controller.topology=chain"))
+    edges = _edges(dot)
+    solid = [(a, b) for a, b, style in edges if "robot" in a and "dashed" not in style]
+    assert solid == [
+        ("robot_0", "robot_1"),
+        ("robot_1", "robot_2"),
+        ("robot_2", "robot_3"),
+    ]
+    (dashed,) = [(a, b) for a, b, style in edges if "dashed" in style]
+    assert dashed == ("robot_0", "robot_3")  # wired, but zeroed by the law
+    assert "open chain" in dot
+    # Five slots for four robots: the empty one, between the ends, shows
+    # the chain open; a ring of four has none.
+    assert _ends_apart(_ring_robots(dot)) > 1.3
+    ring = drawings.overview_dot(_scenario(4))
+    assert _ends_apart(_ring_robots(ring)) < 1.0
+    assert "dashed" not in ring and "open chain" not in ring
+
+
+def _ends_apart(positions):
+    """Distance between the first and last robot boxes over the largest
+    distance between consecutive ones."""
+    points = list(positions.values())
+    steps = [math.dist(p, q) for p, q in itertools.pairwise(points)]
+    return math.dist(points[0], points[-1]) / max(steps)
+
+
+def test_overview_folds_delays_and_lists_the_planners_inputs():
+    scenario = _scenario(
+        4, "network.delay_steps=2", "planner.detect_position_error=0.5"
+    )
+    dot = drawings.overview_dot(scenario)
+    assert "delay_" not in dot
+    assert "neighbor_state_prev (delayed)" in dot
+    assert "neighbor_reference_next (delayed)" in dot
+    assert "state of every robot" in dot and "robot_states of planner" in dot
+    # robot_states feeds the planner: listed in its box, not an edge across
+    # the ring.
+    assert not [e for e in _edges(dot) if e[1] == "planner"]
+    wires = drawings.wires(drawings.build_diagram(scenario).diagram)
+    state = [w for w in wires if w.input == "neighbor_state_next"]
+    assert [(w.source, w.output, w.delayed) for w in state[:2]] == [
+        ("robot_1", "state", True),
+        ("robot_2", "state", True),
+    ]
+    own = next(
+        w for w in wires if w.destination == "robot_0" and w.input == "reference"
+    )
+    assert (own.source, own.output, own.delayed) == ("planner", "reference_0", False)
 
 
 def test_robot_diagram_holds_plant_and_both_controllers(bundled_files):
@@ -125,6 +253,9 @@ def test_robot_diagram_holds_plant_and_both_controllers(bundled_files):
         assert f"name={name}\n" in robot, name
     for port in ("reference", "neighbor_state_prev", "neighbor_state_next"):
         assert f">{port}<" in robot, port
+    # Classes without their module path, to keep the boxes narrow.
+    assert "<B>SyncController</B>" in robot
+    assert "drake_formation.systems" not in robot
 
 
 def test_full_depth_draws_three_robots_inside(bundled_files):
@@ -140,23 +271,100 @@ def test_full_depth_of_a_small_scenario_is_the_scenario_itself():
     assert _robot_names(drawings.full_depth_dot(chain)) == ["robot_0", "robot_1"]
 
 
-def test_three_robot_variant_keeps_the_first_robots():
+# Twenty distinct, valid values of every per-robot field.
+EVERY_PER_ROBOT_FIELD = {
+    "robots.mass": [1.0 + 0.1 * i for i in range(20)],
+    "robots.rotational_inertia": [0.1 + 0.01 * i for i in range(20)],
+    "robots.initial_position": [[0.1 * i, -0.1 * i] for i in range(20)],
+    "robots.initial_heading_deg": [float(i) for i in range(20)],
+    "robots.max_force": [50.0 + i for i in range(20)],
+    "robots.max_heading_torque": [5.0 + i for i in range(20)],
+    "formation.phase_deg": [18.0 * i + 9.0 for i in range(20)],
+    "controller.K_r": [100.0 + i for i in range(20)],
+    "controller.initial_mass_estimate": [1.5 + 0.1 * i for i in range(20)],
+    "controller.rotational_inertia_estimate": [0.2 + 0.01 * i for i in range(20)],
+}
+
+
+def _is_event(item_type):
+    return dataclasses.is_dataclass(item_type) and "robot" in {
+        field.name for field in dataclasses.fields(item_type)
+    }
+
+
+def _list_fields_of_the_schema():
+    """Dotted paths of the schema's section fields typed as a list (or a
+    list or a number) that are not lists of events (items with a robot)."""
+    paths = []
+    for section in dataclasses.fields(Scenario):
+        if not dataclasses.is_dataclass(section.type):
+            continue
+        for name, hint in typing.get_type_hints(section.type).items():
+            lists = [
+                t
+                for t in (hint, *typing.get_args(hint))
+                if typing.get_origin(t) is list
+            ]
+            if lists and not any(_is_event(typing.get_args(t)[0]) for t in lists):
+                paths.append(f"{section.name}.{name}")
+    return paths
+
+
+def test_every_per_robot_field_of_the_schema_is_cut():
+    assert set(EVERY_PER_ROBOT_FIELD) == set(PER_ROBOT_FIELDS)
+    assert set(_list_fields_of_the_schema()) == set(PER_ROBOT_FIELDS)
+    scenario = load_scenario(name="paper_sync")
+    for path, values in EVERY_PER_ROBOT_FIELD.items():
+        section, name = path.split(".")
+        setattr(getattr(scenario, section), name, values)
+    validate(scenario)
+    variant = drawings.three_robot_variant(scenario)
+    assert variant.robots.count == 3
+    for path, values in EVERY_PER_ROBOT_FIELD.items():
+        section, name = path.split(".")
+        assert getattr(getattr(variant, section), name) == values[:3], path
+    assert scenario.robots.count == 20  # the scenario itself is untouched
+    assert len(scenario.robots.max_force) == 20
+
+
+def test_three_robot_variant_keeps_numbers_and_the_events_of_its_robots():
     scenario = load_scenario(
         name="paper_sync",
         overrides=[
-            "robots.initial_heading_deg=[" + ", ".join(["5"] * 20) + "]",
+            "controller.topology=chain",
+            "robots.max_force=40.0",
             "planner.faults=[{robot: 1, time: 1.0, actuator_gain: 0.5}, "
             "{robot: 7, time: 1.0, actuator_gain: 0.0}]",
-            "planner.abandon=[{robot: 12, time: 2.0}]",
+            "planner.abandon=[{robot: 12, time: 2.0}, {robot: 2, time: 3.0}]",
+            "network.drops=[{robot: 10, neighbor: prev, start: 1.0, end: 2.0}, "
+            "{robot: 0, neighbor: next, start: 1.0, end: 2.0}]",
         ],
     )
     variant = drawings.three_robot_variant(scenario)
-    assert variant.robots.count == 3
-    assert list(variant.masses()) == list(scenario.masses()[:3])
-    assert variant.robots.initial_heading_deg == [5.0, 5.0, 5.0]
+    assert variant.controller.topology == "chain"
+    assert variant.robots.max_force == 40.0
+    assert variant.robots.initial_position == []
     assert [f.robot for f in variant.planner.faults] == [1]
-    assert variant.planner.abandon == []
-    assert scenario.robots.count == 20  # the scenario itself is untouched
+    assert [a.robot for a in variant.planner.abandon] == [2]
+    assert [d.robot for d in variant.network.drops] == [0]
+    # The default spacing of 3 robots would put robot 1 on the x axis.
+    assert [p.initial for p in variant.formation.phase_deg] == list(
+        drawings.VARIANT_PHASES_DEG
+    )
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "robots.max_force=[" + ", ".join(str(50 + i) for i in range(20)) + "]",
+        "network.drops=[{robot: 10, neighbor: next, start: 1.0, end: 2.0}]",
+    ],
+)
+def test_scenarios_the_variant_used_to_refuse_are_drawn(override):
+    scenario = load_scenario(name="paper_sync", overrides=[override])
+    files = drawings.diagram_files("mine", scenario)
+    assert [f.stem for f in files] == ["mine", "mine_robot", "mine_full"]
+    assert _robot_names(files[2].dot) == ["robot_0", "robot_1", "robot_2"]
 
 
 def test_fleet_build_draws_one_diagram():
@@ -224,7 +432,7 @@ def test_cli_writes_dot_and_svg(capsys, tmp_path):
     ]
     assert out.splitlines()[2].endswith("(paper_sync: full depth, 3 of its 4 robots)")
     assert sorted(os.listdir(out_dir)) == sorted(names)
-    assert len(_robot_names((out_dir / "paper_sync.dot").read_text())) == 4
+    assert len(_ring_robots((out_dir / "paper_sync.dot").read_text())) == 4
     svg = (out_dir / "paper_sync_robot.svg").read_text()
     assert svg.lstrip().startswith("<?xml") and "sync_controller" in svg
 

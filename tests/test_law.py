@@ -135,7 +135,7 @@ def _rk4(formation, mass, x, t, dt):
 
 
 def test_lyapunov_function_decreases_along_the_closed_loop():
-    # Theorem 1 with the corrected V (EQUATIONS.md section 4), integrated
+    # Theorem 1 with the corrected V (docs/equations.md section 4), integrated
     # here in plain NumPy (RK4) to test the law apart from Drake.
     formation = _formation()
     mass = np.repeat((0.5 + 0.3 * np.arange(N))[:, None], 2, axis=1)

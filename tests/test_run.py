@@ -198,7 +198,7 @@ def test_differential_drive_tracks_a_growing_rotating_triangle():
 
 @pytest.mark.slow
 def test_lyapunov_function_is_non_increasing_in_continuous_mode():
-    # Theorem 1 (V as corrected in EQUATIONS.md section 4): with the law
+    # Theorem 1 (V as corrected in docs/equations.md section 4): with the law
     # evaluated continuously, known inertia and a tight integrator, V(t) of
     # the paper scenario must not increase. The heading dead band is widened
     # so that the (decoupled, irrelevant) heading loop of these point masses

@@ -14,7 +14,8 @@ from drake_formation.model import law
 from drake_formation.model.formation import SuperellipseFormation
 from drake_formation.model.schedules import Schedule
 from drake_formation.systems import layout
-from drake_formation.systems.controllers import HeadingController, SyncController
+from drake_formation.systems.controllers import SyncController
+from drake_formation.systems.heading_controller import HeadingController
 from drake_formation.systems.planner import (
     Abandonment,
     Fault,

@@ -11,7 +11,7 @@ matrix c_i(t) such that c_1 e_1 = ... = c_n e_n is the formation goal (eq. 6):
 - ``inverse_shape``: c_i = A_i^{-1}, A_i = diag(spow(cos phi_i, m),
   spow(sin phi_i, m)) (eq. 37); singular on the axes.
 - ``curve_frame``: rows are the unit tangent and the unit outward normal of
-  the desired curve at q_i^d (EQUATIONS.md section 2); orthonormal and never
+  the desired curve at q_i^d (docs/equations.md section 2); orthonormal and never
   singular for m < 2.
 
 Everything is vectorized over robots and differentiated exactly in time with

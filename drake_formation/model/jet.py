@@ -102,7 +102,7 @@ def signed_power(x: Jet, m: Jet) -> Jet:
     f_m = f log|x|, f_xx = m (m-1) sign(x) |x|^(m-2),
     f_xm = |x|^(m-1) (1 + m log|x|), f_mm = f log^2|x|, and
     f' = f_x x' + f_m m', f'' = f_xx x'^2 + 2 f_xm x' m' + f_mm m'^2
-    + f_x x'' + f_m m''. (EQUATIONS.md section 2: the paper's cos^m is the
+    + f_x x'' + f_m m''. (docs/equations.md section 2: the paper's cos^m is the
     signed power.)
     """
     m = Jet.lift(m)

@@ -5,7 +5,7 @@ Every function is vectorized over leading axes: a vector argument has shape
 systems call these with one robot's data; whole-fleet code and the analysis
 of logs call them with (n, ...) or (T, n, ...) arrays. Gains beta, Lambda,
 K_eps, K_r, k_p, k_v are scalars (the paper's diagonal matrices with equal
-entries). Equation numbers are the paper's; EQUATIONS.md restates them.
+entries). Equation numbers are the paper's; docs/equations.md restates them.
 No Drake here.
 """
 
@@ -52,7 +52,8 @@ def inverse(c):
 def coupled_error(c, c_dot, e, e_dot):
     """Returns z = c e and z' = c' e + c e' (the terms equated in eq. 6).
 
-    e = q^d - q (m) and e' (m/s); z in the coupling's units.
+    e = q^d - q (m) and e' (m/s); z in m (c is dimensionless for both
+    couplings: A_i^{-1} of eq. 37, or orthonormal rows).
     """
     return matvec(c, e), matvec(c_dot, e) + matvec(c, e_dot)
 
@@ -159,8 +160,8 @@ def adaptation_rate(acceleration, rho, gain):
     """Returns M hat' = Gamma diag(acceleration * rho) (eq. 29), kg/s.
 
     ``acceleration`` and ``rho`` come from :func:`translational_law`; the
-    product is elementwise; ``gain`` is Gamma (kg^2 s / m^2 ... per unit), 0
-    turns adaptation off.
+    product is elementwise; ``gain`` is Gamma (kg s^2 / m^2, so that the
+    rate is in kg/s), 0 turns adaptation off.
     """
     return gain * acceleration * rho
 
@@ -323,7 +324,7 @@ def lyapunov(
     mass_error=None,
     adaptation_gain=0.0,
 ):
-    """Returns V of Theorem 1 as corrected in EQUATIONS.md section 4.
+    """Returns V of Theorem 1 as corrected in docs/equations.md section 4.
 
     V = sum_i [1/2 rho_i^T M_i rho_i + 1/2 eps_i^T K_eps eps_i
                + 1/2 w_i^T (Lambda beta K_eps) w_i]

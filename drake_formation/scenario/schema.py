@@ -171,7 +171,7 @@ class Controller:
     heading_deadband: float = 0.001
     # Below this |c^{-1} u| the desired heading is held, m/s (velocity).
     heading_velocity_deadband: float = 0.001
-    # Adaptation gain Gamma, kg^2 s / m^2 (times I); > 0 turns on eqs. 28-29.
+    # Adaptation gain Gamma, kg s^2 / m^2 (times I); > 0 turns on eqs. 28-29.
     adaptation_gain: float = 0.0
     # Initial mass estimate, kg; one number or one per robot;
     # empty: the true mass.

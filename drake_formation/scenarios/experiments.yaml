@@ -192,7 +192,7 @@ paper_ellipse_adaptive:
     m: {initial: 1.0}             # paper: ellipses
     # paper: eq. (43), robot 0: 30 -> 75 deg, robot 1: 0 -> 25 deg, robot 2:
     # printed 30 -> 75 deg; the extraction drops minus signs, and
-    # -30 -> -75 deg is the symmetric reading (EQUATIONS.md section 10).
+    # -30 -> -75 deg is the symmetric reading (docs/equations.md section 10).
     phase_deg:
       - {initial: 30.0, final: 75.0, profile: rational, rate: 1.0}
       - {initial: 0.0, final: 25.0, profile: rational, rate: 1.0}

@@ -5,7 +5,8 @@ reads its two ring neighbours. :class:`FleetSyncController` evaluates every
 robot's law at once for the ``fleet`` build. Both call the same NumPy law
 (:func:`drake_formation.model.law.synchronous_control`) and share the timing
 mechanism of :class:`_SyncControllerBase`. :class:`HeadingController`
-serves one robot or, with a ``count``, a whole fleet.
+(in :mod:`drake_formation.systems.heading_controller`) serves one robot or,
+with a ``count``, a whole fleet.
 """
 
 import numpy as np
@@ -14,22 +15,10 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from drake_formation.model import law
 from drake_formation.model.events import TIME_SLACK
-from drake_formation.systems import layout, sensors
+from drake_formation.systems import _common, layout, sensors
 
 # Numeric parameter entries of the sync controllers; K_r follows, per robot.
 _BETA, _LAMBDA, _K_EPS, _GAMMA, _K_R = range(5)
-
-
-def _check_timing(mode, period):
-    if mode not in law.MODES:
-        raise ValueError(f"controller.mode must be one of {law.MODES}, got {mode!r}")
-    if mode == "sampled" and not period > 0.0:
-        raise ValueError(f"controller.period must be > 0, got {period!r}")
-
-
-def _fields(x, n):
-    """Splits a (n*20,) reference or (n*6,) state vector into (n, 20|6)."""
-    return x.reshape(n, -1)
 
 
 def _matrices(ref, part):
@@ -51,15 +40,6 @@ def _coupled_error(reference, state):
 def _velocity_block(terms):
     """[v, v'] per robot, raveled: ``terms``' reference velocity and rate."""
     return np.concatenate([terms.velocity, terms.velocity_rate], axis=-1).ravel()
-
-
-def _read(state, noise):
-    """A state reading: ``state`` (..., 6) with ``noise`` (..., 4) added to
-    its position and velocity."""
-    reading = np.array(state, dtype=float)
-    reading[..., layout.POSITION] += noise[..., 0:2]
-    reading[..., layout.VELOCITY] += noise[..., 2:4]
-    return reading
 
 
 def _control(
@@ -150,7 +130,7 @@ class _SyncControllerBase(LeafSystem):
         link_timeout=None,
     ):
         super().__init__()
-        _check_timing(mode, period)
+        _common.check_timing(mode, period)
         self._count = n = count
         self._link_next = np.broadcast_to(np.asarray(link_next, dtype=float), (n,))
         self._link_prev = np.broadcast_to(np.asarray(link_prev, dtype=float), (n,))
@@ -450,11 +430,11 @@ class SyncController(_SyncControllerBase):
             value[None, :]
             for value in (
                 self._reference_port.Eval(context),
-                _read(self._state_port.Eval(context), noise[sensors.SELF]),
+                _common.read(self._state_port.Eval(context), noise[sensors.SELF]),
                 self._prev_reference_port.Eval(context),
-                _read(self._prev_state_port.Eval(context), noise[sensors.PREV]),
+                _common.read(self._prev_state_port.Eval(context), noise[sensors.PREV]),
                 self._next_reference_port.Eval(context),
-                _read(self._next_state_port.Eval(context), noise[sensors.NEXT]),
+                _common.read(self._next_state_port.Eval(context), noise[sensors.NEXT]),
             )
         )
 
@@ -533,169 +513,16 @@ class FleetSyncController(_SyncControllerBase):
 
     def _readings(self, context):
         n = self._count
-        x = _fields(self._state_port.Eval(context), n)
-        neighbors = _fields(self._neighbor_state_port.Eval(context), n)
-        ref = _fields(self._reference_port.Eval(context), n)
-        heard = _fields(self._neighbor_reference_port.Eval(context), n)
-        noise = _fields(self._noise_port.Eval(context), n)
+        x = _common.fields(self._state_port.Eval(context), n)
+        neighbors = _common.fields(self._neighbor_state_port.Eval(context), n)
+        ref = _common.fields(self._reference_port.Eval(context), n)
+        heard = _common.fields(self._neighbor_reference_port.Eval(context), n)
+        noise = _common.fields(self._noise_port.Eval(context), n)
         return (
             ref,
-            _read(x, noise[:, sensors.SELF]),
+            _common.read(x, noise[:, sensors.SELF]),
             law.ring_shift(heard, 1),
-            _read(law.ring_shift(neighbors, 1), noise[:, sensors.PREV]),
+            _common.read(law.ring_shift(neighbors, 1), noise[:, sensors.PREV]),
             law.ring_shift(heard, -1),
-            _read(law.ring_shift(neighbors, -1), noise[:, sensors.NEXT]),
+            _common.read(law.ring_shift(neighbors, -1), noise[:, sensors.NEXT]),
         )
-
-
-class HeadingController(LeafSystem):
-    """The heading controller (eq. 23) with its dead band, of one or n robots.
-
-    .. pydrake_system::
-
-        name: HeadingController
-        input_ports:
-        - state
-        - reference
-        - force
-        - mass_estimate
-        - reference_velocity
-        - measurement_noise
-        output_ports:
-        - heading_torque
-
-    With ``target`` "goal" (eq. 23) it turns each robot toward its desired
-    position, theta^d = atan2(e_y, e_x); with "velocity" along the velocity
-    its synchronous controller steers it to (``reference_velocity``,
-    ``law.velocity_heading_law``), whose dead band is ``velocity_deadband``
-    (m/s); in sampled mode that is the velocity computed at t_{k-1}.
-    It outputs tau_theta times the reference's actuator gain. The desired
-    heading's second derivative needs e'' = q^d'' - q''; q'' is taken as
-    ``force`` / ``mass_estimate`` (zero where the estimate is not positive).
-    In ``sampled`` mode the torque is computed at t_k and held; ``force`` is
-    then the command held over [t_{k-1}, t_k), the acceleration the robot has
-    just before t_k. Below ``deadband`` (m) of position error the desired
-    heading is the actual one (``law.heading_law``).
-
-    Args:
-        mode, period: as for :class:`SyncController`.
-        rotational_inertia: I_i, kg m^2; one number, or one per robot.
-        k_p: 1/s^2. k_v: 1/s. deadband: m.
-        max_torque: the largest |heading torque|, N m (one number, or one per
-            robot; inf: none).
-        count: how many robots (1 per robot; n for a fleet).
-        target: "goal" or "velocity" (see above). velocity_deadband: m/s.
-    """
-
-    def __init__(
-        self,
-        *,
-        mode: str,
-        period: float,
-        rotational_inertia,
-        k_p: float,
-        k_v: float,
-        deadband: float,
-        count: int = 1,
-        max_torque=np.inf,
-        target: str = "goal",
-        velocity_deadband: float = 0.001,
-    ):
-        super().__init__()
-        _check_timing(mode, period)
-        if target not in law.HEADING_TARGETS:
-            raise ValueError(
-                f"controller.heading_target must be one of {law.HEADING_TARGETS}, "
-                f"got {target!r}"
-            )
-        self._target = target
-        self._velocity_deadband = float(velocity_deadband)
-        self._count = n = count
-        self._max_torque = np.broadcast_to(np.asarray(max_torque, dtype=float), (n,))
-        inertia = np.broadcast_to(np.asarray(rotational_inertia, dtype=float), (n,))
-        self.DeclareNumericParameter(
-            BasicVector(np.concatenate([[k_p, k_v, deadband], inertia]))
-        )
-        self._state_port = self.DeclareVectorInputPort("state", layout.STATE_SIZE * n)
-        self._reference_port = self.DeclareVectorInputPort(
-            "reference", layout.REFERENCE_SIZE * n
-        )
-        self._force_port = self.DeclareVectorInputPort("force", 2 * n)
-        self._mass_port = self.DeclareVectorInputPort("mass_estimate", 2 * n)
-        self._velocity_port = self.DeclareVectorInputPort("reference_velocity", 4 * n)
-        self._noise_port = self.DeclareVectorInputPort(
-            "measurement_noise", sensors.NOISE_SIZE * n
-        )
-        if mode == "continuous":
-            self._torque_port = self.DeclareVectorOutputPort(
-                "heading_torque", n, lambda c, o: o.SetFromVector(self._torque(c))
-            )
-        else:
-            index = self.DeclareDiscreteState(n)
-            self.DeclarePeriodicDiscreteUpdateEvent(
-                period,
-                0.0,
-                lambda c, s: s.get_mutable_vector().SetFromVector(self._torque(c)),
-            )
-            self._torque_port = self.DeclareStateOutputPort("heading_torque", index)
-
-    def get_state_input_port(self):
-        return self._state_port
-
-    def get_reference_input_port(self):
-        return self._reference_port
-
-    def get_force_input_port(self):
-        return self._force_port
-
-    def get_mass_estimate_input_port(self):
-        return self._mass_port
-
-    def get_reference_velocity_input_port(self):
-        return self._velocity_port
-
-    def get_measurement_noise_input_port(self):
-        return self._noise_port
-
-    def get_heading_torque_output_port(self):
-        return self._torque_port
-
-    def _torque(self, context):
-        n = self._count
-        p = context.get_numeric_parameter(0).value()
-        noise = _fields(self._noise_port.Eval(context), n)
-        x = _read(_fields(self._state_port.Eval(context), n), noise[:, sensors.SELF])
-        ref = _fields(self._reference_port.Eval(context), n)
-        if self._target == "velocity":
-            velocity = self._velocity_port.Eval(context).reshape(n, 4)
-            torque = law.velocity_heading_law(
-                velocity=velocity[:, 0:2],
-                velocity_rate=velocity[:, 2:4],
-                theta=x[:, layout.HEADING],
-                omega=x[:, layout.HEADING_RATE],
-                inertia=p[3:],
-                k_p=p[0],
-                k_v=p[1],
-                deadband=self._velocity_deadband,
-            )
-            return self._scaled(ref, torque)
-        mass = self._mass_port.Eval(context)
-        acceleration = np.divide(
-            self._force_port.Eval(context), mass, out=np.zeros(2 * n), where=mass > 0.0
-        ).reshape(n, 2)
-        torque = law.heading_law(
-            e=ref[:, layout.Q_DESIRED] - x[:, layout.POSITION],
-            e_dot=ref[:, layout.V_DESIRED] - x[:, layout.VELOCITY],
-            e_ddot=ref[:, layout.A_DESIRED] - acceleration,
-            theta=x[:, layout.HEADING],
-            omega=x[:, layout.HEADING_RATE],
-            inertia=p[3:],
-            k_p=p[0],
-            k_v=p[1],
-            deadband=p[2],
-        )
-        return self._scaled(ref, torque)
-
-    def _scaled(self, ref, torque):
-        torque = ref[:, layout.ACTUATOR_GAIN] * torque
-        return np.clip(torque, -self._max_torque, self._max_torque)
