@@ -174,6 +174,24 @@ def _telemetry_ports(plant, sync, heading):
     )
 
 
+def _sync_options(controller, network, values: RobotValues, robots) -> dict:
+    """The options both synchronous controllers take, from the scenario's
+    ``controller`` and ``network`` sections and the numbers of ``robots``."""
+    return dict(
+        mode=controller.mode,
+        period=controller.period,
+        beta=controller.beta,
+        Lambda=controller.Lambda,
+        K_eps=controller.K_eps,
+        K_r=values.K_r,
+        adaptation_gain=controller.adaptation_gain,
+        initial_mass_estimate=values.initial_mass_estimate,
+        max_force=values.max_force,
+        links_down=links_down(network.drops, robots=robots),
+        link_timeout=network.link_timeout,
+    )
+
+
 def make_robot(i: int, *, robots, controller, network, values: RobotValues) -> Diagram:
     """Returns robot i's Diagram ``robot_<i>``: plant and its two controllers.
 
@@ -190,19 +208,9 @@ def make_robot(i: int, *, robots, controller, network, values: RobotValues) -> D
     sync = builder.AddNamedSystem(
         "sync_controller",
         SyncController(
-            mode=controller.mode,
-            period=controller.period,
             link_next=links[i],
             link_prev=links[i - 1],
-            beta=controller.beta,
-            Lambda=controller.Lambda,
-            K_eps=controller.K_eps,
-            K_r=values.K_r,
-            adaptation_gain=controller.adaptation_gain,
-            initial_mass_estimate=values.initial_mass_estimate,
-            max_force=values.max_force,
-            links_down=links_down(network.drops, robots=[i]),
-            link_timeout=network.link_timeout,
+            **_sync_options(controller, network, values, robots=[i]),
         ),
     )
     plant, heading = _add_vehicle(builder, sync, robots, controller, values)
@@ -466,18 +474,8 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
         "sync_controller",
         FleetSyncController(
             count=n,
-            mode=ctrl.mode,
-            period=ctrl.period,
             link_next=law.ring_links(n, ctrl.topology),
-            beta=ctrl.beta,
-            Lambda=ctrl.Lambda,
-            K_eps=ctrl.K_eps,
-            K_r=values.K_r,
-            adaptation_gain=ctrl.adaptation_gain,
-            initial_mass_estimate=values.initial_mass_estimate,
-            max_force=values.max_force,
-            links_down=links_down(network.drops, robots=range(n)),
-            link_timeout=network.link_timeout,
+            **_sync_options(ctrl, network, values, robots=range(n)),
         ),
     )
     plant, heading = _add_vehicle(builder, sync, scenario.robots, ctrl, values, n)

@@ -1,5 +1,10 @@
 """The ``drake-formation`` command: argument parsing and error reporting only.
 
+One grammar: ``drake-formation COMMAND [SCENARIO] [--set KEY=VALUE ...]``,
+where SCENARIO is a bundled scenario's name or a YAML file (``--scenario
+NAME`` picks one of the file, or of the bundled ones if SCENARIO is omitted).
+``--output`` is always a file, ``--output-dir`` always a folder.
+
 Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
 3 a run stopped early (its partial result is written), 130 interrupted.
 """
@@ -9,18 +14,14 @@ import os
 import sys
 import time
 
+from drake_formation import __version__
 from drake_formation.analysis import metrics
 from drake_formation.io import write_bytes, write_text
 from drake_formation.model.formation import FormationError
 from drake_formation.montecarlo import StudyError
-from drake_formation.scenario import (
-    ScenarioError,
-    list_bundled_scenarios,
-    list_scenarios,
-    load_scenario,
-    select_scenarios,
-)
+from drake_formation.scenario import ScenarioError, load_scenarios, select_scenarios
 
+PROG = "drake-formation"
 EXIT_BAD_INPUT = 2
 EXIT_STOPPED = 3  # the run stopped early (non-finite state or runaway)
 EXIT_INTERRUPTED = 130
@@ -34,7 +35,24 @@ class _Parser(argparse.ArgumentParser):
     """An ArgumentParser whose usage errors are one line and exit 2."""
 
     def error(self, message):
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_BAD_INPUT, f"{PROG}: error: {message}\n")
+
+
+class _Deprecated(argparse.Action):
+    """An old spelling of an option, kept for one release: it stores into the
+    new option's destination and prints one warning line on stderr."""
+
+    def __init__(self, option_strings, dest, *, command, new, **kwargs):
+        super().__init__(option_strings, dest, help=argparse.SUPPRESS, **kwargs)
+        self.command, self.new = command, new
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(
+            f"{PROG}: warning: {self.command} {option_string} {self.metavar} is "
+            f"deprecated; use {self.new} {self.metavar}",
+            file=sys.stderr,
+        )
+        setattr(namespace, self.dest, values)
 
 
 def _add_overrides(parser, help_text: str) -> None:
@@ -49,43 +67,65 @@ def _add_overrides(parser, help_text: str) -> None:
     )
 
 
+def _add_scenario(parser, omitted: str, example: str) -> None:
+    """Adds ``[SCENARIO] [--scenario NAME] [--set KEY=VALUE ...]``."""
+    parser.add_argument(
+        "source",
+        nargs="?",
+        metavar="SCENARIO",
+        help=f"a bundled scenario's name or a scenario YAML file; omitted: "
+        f"{omitted} (see `{PROG} list`)",
+    )
+    parser.add_argument(
+        "--scenario",
+        metavar="NAME",
+        help="which scenario of the file (or, without SCENARIO, of the bundled ones)",
+    )
+    _add_overrides(
+        parser, f"override a field, e.g. --set {example} (repeatable; VALUE is YAML)"
+    )
+
+
+def _add_output_dir(parser, default: str | None, help_text: str) -> None:
+    parser.add_argument(
+        "--output-dir",
+        metavar="DIR",
+        default=default,
+        help=f"{help_text}, created if its parent exists"
+        + (f" (default: {default})" if default else ""),
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(
-        prog="drake-formation",
+        prog=PROG,
         description="Synchronized formation control of mobile robots "
         "(Sun et al., IEEE T-RO 2009) in Drake.",
     )
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
 
     sim = commands.add_parser(
         "simulate",
         help="simulate a scenario and write its result (.npz)",
-        description="Simulate a scenario file or a bundled scenario, write the "
+        description="Simulate one scenario (bundled or of a file), write the "
         "result as .npz and print a summary of its errors.",
     )
-    sim.add_argument(
-        "file",
-        nargs="?",
-        help="scenario YAML file; omitted: the bundled scenarios "
-        "(see `drake-formation list`)",
-    )
-    sim.add_argument(
-        "--scenario", metavar="NAME", help="which scenario of the file to run"
-    )
-    _add_overrides(
-        sim,
-        "override a field, e.g. --set controller.beta=0 (repeatable; VALUE is YAML)",
-    )
+    _add_scenario(sim, "the bundled one named by --scenario", "controller.beta=0")
     sim.add_argument(
         "--output",
-        metavar="PATH",
+        metavar="FILE",
         default="run.npz",
-        help="where to write the result (default: run.npz)",
+        help="the result file to write (default: run.npz)",
     )
     sim.add_argument("--quiet", action="store_true", help="no progress line")
 
-    ls = commands.add_parser("list", help="list the scenarios of a file or bundled")
-    ls.add_argument("file", nargs="?", help="scenario YAML file; omitted: bundled")
+    ls = commands.add_parser(
+        "list", help="list the scenarios (bundled or of a file) with descriptions"
+    )
+    ls.add_argument(
+        "file", nargs="?", metavar="FILE", help="scenario YAML file; omitted: bundled"
+    )
 
     dg = commands.add_parser(
         "diagram",
@@ -96,25 +136,9 @@ def _parser() -> argparse.ArgumentParser:
         "scenario has more robots). Scenarios whose diagrams equal an earlier "
         "one's are not written again. Rendering needs Graphviz's `dot`.",
     )
-    dg.add_argument(
-        "source",
-        nargs="?",
-        metavar="SCENARIO",
-        help="a bundled scenario's name or a scenario YAML file; omitted: "
-        "every bundled scenario (see `drake-formation list`)",
-    )
-    dg.add_argument(
-        "--scenario", metavar="NAME", help="which scenario of the file to draw"
-    )
-    _add_overrides(
-        dg, "override a field, e.g. --set robots.count=6 (repeatable; VALUE is YAML)"
-    )
-    dg.add_argument(
-        "--output-dir",
-        metavar="DIR",
-        default="diagrams",
-        help="folder to write into, created if its parent exists (default: diagrams)",
-    )
+    _add_scenario(dg, "every bundled scenario", "robots.count=6")
+    _add_output_dir(dg, "diagrams", "folder to write into")
+
     fg = commands.add_parser(
         "figures",
         help="regenerate the paper's figures (PNG, SVG) and the measured table",
@@ -122,12 +146,7 @@ def _parser() -> argparse.ArgumentParser:
         "figure as PNG and SVG, and the table of measured figures as CSV and "
         "Markdown (also printed).",
     )
-    fg.add_argument(
-        "--output-dir",
-        metavar="DIR",
-        default="figures",
-        help="folder to write into (default: figures)",
-    )
+    _add_output_dir(fg, "figures", "folder to write into")
     fg.add_argument(
         "--only",
         nargs="+",
@@ -143,11 +162,13 @@ def _parser() -> argparse.ArgumentParser:
         "animate",
         help="animate a result: self-contained HTML (Meshcat) and a GIF",
         description="Write a Meshcat animation of RUN.npz as one self-contained "
-        "HTML file and a top-down GIF, next to RUN.npz unless --html/--gif say.",
+        "HTML file and a top-down GIF, next to RUN.npz unless --output-dir, "
+        "--html or --gif say.",
     )
     an.add_argument("run", metavar="RUN.npz", help="a result written by simulate")
-    an.add_argument("--html", metavar="PATH", help="HTML output (default RUN.html)")
-    an.add_argument("--gif", metavar="PATH", help="GIF output (default RUN.gif)")
+    _add_output_dir(an, None, "folder of RUN.html and RUN.gif (default: RUN.npz's)")
+    an.add_argument("--html", metavar="FILE", help="HTML output (default RUN.html)")
+    an.add_argument("--gif", metavar="FILE", help="GIF output (default RUN.gif)")
     an.add_argument("--no-html", action="store_true", help="skip the HTML")
     an.add_argument("--no-gif", action="store_true", help="skip the GIF")
     an.add_argument(
@@ -166,19 +187,18 @@ def _parser() -> argparse.ArgumentParser:
         "dataset in DIR/results as samples finish, and write a summary "
         "(DIR/summary.json, summary.md, plots/).",
     )
+    _add_scenario(mc, "the bundled one named by --scenario", "robots.count=6")
     mc.add_argument(
-        "source",
-        metavar="SCENARIO",
-        help="a bundled scenario's name or a scenario YAML file",
+        "--samples", type=int, required=True, metavar="N", help="number of draws"
     )
-    mc.add_argument("--scenario", metavar="NAME", help="which scenario of the file")
-    _add_overrides(mc, "override a field of the base scenario")
-    mc.add_argument("--samples", type=int, required=True, metavar="N")
+    _add_output_dir(mc, None, "study folder (required)")
     mc.add_argument(
         "--output",
-        required=True,
+        dest="output_dir",
         metavar="DIR",
-        help="study folder (created if its parent exists)",
+        action=_Deprecated,
+        command="montecarlo",
+        new="--output-dir",
     )
     mc.add_argument(
         "--compare",
@@ -226,16 +246,49 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _check_output(path: str) -> None:
+def _output_folder(path: str, option: str) -> str:
+    """Checks the output folder ``path`` given by ``option``, creating it if
+    its parent exists; returns ``path``."""
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise InputError(f"{option} is not a folder: {path}")
+    if not os.path.isdir(path):
+        parent = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(parent):
+            raise InputError(f"{option}'s parent folder does not exist: {parent}")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise InputError(f"{option}'s parent folder is not writable: {parent}")
+        os.mkdir(path)
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise InputError(f"{option} is not writable: {path}")
+    return path
+
+
+def _output_file(path: str, option: str) -> str:
+    """Checks that the output file ``path`` given by ``option`` can be
+    written: its folder exists and is writable; returns ``path``."""
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
-        raise InputError(f"--output folder does not exist: {folder}")
-    if not os.access(folder, os.W_OK):
-        raise InputError(f"--output folder is not writable: {folder}")
+        raise InputError(f"{option} folder does not exist: {folder}")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"{option} folder is not writable: {folder}")
     if os.path.isdir(path):
-        raise InputError(f"--output is a folder, expected a file: {path}")
-    if not path.endswith(".npz"):
-        raise InputError(f"--output must end in .npz, got {path!r}")
+        raise InputError(f"{option} is a folder, expected a file: {path}")
+    return path
+
+
+def _one_scenario(args):
+    """Returns (name, Scenario): the one scenario SCENARIO/--scenario name."""
+    scenarios = select_scenarios(
+        args.source, name=args.scenario, overrides=args.overrides
+    )
+    if len(scenarios) > 1:
+        where = args.source or "the bundled files"
+        raise InputError(
+            f"{args.command} needs one scenario, found {len(scenarios)} in "
+            f"{where} ({', '.join(scenarios)}); choose one with --scenario NAME"
+        )
+    (item,) = scenarios.items()
+    return item
 
 
 class _Progress:
@@ -247,16 +300,17 @@ class _Progress:
         self._tty = sys.stderr.isatty()
         self._start = time.perf_counter()
         self._last = -1.0
+        self._last_t = 0.0
 
     def __call__(self, t: float) -> None:
-        if not self._enabled or t <= 0.0:
+        if not self._enabled or t <= self._last_t:
             return
         now = time.perf_counter()
         # On a terminal redraw often; in a log, write a line every 10 s.
         interval = 0.2 if self._tty else 10.0
         if now - self._last < interval and t < self._duration:
             return
-        self._last = now
+        self._last, self._last_t = now, t
         elapsed = now - self._start
         fraction = t / self._duration if self._duration > 0 else 1.0
         eta = elapsed / fraction * (1.0 - fraction) if fraction > 0 else float("nan")
@@ -271,9 +325,10 @@ class _Progress:
 def _simulate(args) -> int:
     from drake_formation.run import simulate
 
-    scenario = load_scenario(args.file, name=args.scenario, overrides=args.overrides)
-    _check_output(args.output)
-    name = args.scenario or (os.path.basename(args.file) if args.file else "scenario")
+    name, scenario = _one_scenario(args)
+    _output_file(args.output, "--output")
+    if not args.output.endswith(".npz"):
+        raise InputError(f"--output must end in .npz, got {args.output!r}")
     progress = _Progress(name, scenario.duration, enabled=not args.quiet)
     result = simulate(scenario, progress=progress)
     result.save(args.output)
@@ -282,7 +337,7 @@ def _simulate(args) -> int:
     print(f"wrote {args.output}")
     if not result.complete:
         print(
-            f"drake-formation: run stopped early, {result.stop_reason}; "
+            f"{PROG}: run stopped early, {result.stop_reason}; "
             f"{args.output} holds the run until then",
             file=sys.stderr,
         )
@@ -291,8 +346,10 @@ def _simulate(args) -> int:
 
 
 def _list(args) -> int:
-    names = list_scenarios(args.file) if args.file else list_bundled_scenarios()
-    print("\n".join(names))
+    scenarios = load_scenarios(args.file)
+    width = max(map(len, scenarios), default=0)
+    for name in sorted(scenarios):
+        print(f"{name:{width}}  {scenarios[name].description}".rstrip())
     return 0
 
 
@@ -303,16 +360,7 @@ def _diagram(args) -> int:
         args.source, name=args.scenario, overrides=args.overrides
     )
     files, shared = drawings.distinct_diagram_files(scenarios)
-    folder = args.output_dir
-    if os.path.exists(folder) and not os.path.isdir(folder):
-        raise InputError(f"--output-dir is not a folder: {folder}")
-    if not os.path.isdir(folder):
-        parent = os.path.dirname(os.path.abspath(folder))
-        if not os.path.isdir(parent):
-            raise InputError(f"--output-dir's parent folder does not exist: {parent}")
-        os.mkdir(folder)
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise InputError(f"--output-dir is not writable: {folder}")
+    folder = _output_folder(args.output_dir, "--output-dir")
     for name, first in shared.items():
         print(f"{name}: same diagrams as {first}, not written again")
     # The .dot files first: they need no Graphviz.
@@ -347,19 +395,17 @@ def _figures(args) -> int:
                 f"--only: unknown figure {unknown[0]!r}; valid: "
                 f"{', '.join(figures.FIGURES)}"
             )
-    parent = os.path.dirname(os.path.abspath(args.output_dir))
-    if not os.path.isdir(parent):
-        raise InputError(f"--output-dir's parent folder does not exist: {parent}")
+    folder = _output_folder(args.output_dir, "--output-dir")
 
     def progress(name, duration):
         return _Progress(name, duration, enabled=not args.quiet)
 
     paths = figures.generate(
-        args.output_dir, only=args.only, progress=progress, overrides=args.overrides
+        folder, only=args.only, progress=progress, overrides=args.overrides
     )
     for path in paths:
         print(f"wrote {path}")
-    table = os.path.join(args.output_dir, "measured.md")
+    table = os.path.join(folder, "measured.md")
     if os.path.exists(table) and (args.only is None or "table" in args.only):
         with open(table) as f:
             print(f.read())
@@ -370,6 +416,8 @@ def _animate(args) -> int:
     from drake_formation.plots import animation
     from drake_formation.run import Result
 
+    if args.no_html and args.no_gif:
+        raise InputError("nothing to write: --no-html and --no-gif both given")
     if not os.path.isfile(args.run):
         raise InputError(f"RUN.npz not found: {args.run}")
     if not args.fps > 0:
@@ -379,48 +427,32 @@ def _animate(args) -> int:
     except (OSError, KeyError, ValueError) as error:
         raise InputError(f"cannot read {args.run} as a result: {error}") from error
     stem = os.path.splitext(args.run)[0]
-    outputs = []
-    if not args.no_html:
-        outputs.append((animation.animate_html, args.html or stem + ".html"))
-    if not args.no_gif:
-        outputs.append((animation.animate_gif, args.gif or stem + ".gif"))
-    for _, path in outputs:
-        _check_folder(path, "--html/--gif")
+    if args.output_dir is not None:
+        folder = _output_folder(args.output_dir, "--output-dir")
+        stem = os.path.join(folder, os.path.basename(stem))
+    outputs = [
+        (write, _output_file(path or stem + extension, option))
+        for write, path, skip, extension, option in (
+            (animation.animate_html, args.html, args.no_html, ".html", "--html"),
+            (animation.animate_gif, args.gif, args.no_gif, ".gif", "--gif"),
+        )
+        if not skip
+    ]
     for write, path in outputs:
         print(f"wrote {write(result, path, fps=args.fps)}")
     return 0
 
 
-def _check_folder(path: str, option: str) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise InputError(f"{option} folder does not exist: {folder}")
-    if not os.access(folder, os.W_OK):
-        raise InputError(f"{option} folder is not writable: {folder}")
-
-
 def _montecarlo(args) -> int:
     from drake_formation import montecarlo
 
-    scenarios = select_scenarios(
-        args.source, name=args.scenario, overrides=args.overrides
-    )
-    if len(scenarios) != 1:
-        raise InputError(
-            f"{args.source} holds several scenarios "
-            f"({', '.join(scenarios)}); choose one with --scenario"
-        )
-    (scenario,) = scenarios.values()
+    _, scenario = _one_scenario(args)
+    if args.output_dir is None:
+        raise InputError("the following arguments are required: --output-dir")
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     if not args.band > 0:
         raise InputError(f"--band must be > 0, got {args.band}")
-    folder = args.output
-    parent = os.path.dirname(os.path.abspath(folder))
-    if not os.path.isdir(parent):
-        raise InputError(f"--output's parent folder does not exist: {parent}")
-    if os.path.exists(folder) and not os.path.isdir(folder):
-        raise InputError(f"--output is not a folder: {folder}")
     study = montecarlo.make_study(
         scenario,
         samples=args.samples,
@@ -428,6 +460,7 @@ def _montecarlo(args) -> int:
         build=args.build,
         band=args.band,
     )
+    folder = _output_folder(args.output_dir, "--output-dir")
     bar = _StudyProgress(enabled=not args.quiet)
     try:
         if args.serial:
@@ -444,7 +477,7 @@ def _montecarlo(args) -> int:
     except KeyboardInterrupt:
         bar.close()
         print(
-            f"drake-formation: interrupted; finished samples are in {folder}; "
+            f"{PROG}: interrupted; finished samples are in {folder}; "
             "run again with --resume to continue",
             file=sys.stderr,
         )
@@ -486,29 +519,29 @@ class _StudyProgress:
             self._bar.close()
 
 
+COMMANDS = {
+    "simulate": _simulate,
+    "list": _list,
+    "diagram": _diagram,
+    "figures": _figures,
+    "animate": _animate,
+    "montecarlo": _montecarlo,
+}
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
-        if args.command == "simulate":
-            return _simulate(args)
-        if args.command == "diagram":
-            return _diagram(args)
-        if args.command == "montecarlo":
-            return _montecarlo(args)
-        if args.command == "animate":
-            return _animate(args)
-        if args.command == "figures":
-            return _figures(args)
-        return _list(args)
+        return COMMANDS[args.command](args)
     except (ScenarioError, FormationError, InputError, StudyError) as error:
-        print(f"drake-formation: error: {error}", file=sys.stderr)
+        print(f"{PROG}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except OSError as error:
         # E.g. the output disappearing or filling up while being written.
-        print(f"drake-formation: error: {error}", file=sys.stderr)
+        print(f"{PROG}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print("\ndrake-formation: interrupted", file=sys.stderr)
+        print(f"\n{PROG}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 

@@ -302,7 +302,7 @@ def _prepare(study: Study, folder: str, resume: bool) -> set:
     if os.path.exists(path):
         if not resume:
             raise StudyError(
-                f"--output {folder} already holds a study; use --resume to "
+                f"--output-dir {folder} already holds a study; use --resume to "
                 "continue it or choose another folder"
             )
         from pydrake.common.yaml import yaml_load_data

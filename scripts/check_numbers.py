@@ -94,7 +94,7 @@ def _compare(new: Path, old: Path, rtol: float) -> int:
                     print(f"{path.stem}.{key}: shape {x.shape} != {y.shape}")
                     failures += 1
                     continue
-                if x.dtype.kind not in "fiub":
+                if x.dtype.kind not in "fiu":
                     if not np.array_equal(x, y):
                         print(f"{path.stem}.{key}: {x} != {y}")
                         failures += 1

@@ -1,5 +1,6 @@
 """The command line: outputs, and one-line errors with exit code 2."""
 
+import argparse
 import os
 import subprocess
 import sys
@@ -7,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from drake_formation import cli
+from drake_formation import __version__, cli
 
 SMALL = ["--set", "robots.count=4", "--set", "robots.mass=1.0", "--set", "duration=0.2"]
 
@@ -18,11 +19,10 @@ def _run(capsys, *argv):
     return code, out, err
 
 
-def test_simulate_bundled_scenario_writes_npz_and_summary(capsys, tmp_path):
+@pytest.mark.parametrize("choice", [["paper_sync"], ["--scenario", "paper_sync"]])
+def test_simulate_bundled_scenario_writes_npz_and_summary(capsys, tmp_path, choice):
     path = tmp_path / "run.npz"
-    code, out, err = _run(
-        capsys, "simulate", "--scenario", "paper_sync", *SMALL, "--output", str(path)
-    )
+    code, out, err = _run(capsys, "simulate", *choice, *SMALL, "--output", str(path))
     assert code == 0, err
     assert "position error (m)" in out and "sync error" in out
     with np.load(path) as data:
@@ -71,10 +71,80 @@ def test_simulate_a_file_with_overrides(capsys, tmp_path):
         assert "Lambda: 20.0" in str(data["scenario"])
 
 
-def test_list_bundled(capsys):
+TWO = (
+    "a:\n  description: the first\n  duration: 0.05\n  robots: {count: 4, mass: 1.0}\n"
+    "bee:\n  duration: 0.1\n  robots: {count: 4, mass: 1.0}\n"
+)
+
+
+@pytest.fixture
+def two(tmp_path):
+    """A YAML file of two scenarios, ``a`` (described) and ``bee``."""
+    path = tmp_path / "two.yaml"
+    path.write_text(TWO)
+    return path
+
+
+def test_simulate_picks_one_scenario_of_a_file(capsys, tmp_path, two):
+    path = tmp_path / "bee.npz"
+    code, _, err = _run(
+        capsys, "simulate", str(two), "--scenario", "bee", "--output", str(path)
+    )
+    assert code == 0, err
+    assert err.startswith("bee: ")  # progress names the scenario
+    with np.load(path) as data:
+        assert data["t"][-1] == pytest.approx(0.1)  # bee's duration, not a's
+
+
+@pytest.mark.parametrize(
+    ("argv", "names"),
+    [
+        (["simulate", "{two}"], "(a, bee)"),
+        (["simulate"], "paper_sync"),
+        (["montecarlo", "{two}", "--samples", "1", "--output-dir", "{dir}"], "a, bee"),
+    ],
+)
+def test_several_scenarios_without_a_choice_exit_2_naming_them(
+    capsys, tmp_path, two, argv, names
+):
+    argv = [a.format(two=two, dir=tmp_path / "study") for a in argv]
+    code, out, err = _run(capsys, *argv)
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1, err
+    assert err.startswith(f"drake-formation: error: {argv[0]} needs one scenario")
+    assert names in err and "--scenario NAME" in err
+    assert sorted(os.listdir(tmp_path)) == ["two.yaml"]
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as caught:
+        cli.main(["--version"])
+    assert caught.value.code == 0
+    assert capsys.readouterr().out == f"drake-formation {__version__}\n"
+
+
+def test_list_bundled_with_aligned_descriptions(capsys):
     code, out, _ = _run(capsys, "list")
     assert code == 0
-    assert {"paper_sync", "paper_nonsync"} <= set(out.split())
+    lines = dict(line.split(maxsplit=1) for line in out.splitlines())
+    assert {"paper_sync", "paper_nonsync"} <= set(lines)
+    assert lines["paper_sync"].startswith("Section IV, Fig. 5: 20 point masses")
+    columns = {line.index(lines[line.split()[0]]) for line in out.splitlines()}
+    assert columns == {len("paper_triangle_nonsync") + 2}
+
+
+def test_list_a_file_prints_a_bare_name_without_description(capsys, two):
+    code, out, _ = _run(capsys, "list", str(two))
+    assert code == 0
+    assert out.splitlines() == ["a    the first", "bee"]
+
+
+def test_every_command_has_a_function():
+    parser = cli._parser()
+    (commands,) = [
+        a for a in parser._actions if isinstance(a, argparse._SubParsersAction)
+    ]
+    assert set(commands.choices) == set(cli.COMMANDS)
 
 
 @pytest.mark.parametrize(
@@ -170,28 +240,125 @@ def test_console_script_exits_2_without_traceback(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
-def test_animate_writes_html_and_gif(capsys, tmp_path):
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    """A short result file written by `simulate`."""
+    run = tmp_path_factory.mktemp("small") / "run.npz"
+    argv = ["simulate", "paper_sync", *SMALL, "--output", str(run), "--quiet"]
+    assert cli.main(argv) == 0
+    return run
+
+
+def test_animate_writes_html_and_gif_next_to_the_run(capsys, tmp_path, small_run):
     run = tmp_path / "run.npz"
-    assert (
-        cli.main(
-            [
-                "simulate",
-                "--scenario",
-                "paper_sync",
-                *SMALL,
-                "--output",
-                str(run),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
-    capsys.readouterr()
+    run.write_bytes(small_run.read_bytes())
     code, out, err = _run(capsys, "animate", str(run), "--fps", "10")
     assert code == 0, err
     assert (tmp_path / "run.html").stat().st_size > 100_000
     assert (tmp_path / "run.gif").read_bytes()[:4] == b"GIF8"
     assert "run.html" in out and "run.gif" in out
+
+
+def test_animate_output_dir_and_explicit_file(capsys, tmp_path, small_run):
+    code, out, err = _run(
+        capsys,
+        "animate",
+        str(small_run),
+        "--fps",
+        "5",
+        "--output-dir",
+        str(tmp_path / "new"),
+        "--html",
+        str(tmp_path / "page.html"),
+    )
+    assert code == 0, err
+    assert os.listdir(tmp_path / "new") == ["run.gif"]
+    assert "page.html" in out
+    assert (tmp_path / "page.html").is_file()
+    assert sorted(os.listdir(small_run.parent)) == ["run.npz"]
+
+
+def test_animate_with_nothing_to_write_exits_2(capsys, small_run):
+    code, out, err = _run(capsys, "animate", str(small_run), "--no-html", "--no-gif")
+    assert code == 2 and out == ""
+    assert err == (
+        "drake-formation: error: nothing to write: --no-html and --no-gif both given\n"
+    )
+
+
+def _output_argv(command, run, output):
+    """A quick `command` writing into the folder ``output``."""
+    return {
+        "diagram": ["diagram", "paper_sync", "--output-dir", output],
+        "figures": ["figures", "--only", "table", "--output-dir", output],
+        "animate": ["animate", str(run), "--output-dir", output],
+        "montecarlo": [
+            *["montecarlo", "paper_sync", "--samples", "1"],
+            *["--output-dir", output],
+        ],
+    }[command]
+
+
+@pytest.mark.parametrize("command", ["diagram", "figures", "animate", "montecarlo"])
+@pytest.mark.parametrize(
+    ("where", "message"),
+    [
+        ("missing/deeper", "--output-dir's parent folder does not exist: "),
+        ("a_file", "--output-dir is not a folder: "),
+    ],
+)
+def test_bad_output_dir_is_one_line_and_exit_2(
+    capsys, tmp_path, small_run, command, where, message
+):
+    (tmp_path / "a_file").write_text("")
+    argv = _output_argv(command, small_run, str(tmp_path / where))
+    code, out, err = _run(capsys, *argv)
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1, err
+    assert message in err and str(tmp_path) in err, err
+    assert sorted(os.listdir(tmp_path)) == ["a_file"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["simulate", "paper_sync", "--output", "{no}/run.npz"], "--output folder"),
+        (["animate", "{run}", "--html", "{no}/run.html"], "--html folder"),
+        (["animate", "{run}", "--gif", "{no}/run.gif"], "--gif folder"),
+    ],
+)
+def test_output_file_in_a_missing_folder_exits_2(
+    capsys, tmp_path, small_run, argv, message
+):
+    argv = [a.format(no=tmp_path / "no", run=small_run) for a in argv]
+    code, out, err = _run(capsys, *argv)
+    assert code == 2 and out == ""
+    missing = tmp_path / "no"
+    assert err == f"drake-formation: error: {message} does not exist: {missing}\n"
+
+
+def test_montecarlo_output_is_a_deprecated_output_dir(capsys, tmp_path):
+    study = tmp_path / "study"
+    code, out, err = _run(
+        capsys,
+        *["montecarlo", "paper_sync", *SMALL, "--set", "duration=0.05"],
+        *["--samples", "1", "--serial", "--quiet", "--output", str(study)],
+    )
+    assert code == 0, err
+    assert err == (
+        "drake-formation: warning: montecarlo --output DIR is deprecated; "
+        "use --output-dir DIR\n"
+    )
+    assert (study / "summary.md").is_file()
+    assert f"wrote {study / 'summary.md'}" in out
+
+
+def test_montecarlo_needs_an_output_dir(capsys):
+    code, _, err = _run(capsys, "montecarlo", "paper_sync", "--samples", "1")
+    assert code == 2
+    assert err == (
+        "drake-formation: error: the following arguments are required: --output-dir\n"
+    )
 
 
 @pytest.mark.parametrize(

@@ -183,7 +183,7 @@ def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
         str(scenario),
         "--samples",
         "12",
-        "--output",
+        "--output-dir",
         str(folder),
         "--workers",
         "1",
@@ -262,11 +262,11 @@ def test_bad_study_input_is_one_line(tmp_path, capsys):
 
     for argv, message in [
         (
-            ["paper_sync", "--samples", "0", "--output", str(tmp_path / "a")],
+            ["paper_sync", "--samples", "0", "--output-dir", str(tmp_path / "a")],
             "--samples must be >= 1",
         ),
         (
-            ["paper_sync", "--samples", "2", "--output", "/no/such/dir/x"],
+            ["paper_sync", "--samples", "2", "--output-dir", "/no/such/dir/x"],
             "/no/such/dir",
         ),
         (
@@ -274,7 +274,7 @@ def test_bad_study_input_is_one_line(tmp_path, capsys):
                 "paper_sync",
                 "--samples",
                 "2",
-                "--output",
+                "--output-dir",
                 str(tmp_path / "b"),
                 "--compare",
                 "controller.betta=0",
@@ -286,7 +286,7 @@ def test_bad_study_input_is_one_line(tmp_path, capsys):
                 "paper_sync",
                 "--samples",
                 "2",
-                "--output",
+                "--output-dir",
                 str(tmp_path / "c"),
                 "--scheduler",
                 "tcp://127.0.0.1:1",

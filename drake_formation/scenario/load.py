@@ -1,4 +1,5 @@
-"""Scenarios: typed dataclasses, YAML loading, overrides and validation.
+"""Loading scenarios from files, YAML text and the bundled files, with
+``KEY=VALUE`` overrides; writing them back as YAML.
 
 A scenario file is YAML whose top-level keys are scenario names; each value
 is one scenario, loaded into :class:`Scenario` with
@@ -20,8 +21,9 @@ field and the bad value in one line (:class:`ScenarioError`):
 3. schedules written as bare numbers become constant :class:`Schedule`
    instances, and :func:`validate` checks ranges and sizes.
 
-Robot indices are zero-based. Angles in the files are in degrees; the
-accessors on :class:`Scenario` return radians.
+``yaml_load_typed`` alone would do steps 2 and 3, but its messages name
+neither the field's path nor, for a wrong type, the field ("could not
+convert string to float: 'x'"); step 1 is there for the messages.
 """
 
 import copy
