@@ -32,7 +32,7 @@ RESULT_ARRAYS = {
     "q_desired": "(T, n, 2) m",
     "v_desired": "(T, n, 2) m/s",
     "position_error": "(T, n, 2) m, q_desired - q",
-    "sync_error": "(T, n, 2) eps_i of eq. 7",
+    "sync_error": "(T, n, 2) m, eps_i of eq. 7",
     "force": "(T, n, 2) N, applied",
     "force_command": "(T, n, 2) N, the synchronous controller's command "
     "(times the actuator gain; a differential drive applies its part along "

@@ -20,18 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_formation.scenario import list_bundled_scenarios
+
 # (run name, scenario, overrides); every bundled scenario in both builds,
 # then short variants of the features no bundled scenario turns on.
 RUNS = [
     (f"{name}-{build}", name, [f"build={build}"])
-    for name in (
-        "paper_sync",
-        "paper_nonsync",
-        "paper_malfunction",
-        "paper_triangle",
-        "paper_triangle_nonsync",
-        "paper_ellipse_adaptive",
-    )
+    for name in list_bundled_scenarios()
     for build in ("per_robot", "fleet")
 ] + [
     (

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from drake_formation.plots import animation
+from drake_formation.plots import animation, common
 from drake_formation.run import simulate
 from drake_formation.scenario import load_scenario
 
@@ -41,7 +41,7 @@ def _meshcat_commands(html: str) -> list[bytes]:
 
 
 # ---------------------------------------------------------------------------
-# Frames, colours, curves.
+# Frames and curves.
 
 
 def test_frame_times_every_frame_or_spread_when_capped():
@@ -59,31 +59,17 @@ def test_frame_times_every_frame_or_spread_when_capped():
     np.testing.assert_array_equal(animation.frame_times([2.0], fps=30.0), [2.0])
 
 
-def test_nearest_rows_picks_the_closest_log_time():
-    t = np.array([0.0, 0.1, 0.2, 0.3])
-    rows = animation.nearest_rows(t, [0.0, 0.04, 0.06, 0.3, 0.5, -1.0])
-    np.testing.assert_array_equal(rows, [0, 0, 1, 3, 3, 0])
-    np.testing.assert_array_equal(animation.nearest_rows([1.0], [0.0, 2.0]), [0, 0])
-
-
-def test_robot_colors_are_distinct_rgba():
-    colors = animation.robot_colors(20)
-    assert colors.shape == (20, 4)
-    assert len({tuple(c) for c in colors}) == 20
-    np.testing.assert_allclose(colors[:, 3], 1.0)
-
-
-def test_superellipse_curves_lie_on_eq_33():
-    scenario = load_scenario(name="paper_sync", overrides=SMALL)
-    times = np.array([0.0, 0.5, 3.0])
-    curves = animation.superellipse_curves(scenario, times, points=64)
-    assert curves.shape == (3, 65, 2)
-    np.testing.assert_array_equal(curves[:, 0], curves[:, -1])  # closed
-    a, b = 2.0, 1.0
-    m = 0.125 + (1.0 - 0.125) * np.exp(-times)  # eq. 35
-    x, y = curves[..., 0], curves[..., 1]
-    level = np.abs(x / a) ** (2 / m[:, None]) + np.abs(y / b) ** (2 / m[:, None])
-    np.testing.assert_allclose(level, 1.0, atol=1e-9)
+def test_gif_curves_are_the_desired_curves(result):
+    times = np.array([0.0, 0.25])
+    curves = animation._scenario_curves(result, times)
+    assert curves.shape == (2, animation.CURVE_POINTS + 1, 2)
+    scenario = load_scenario(data=result.scenario)
+    expected = common.desired_curves(scenario, times, points=animation.CURVE_POINTS)
+    np.testing.assert_array_equal(curves, expected)
+    assert (
+        animation._scenario_curves(dataclasses.replace(result, scenario=""), times)
+        is None
+    )
 
 
 @pytest.mark.parametrize(
@@ -216,7 +202,7 @@ def test_abandoned_robot_is_greyed(result, abandoned, tmp_path):
     with Image.open(gif) as image:
         assert image.n_frames == 11
     # Robot 1's colour is in the last frame of the normal run only.
-    color = np.round(255 * animation.robot_colors(4)[1, :3]).astype(int)
+    color = np.round(255 * common.robot_colors(4)[1, :3]).astype(int)
     normal = animation.animate_gif(result, tmp_path / "normal.gif", fps=20.0)
 
     def count(path):

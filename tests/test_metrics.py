@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 
 from drake_formation.analysis import metrics
+from drake_formation.run import simulate
+from drake_formation.scenario import load_scenario
 
 
 def test_peak_and_rms_over_active_robots():
@@ -62,3 +64,15 @@ def test_sample_metrics():
     assert figures["min_distance"] == pytest.approx(2.0)
     assert figures["converged"] is True
     assert metrics.sample_metrics(_Result(), band=0.0001)["converged"] is False
+
+
+def test_scenario_of_and_format_summary_in_metres():
+    scenario = load_scenario(
+        name="paper_sync",
+        overrides=["robots.count=4", "robots.mass=1.0", "duration=0.05"],
+    )
+    result = simulate(scenario)
+    assert metrics.scenario_of(result) == scenario
+    text = metrics.format_summary(metrics.summary(result))
+    # eps_i is in metres for both couplings, like e_i.
+    assert "position error (m)" in text and "sync error (m)" in text

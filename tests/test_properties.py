@@ -485,7 +485,9 @@ def mutations(draw, raw):
             del parent[key]
             steps.append(f"delete {path}")
         elif kind == "replace":
-            parent[key] = draw(values)
+            # A copy: WRONG_TYPES holds a list and a mapping that a later
+            # mutation would otherwise change for every later example.
+            parent[key] = copy.deepcopy(draw(values))
             steps.append(f"{path} = {parent[key]!r:.60}")
         elif kind == "scale":
             # A nearby value, most often still valid: exercises the runs.

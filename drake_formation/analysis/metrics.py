@@ -1,15 +1,30 @@
-"""Pure functions of a Result: error norms, peaks, RMS values, settling."""
+"""Pure functions of a Result: error norms, peaks, RMS values, settling.
+
+Position errors e_i = q_i^d - q_i and synchronization errors
+eps_i = c_i e_i - c_{i+1} e_{i+1} (eq. 7) are both in metres, whichever the
+coupling: ``inverse_shape``'s c_i = A_i^{-1} is dimensionless and
+``curve_frame``'s is orthonormal (docs/equations.md, section 2).
+"""
 
 import numpy as np
 
 
+def scenario_of(result):
+    """Returns the resolved :class:`~drake_formation.scenario.Scenario` a
+    Result was simulated from (parsed from its ``scenario`` YAML text)."""
+    # Imported here: the other functions need only NumPy, not Drake.
+    from drake_formation.scenario import load_scenario
+
+    return load_scenario(data=result.scenario)
+
+
 def error_norms(errors) -> np.ndarray:
-    """Returns |x| over the last axis: (T, n, 2) errors -> (T, n)."""
+    """Returns |x| over the last axis: (T, n, 2) errors in m -> (T, n) in m."""
     return np.linalg.norm(errors, axis=-1)
 
 
 def peak(errors, active=None) -> float:
-    """Returns the largest |x| over all times and (active) robots."""
+    """Returns the largest |x| (m) over all times and (active) robots."""
     norms = error_norms(errors)
     if active is not None:
         norms = np.where(np.asarray(active) > 0, norms, 0.0)
@@ -17,7 +32,8 @@ def peak(errors, active=None) -> float:
 
 
 def rms(errors, active=None) -> float:
-    """Returns the root mean square of |x| over times and (active) robots."""
+    """Returns the root mean square of |x| (m) over times and (active)
+    robots."""
     norms2 = np.sum(np.asarray(errors) ** 2, axis=-1)
     if active is None:
         return float(np.sqrt(np.mean(norms2)))
@@ -27,7 +43,7 @@ def rms(errors, active=None) -> float:
 
 def settling_time(t, errors, band: float, active=None) -> float:
     """Returns the first time (s) after which every (active) robot's |x|
-    stays within ``band``; nan if it never does."""
+    stays within ``band`` (m); nan if it never does."""
     norms = error_norms(errors)
     if active is not None:
         norms = np.where(np.asarray(active) > 0, norms, 0.0)
@@ -42,8 +58,7 @@ def summary(result) -> dict:
     """Returns the headline figures of a run (m for errors, s for times).
 
     Position errors are q_d - q; synchronization errors are eps_i (eq. 7),
-    in the coupling's units. Abandoned robots are left out from their
-    abandonment on.
+    also in m. Abandoned robots are left out from their abandonment on.
     """
     active = result.active
     return {
@@ -66,7 +81,7 @@ def format_summary(figures: dict) -> str:
             f"{'position error (m)':24}{figures['max_position_error']:12.4e}"
             f"{figures['rms_position_error']:12.4e}"
             f"{figures['final_position_error']:12.4e}",
-            f"{'sync error (eps)':24}{figures['max_sync_error']:12.4e}"
+            f"{'sync error (m)':24}{figures['max_sync_error']:12.4e}"
             f"{figures['rms_sync_error']:12.4e}{figures['final_sync_error']:12.4e}",
             f"Theorem 1 margin min eig(K_r - M (c^-1)' c) = "
             f"{figures['theorem1_margin']:.4g} N s/m"

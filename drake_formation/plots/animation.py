@@ -11,7 +11,9 @@
   small GIF for the README: robots as dots with a heading tick, short trails,
   desired points and curve, the time.
 
-Both take a :class:`~drake_formation.run.Result` (for a saved run,
+Robots have the figures' colours and the desired curve is the figures' one
+(:mod:`drake_formation.plots.common`). Both take a
+:class:`~drake_formation.run.Result` (for a saved run,
 ``Result.load(path)`` first), write atomically (a temporary file in the same
 folder, renamed) and return the path written; neither prints.
 """
@@ -25,12 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_formation.analysis.metrics import scenario_of
 from drake_formation.io import atomic_write, write_text
-from drake_formation.model.formation import SuperellipseFormation, make_formation
-from drake_formation.model.schedules import Schedule
+from drake_formation.plots.common import desired_curves, nearest_rows, robot_colors
 
-# Colormap of the robots, sampled at i / n (cyclic, like the ring).
-COLORMAP = "hsv"
 # Colour of an abandoned robot, RGBA.
 ABANDONED_RGBA = (0.55, 0.55, 0.55, 1.0)
 # Colour of the desired curve, RGBA.
@@ -44,7 +44,7 @@ MARGIN = 0.08
 
 
 # ---------------------------------------------------------------------------
-# Plain NumPy: frames, colours, curves and bounds.
+# Plain NumPy: frames, curves and bounds.
 
 
 def _is_integer(value) -> bool:
@@ -100,58 +100,12 @@ def frame_times(t, *, fps: float, max_frames: int | None = None) -> np.ndarray:
     return t[0] + np.arange(count) / fps
 
 
-def nearest_rows(t, times) -> np.ndarray:
-    """Returns, for each time in ``times``, the index of the nearest log time
-    in the sorted array ``t``."""
-    t = np.asarray(t, dtype=float)
-    times = np.asarray(times, dtype=float)
-    right = np.clip(np.searchsorted(t, times), 1, max(len(t) - 1, 1))
-    left = right - 1
-    if len(t) == 1:
-        return np.zeros(len(times), dtype=int)
-    closer_left = np.abs(times - t[left]) <= np.abs(t[right] - times)
-    return np.where(closer_left, left, right)
-
-
-def robot_colors(n: int) -> np.ndarray:
-    """Returns (n, 4) RGBA colours, one per robot, from :data:`COLORMAP`."""
-    from matplotlib import colormaps
-
-    return np.array(colormaps[COLORMAP](np.arange(n) / max(n, 1)))
-
-
-def superellipse_curves(scenario, times, *, points: int = CURVE_POINTS):
-    """Returns the scenario's desired curve at each time: (len(times),
-    points + 1, 2) in m, closed (the last point repeats the first).
-
-    The points are the formation's own desired positions (eq. 34) at
-    ``points`` evenly spaced angles, so the curve is exactly the one the
-    robots are asked to track.
-    """
-    f = make_formation(scenario.formation, scenario.robots.count)
-    angles = 2.0 * math.pi * (np.arange(points) + 0.5) / points
-    curve = SuperellipseFormation(
-        a=f.a,
-        b=f.b,
-        m=f.m,
-        phases=[Schedule(initial=float(a)) for a in angles],
-        center_x=f.center_x,
-        center_y=f.center_y,
-        coupling="curve_frame",
-    )
-    with np.errstate(all="ignore"):  # the coupling is not used
-        q = curve.reference(np.asarray(times, dtype=float)).q_desired
-    q = q.reshape(len(times), points, 2)
-    return np.concatenate([q, q[:, :1]], axis=1)
-
-
 def _scenario_curves(result, times):
-    """The desired curves of the result's scenario, or None without one."""
+    """The desired curves (m) of the result's scenario at ``times`` (s),
+    :data:`CURVE_POINTS` + 1 points each, or None without a scenario."""
     if not result.scenario:
         return None
-    from drake_formation.scenario import load_scenario
-
-    return superellipse_curves(load_scenario(data=result.scenario), times)
+    return desired_curves(scenario_of(result), times, points=CURVE_POINTS)
 
 
 def scene_bounds(*point_sets) -> tuple[np.ndarray, np.ndarray]:
@@ -167,10 +121,6 @@ def scene_bounds(*point_sets) -> tuple[np.ndarray, np.ndarray]:
     centre, half = (low + high) / 2, np.maximum((high - low) / 2, 0.5)
     half = half + MARGIN * 2 * half.max()
     return centre - half, centre + half
-
-
-# ---------------------------------------------------------------------------
-# Writing files.
 
 
 # ---------------------------------------------------------------------------
