@@ -435,3 +435,20 @@ def test_lyapunov_terms():
         K_eps=0.5,
     )
     assert v == pytest.approx(0.5 * 0.5 * 5.0 + 0.5 * 3.0 * 2.0 * 0.5 * 4.0)
+
+
+@pytest.mark.parametrize("n", [1, 3, 64, 65, 1000])
+def test_matvec_and_its_transpose_on_small_and_large_stacks(n):
+    # Both branches of matvec (np.matmul for few products, the entries as
+    # arrays for many) against einsum.
+    rng = np.random.default_rng(n)
+    c, x = rng.normal(size=(n, 2, 2)), rng.normal(size=(n, 2))
+    np.testing.assert_allclose(
+        law.matvec(c, x), np.einsum("...ij,...j->...i", c, x), rtol=0, atol=1e-15
+    )
+    np.testing.assert_allclose(
+        law.transpose_matvec(c, x),
+        np.einsum("...ji,...j->...i", c, x),
+        rtol=0,
+        atol=1e-15,
+    )

@@ -26,13 +26,38 @@ HEADING_TARGETS = ("goal", "velocity")
 DRIVES = ("point_mass", "differential_drive")
 
 
+# Above this many 2x2 products in one call, matvec works on the four
+# entries as arrays: np.matmul loops over a stack of tiny matrices one by one
+# (measured, (1000, 2, 2) @ (1000, 2): 186 us against 39 us; at 20 the two
+# cost the same, and for one robot matmul is 4x faster).
+_STACK_THRESHOLD = 64
+
+
 def matvec(c, x):
     """Returns c x for stacks of 2x2 matrices and 2-vectors."""
+    if c.size > 4 * _STACK_THRESHOLD:
+        x0, x1 = x[..., 0], x[..., 1]
+        return np.stack(
+            [
+                c[..., 0, 0] * x0 + c[..., 0, 1] * x1,
+                c[..., 1, 0] * x0 + c[..., 1, 1] * x1,
+            ],
+            axis=-1,
+        )
     return np.matmul(c, x[..., None])[..., 0]
 
 
 def transpose_matvec(c, x):
     """Returns c^T x for stacks of 2x2 matrices and 2-vectors."""
+    if c.size > 4 * _STACK_THRESHOLD:
+        x0, x1 = x[..., 0], x[..., 1]
+        return np.stack(
+            [
+                c[..., 0, 0] * x0 + c[..., 1, 0] * x1,
+                c[..., 0, 1] * x0 + c[..., 1, 1] * x1,
+            ],
+            axis=-1,
+        )
     return np.matmul(x[..., None, :], c)[..., 0, :]
 
 
