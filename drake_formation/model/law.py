@@ -33,31 +33,23 @@ DRIVES = ("point_mass", "differential_drive")
 _STACK_THRESHOLD = 64
 
 
+def _entrywise(c00, c01, c10, c11, x):
+    """Returns [[c00, c01], [c10, c11]] x with the entries as arrays."""
+    x0, x1 = x[..., 0], x[..., 1]
+    return np.stack([c00 * x0 + c01 * x1, c10 * x0 + c11 * x1], axis=-1)
+
+
 def matvec(c, x):
     """Returns c x for stacks of 2x2 matrices and 2-vectors."""
     if c.size > 4 * _STACK_THRESHOLD:
-        x0, x1 = x[..., 0], x[..., 1]
-        return np.stack(
-            [
-                c[..., 0, 0] * x0 + c[..., 0, 1] * x1,
-                c[..., 1, 0] * x0 + c[..., 1, 1] * x1,
-            ],
-            axis=-1,
-        )
+        return _entrywise(c[..., 0, 0], c[..., 0, 1], c[..., 1, 0], c[..., 1, 1], x)
     return np.matmul(c, x[..., None])[..., 0]
 
 
 def transpose_matvec(c, x):
     """Returns c^T x for stacks of 2x2 matrices and 2-vectors."""
     if c.size > 4 * _STACK_THRESHOLD:
-        x0, x1 = x[..., 0], x[..., 1]
-        return np.stack(
-            [
-                c[..., 0, 0] * x0 + c[..., 1, 0] * x1,
-                c[..., 0, 1] * x0 + c[..., 1, 1] * x1,
-            ],
-            axis=-1,
-        )
+        return _entrywise(c[..., 0, 0], c[..., 1, 0], c[..., 0, 1], c[..., 1, 1], x)
     return np.matmul(x[..., None, :], c)[..., 0, :]
 
 
