@@ -536,6 +536,11 @@ def main(argv=None) -> int:
     except (ScenarioError, FormationError, InputError, StudyError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        # The reader went away (`drake-formation list | head`): not an error.
+        # Python would report the pipe again when it flushes stdout at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OSError as error:
         # E.g. the output disappearing or filling up while being written.
         print(f"{PROG}: error: {error}", file=sys.stderr)

@@ -393,3 +393,17 @@ def test_a_run_stopped_early_exits_3_and_writes_its_result(capsys, tmp_path):
     assert len(err.strip().splitlines()) == 1
     with np.load(path) as data:
         assert not bool(data["complete"])
+
+
+def test_a_closed_pipe_is_not_an_error():
+    # `drake-formation list | head -1`: the reader may go away before the
+    # command writes. Closing our end at once makes the write fail.
+    process = subprocess.Popen(
+        [sys.executable, "-m", "drake_formation.cli", "list"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    process.stdout.close()
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 0, err
+    assert err == b""
