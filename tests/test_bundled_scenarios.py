@@ -37,14 +37,22 @@ def test_the_paper_scenarios_are_bundled():
     } <= set(BUNDLED)
 
 
+def _base_with(variant, base, overrides):
+    """The bundled ``base`` with ``overrides`` and the description of the
+    bundled ``variant`` (which says what the variant is, so always differs)."""
+    description = load_scenario(name=variant).description
+    return load_scenario(
+        name=base, overrides=[*overrides, f"description={description!r}"]
+    )
+
+
 def test_malfunction_is_paper_sync_with_a_fault_and_an_abandonment():
-    malfunction = load_scenario(name="paper_malfunction")
-    assert malfunction == load_scenario(
-        name="paper_sync",
-        overrides=[
+    assert load_scenario(name="paper_malfunction") == _base_with(
+        "paper_malfunction",
+        "paper_sync",
+        [
             "planner.faults=[{robot: 17, time: 0.05, actuator_gain: 0.0}]",
             "planner.abandon=[{robot: 17, time: 0.75}]",
-            f"description={malfunction.description!r}",
         ],
     )
 
@@ -84,14 +92,10 @@ def test_triangle_values():
 
 
 def test_triangle_nonsync_differs_only_in_the_sync_gains():
-    nonsync = load_scenario(name="paper_triangle_nonsync")
-    assert nonsync == load_scenario(
-        name="paper_triangle",
-        overrides=[
-            "controller.beta=0",
-            "controller.K_eps=0",
-            f"description={nonsync.description!r}",
-        ],
+    assert load_scenario(name="paper_triangle_nonsync") == _base_with(
+        "paper_triangle_nonsync",
+        "paper_triangle",
+        ["controller.beta=0", "controller.K_eps=0"],
     )
 
 
