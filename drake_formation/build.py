@@ -15,6 +15,7 @@ from drake_formation.systems.heading_controller import HeadingController
 from drake_formation.systems.planner import FormationPlanner
 from drake_formation.systems.plant import (
     DifferentialDrivePlant,
+    FleetPointMassPlant,
     PointMassPlant,
     WheelTorqueMap,
 )
@@ -141,9 +142,9 @@ def _add_vehicle(builder, sync, robots, ctrl, values: RobotValues, count=1):
             plant.get_wheel_torques_input_port(),
         )
     else:
+        plant_type = PointMassPlant if count == 1 else FleetPointMassPlant
         plant = builder.AddNamedSystem(
-            "plant",
-            PointMassPlant(mass=values.mass, rotational_inertia=values.inertia),
+            "plant", plant_type(mass=values.mass, rotational_inertia=values.inertia)
         )
         builder.Connect(sync.get_force_output_port(), plant.get_force_input_port())
         builder.Connect(

@@ -60,9 +60,9 @@ def _command() -> str:
     return str(here) if here.exists() else shutil.which("drake-formation")
 
 
-def _run(folder: Path, run) -> str:
+def _run(folder: Path, run, command: str) -> str:
     name, scenario, overrides = run
-    args = [_command(), "simulate", "--scenario", scenario, "--quiet"]
+    args = [command, "simulate", "--scenario", scenario, "--quiet"]
     for override in overrides:
         args += ["--set", override]
     args += ["--output", str(folder / f"{name}.npz")]
@@ -121,11 +121,17 @@ def main() -> int:
     parser.add_argument("--against", type=Path, help="an earlier snapshot")
     parser.add_argument("--rtol", type=float, default=1e-12)
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument(
+        "--command",
+        default=_command(),
+        help="the drake-formation command to drive (default: this Python's), "
+        "e.g. a copy of another checkout's",
+    )
     args = parser.parse_args()
     args.folder.mkdir(parents=True, exist_ok=True)
     errors = []
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
-        for message in pool.map(lambda run: _run(args.folder, run), RUNS):
+        for message in pool.map(lambda run: _run(args.folder, run, args.command), RUNS):
             if message:
                 errors.append(message)
                 print(message)

@@ -102,7 +102,7 @@ def _force(built, context, i):
     if sync.GetUniquePeriodicDiscreteUpdateAttribute() is None:
         return sync.get_force_output_port().Eval(sync_context)
     update = sync.EvalUniquePeriodicDiscreteUpdate(sync_context)
-    return update.get_vector().CopyToVector()[0:2]
+    return update.get_vector(0).CopyToVector()
 
 
 @pytest.mark.parametrize("count", [3, 20])

@@ -22,13 +22,13 @@ COMPARED = (
 )
 
 
-def _assert_same(scenario, atol=1e-9):
+def _assert_same(scenario):
+    # The same law on floats and on arrays, the same rounding in both
+    # plants: the builds agree to the last bit.
     a = simulate(scenario)
     b = simulate(load_scenario(data=_with_build(scenario, "fleet")))
     for name in COMPARED:
-        np.testing.assert_allclose(
-            getattr(b, name), getattr(a, name), rtol=0, atol=atol, err_msg=name
-        )
+        np.testing.assert_array_equal(getattr(b, name), getattr(a, name), name)
 
 
 def _with_build(scenario, build):

@@ -3,6 +3,8 @@ import pytest
 
 from drake_formation.model import jet
 from drake_formation.model.formation import (
+    COUPLINGS,
+    REFERENCE_SIZE,
     FormationError,
     Reference,
     SuperellipseFormation,
@@ -178,3 +180,175 @@ def test_reference_vector_round_trip():
     back = Reference.from_vectors(r.to_vectors())
     for name in ("q_desired", "v_desired", "a_desired", "c", "c_dot", "c_ddot"):
         np.testing.assert_array_equal(getattr(back, name), getattr(r, name))
+
+
+# ---------------------------------------------------------------------------
+# The vectorized evaluation against the plain jet algebra, and its paths.
+
+
+def _jet_reference(formation, t):
+    """The formation at time(s) t by the Jet operators, one schedule at a
+    time (the algorithm of eqs. 34-37 and of the curve frame, written out)."""
+    t = np.asarray(t, dtype=float)
+    column = t[..., None]
+    a, b, m, cx, cy = (
+        jet.Jet(*s.evaluate(column))
+        for s in (
+            formation.a,
+            formation.b,
+            formation.m,
+            formation.center_x,
+            formation.center_y,
+        )
+    )
+    phi = jet.Jet(*np.stack([p.evaluate(t) for p in formation.phases], axis=-1))
+    cos_phi, sin_phi = jet.cos(phi), jet.sin(phi)
+    ax, ay = jet.signed_power(cos_phi, m), jet.signed_power(sin_phi, m)
+    q = [a * ax + cx, b * ay + cy]
+    zero = jet.Jet(np.zeros(phi.v.shape))
+    if formation.coupling == "inverse_shape":
+        c = [ax.reciprocal(), zero, zero, ay.reciprocal()]
+    else:
+        tx = -1.0 * a * jet.signed_power(sin_phi, 2.0 - m)
+        ty = b * jet.signed_power(cos_phi, 2.0 - m)
+        norm = jet.sqrt(tx * tx + ty * ty)
+        tx, ty = tx / norm, ty / norm
+        c = [tx, ty, ty, -1.0 * tx]
+    shape = phi.v.shape
+
+    def parts(entries, k):
+        return np.stack(
+            [np.broadcast_to(getattr(x, ("v", "d1", "d2")[k]), shape) for x in entries],
+            axis=-1,
+        )
+
+    return Reference(
+        *(parts(q, k) for k in range(3)),
+        *(parts(c, k).reshape((*shape, 2, 2)) for k in range(3)),
+    )
+
+
+def _variants():
+    """Formations whose parameters move in every combination the evaluation
+    distinguishes (angles, exponent, radii, centre each fixed or moving)."""
+    r = np.radians
+    moving = {
+        "a": Schedule(3.0, 5.0, "rational"),
+        "b": Schedule(1.0, 3.0, "exponential", 0.5),
+        "m": Schedule(1.0, 0.4, "exponential"),
+        "center_x": Schedule(0.0, 1.0, "exponential"),
+        "center_y": Schedule(0.5, -1.0, "rational", 2.0),
+    }
+    fixed = {"a": Schedule(3.0), "b": Schedule(1.5), "m": Schedule(0.7)}
+    moving_phases = [
+        Schedule(r(20), r(70), "rational", 0.7),
+        Schedule(r(100), r(160), "exponential", 2.0),
+        Schedule(r(200)),
+        Schedule(r(290), r(340), "rational", 0.3),
+    ]
+    fixed_phases = [Schedule(r(d)) for d in (20, 100, 200, 290)]
+    for coupling in COUPLINGS:
+        for phases in (moving_phases, fixed_phases):
+            for moves in ((), ("m",), ("a",), ("center_y",), tuple(moving)):
+                kwargs = {
+                    name: moving[name] if name in moves else fixed.get(name)
+                    for name in moving
+                }
+                yield SuperellipseFormation(phases=phases, coupling=coupling, **kwargs)
+
+
+FIELDS = ("q_desired", "v_desired", "a_desired", "c", "c_dot", "c_ddot")
+
+
+def test_reference_equals_the_jet_algebra_bit_for_bit():
+    times = np.array([0.0, 0.013, 0.4, 1.7, 6.0])
+    for formation in _variants():
+        for t in (*times, times):
+            got, want = formation.reference(t), _jet_reference(formation, t)
+            for name in FIELDS:
+                np.testing.assert_array_equal(
+                    getattr(got, name), getattr(want, name), err_msg=name
+                )
+
+
+def test_scalar_and_array_times_agree_bit_for_bit():
+    times = np.linspace(0.0, 3.0, 7)
+    for formation in _variants():
+        together = formation.reference_vectors(times)
+        assert together.shape == (7, 4, REFERENCE_SIZE)
+        for k, t in enumerate(times):
+            np.testing.assert_array_equal(formation.reference_vectors(t), together[k])
+            np.testing.assert_array_equal(
+                formation.reference_vectors(float(t)), together[k]
+            )
+        grid = formation.reference_vectors(times[:6].reshape(2, 3))
+        np.testing.assert_array_equal(grid.reshape(6, 4, -1), together[:6])
+        assert formation.reference_vectors(np.zeros(0)).shape == (0, 4, 18)
+
+
+def test_reference_vectors_layout_and_extra_columns():
+    formation = _moving_formation("curve_frame")
+    x = formation.reference_vectors(0.6, extra=2)
+    assert x.shape == (4, REFERENCE_SIZE + 2)
+    np.testing.assert_array_equal(x[:, REFERENCE_SIZE:], 0.0)
+    np.testing.assert_array_equal(
+        x[:, :REFERENCE_SIZE], formation.reference(0.6).to_vectors()
+    )
+
+
+@pytest.mark.parametrize("index", range(20))
+def test_every_variant_differentiates_like_finite_differences(index):
+    formation = list(_variants())[index]
+    h = 1e-5
+    for t in (0.2, 1.1):
+        r, rp, rm = (formation.reference(s) for s in (t, t + h, t - h))
+        for value, rate, accel in (
+            ("q_desired", "v_desired", "a_desired"),
+            ("c", "c_dot", "c_ddot"),
+        ):
+            fd1 = (getattr(rp, value) - getattr(rm, value)) / (2 * h)
+            fd2 = (getattr(rp, rate) - getattr(rm, rate)) / (2 * h)
+            np.testing.assert_allclose(getattr(r, rate), fd1, atol=1e-6)
+            np.testing.assert_allclose(getattr(r, accel), fd2, atol=1e-5)
+
+
+def test_a_fixed_formation_has_zero_rates():
+    r = _paper_formation().reference(0.0)
+    fixed = SuperellipseFormation(
+        a=Schedule(2.0),
+        b=Schedule(1.0),
+        m=Schedule(1.0),
+        phases=[Schedule(np.radians(360 * (i + 0.5) / 20)) for i in range(20)],
+    )
+    for t in (0.0, 5.0, np.array([1.0, 2.0])):
+        got = fixed.reference(t)
+        np.testing.assert_array_equal(
+            got.q_desired, np.broadcast_to(r.q_desired, got.q_desired.shape)
+        )
+        np.testing.assert_array_equal(got.c, np.broadcast_to(r.c, got.c.shape))
+        for name in ("v_desired", "a_desired", "c_dot", "c_ddot"):
+            np.testing.assert_array_equal(getattr(got, name), 0.0)
+
+
+def test_planner_references_are_the_formation_and_the_fleet_status():
+    from drake_formation.model.events import Abandonment, Fault, fleet_status
+    from drake_formation.systems.planner import FormationPlanner
+
+    formation = _moving_formation("inverse_shape")
+    faults = [Fault(1, 0.8, 0.25), Fault(1, 0.5, 0.4), Fault(0, 0.5, 0.9)]
+    abandon = [Abandonment(2, 1.0)]
+    times = np.array([0.0, 0.5 - 2e-9, 0.5 - 1e-9, 0.5, 0.9, 1.0, 3.0, np.nan])
+    for events in (((), ()), (faults, abandon)):
+        planner = FormationPlanner(
+            formation=formation, faults=events[0], abandon=events[1]
+        )
+        active, gain = fleet_status(times, 4, *events)
+        want = np.concatenate(
+            [formation.reference_vectors(times), active[..., None], gain[..., None]],
+            axis=-1,
+        )
+        np.testing.assert_array_equal(planner.references(times), want)
+        for k, t in enumerate(times[:-1]):
+            # Twice: the second from the memo of recent times.
+            np.testing.assert_array_equal(planner.fleet_reference(t), want[k])
+            np.testing.assert_array_equal(planner.fleet_reference(t), want[k])

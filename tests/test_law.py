@@ -200,6 +200,63 @@ def test_per_robot_control_matches_the_fleet_and_virtual_robots_are_zero():
     np.testing.assert_allclose(fleet.sync_error[1], z[1])
 
 
+def _floats(row):
+    return tuple(np.asarray(row, dtype=float).ravel().tolist())
+
+
+def test_the_law_on_floats_equals_the_law_on_arrays_bit_for_bit():
+    # One formulation: the per-robot systems call the component functions
+    # with Python floats, the fleet and the analysis with arrays.
+    formation = _formation()
+    rng = np.random.default_rng(7)
+    r = formation.reference(0.4)
+    q = r.q_desired + 0.1 * rng.normal(size=(N, 2))
+    v = r.v_desired + 0.1 * rng.normal(size=(N, 2))
+    w = 0.05 * rng.normal(size=(N, 2))
+    mass = rng.uniform(1.0, 2.0, size=(N, 2))
+    fleet, _ = _control(formation, 0.4, q, v, w, mass=mass, gamma=0.2)
+    e, e_dot = r.q_desired - q, r.v_desired - v
+    z, z_dot = law.coupled_error(r.c, r.c_dot, e, e_dot)
+    for i in range(N):
+        nxt, prv = (i + 1) % N, (i - 1) % N
+        one = law.control_terms(
+            *map(_floats, (e[i], e_dot[i], r.v_desired[i], r.a_desired[i], v[i])),
+            *map(_floats, (r.c[i], r.c_dot[i], r.c_ddot[i], w[i], mass[i])),
+            *map(_floats, (z[nxt], z_dot[nxt], z[prv], z_dot[prv])),
+            1.0,
+            1.0,
+            K_r=120.0,
+            adaptation_gain=0.2,
+            **GAINS,
+        )
+        for a, b in zip(one, fleet, strict=True):
+            assert all(isinstance(x, float) for x in a)
+            np.testing.assert_array_equal(a, b[i])
+    theta, omega = rng.normal(size=N), rng.normal(size=N)
+    e_ddot = rng.normal(size=(N, 2))
+    heading = dict(inertia=0.3, k_p=25.0, k_v=10.0, deadband=0.001)
+    torques = law.heading_law(
+        e=e, e_dot=e_dot, e_ddot=e_ddot, theta=theta, omega=omega, **heading
+    )
+    toward = law.velocity_heading_law(
+        velocity=fleet.velocity,
+        velocity_rate=fleet.velocity_rate,
+        theta=theta,
+        omega=omega,
+        **heading,
+    )
+    for i in range(N):
+        x = float(theta[i]), float(omega[i])
+        one = law.heading_terms(
+            _floats(e[i]), _floats(e_dot[i]), _floats(e_ddot[i]), *x, **heading
+        )
+        assert isinstance(one, float) and one == torques[i]
+        one = law.velocity_heading_terms(
+            _floats(fleet.velocity[i]), _floats(fleet.velocity_rate[i]), *x, **heading
+        )
+        assert isinstance(one, float) and one == toward[i]
+
+
 def test_non_synchronous_baseline_ignores_the_neighbours():
     formation = _formation()
     r = formation.reference(0.3)

@@ -176,13 +176,15 @@ def _command(*argv):
 
 @pytest.mark.cluster
 def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
+    samples = 40
     scenario = tmp_path / "study.yaml"
-    scenario.write_text(STUDY.replace("duration: 0.3", "duration: 1.0"))
+    # Long enough that the interrupt lands mid-study however fast runs get.
+    scenario.write_text(STUDY.replace("duration: 0.3", "duration: 2.0"))
     folder = tmp_path / "out"
     argv = [
         str(scenario),
         "--samples",
-        "12",
+        str(samples),
         "--output-dir",
         str(folder),
         "--workers",
@@ -203,7 +205,7 @@ def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
     assert process.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err
     partial = len(mc.read_results(str(folder)))
-    assert 2 <= partial < 12
+    assert 2 <= partial < samples
     again = subprocess.run(
         _command(*argv, "--resume"),
         capture_output=True,
@@ -213,7 +215,7 @@ def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
     )
     assert again.returncode == 0, again.stderr
     rows = mc.read_results(str(folder))
-    assert sorted(rows["sample"]) == list(range(12))
+    assert sorted(rows["sample"]) == list(range(samples))
     assert (rows["status"] == "ok").all()
 
 

@@ -24,6 +24,8 @@ from tests.test_systems import (
     _fix_sync_inputs,
     _references,
     _states,
+    sample_of,
+    set_sample,
 )
 
 T = 0.7  # s, inside the drop below
@@ -49,10 +51,10 @@ def _update(system, x, refs, t, held_next, age_next):
     context.SetTime(t)
     _fix_sync_inputs(system, context, x, refs)
     hold = np.concatenate([x[0], held_next, [0.0, age_next]])
-    context.SetDiscreteState(
-        np.concatenate([FORCE0, W0, S0, MASS0, MASS_RATE0, hold, VELOCITY0])
+    set_sample(
+        context, np.concatenate([FORCE0, W0, S0, MASS0, MASS_RATE0, hold, VELOCITY0])
     )
-    return system.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+    return sample_of(system.EvalUniquePeriodicDiscreteUpdate(context))
 
 
 def test_a_dropped_link_holds_the_last_reading():

@@ -3,6 +3,7 @@ import pytest
 
 from drake_formation.model.schedules import (
     Schedule,
+    ScheduleBank,
     degrees,
     evaluate_schedule,
     rational_profile,
@@ -66,3 +67,49 @@ def test_degrees_converts_initial_and_final():
 def test_unknown_profile_raises():
     with pytest.raises(ValueError, match=r"profile.*'linear'"):
         evaluate_schedule(profile="linear", initial=0, final=1, rate=1, t=0.0)
+
+
+def _mixed_schedules():
+    return [
+        Schedule(1.0, 0.125, "exponential"),
+        Schedule(2.4, 4.8, "rational"),
+        Schedule(3.0),
+        Schedule(-0.5, 0.7, "exponential", 2.5),
+        Schedule(3.0, 3.0, "rational"),
+        Schedule(0.2, -1.1, "rational", 0.3),
+        Schedule(7.0, None, "exponential"),
+    ]
+
+
+def test_bank_equals_each_schedule_bit_for_bit():
+    schedules = _mixed_schedules()
+    bank = ScheduleBank(schedules)
+    assert bank.is_constant == [s.is_constant() for s in schedules]
+    times = np.array([0.0, 0.01, 0.5, 1.0, 3.7, 40.0])
+    for t in (times, times.reshape(2, 3), 0.37, np.float64(2.0)):
+        got = bank.evaluate(t)
+        for k, schedule in enumerate(schedules):
+            for order in range(3):
+                np.testing.assert_array_equal(
+                    got[order][..., k], schedule.evaluate(t)[order]
+                )
+
+
+def test_bank_stacked_scalar_and_array_times_agree():
+    bank = ScheduleBank(_mixed_schedules())
+    times = np.linspace(0.0, 5.0, 11)
+    together = bank.evaluate_stacked(times)
+    assert together.shape == (3, 11, 7)
+    for k, t in enumerate(times):
+        np.testing.assert_array_equal(bank.evaluate_stacked(t), together[:, k])
+    assert bank.evaluate_stacked(np.zeros(0)).shape == (3, 0, 7)
+    only_constants = ScheduleBank([Schedule(1.0), Schedule(2.0, 2.0, "rational")])
+    np.testing.assert_array_equal(
+        only_constants.evaluate_stacked(times[:2]),
+        [[[1, 2]] * 2, np.zeros((2, 2)), np.zeros((2, 2))],
+    )
+
+
+def test_bank_refuses_an_unknown_profile():
+    with pytest.raises(ValueError, match=r"profile.*'linear'"):
+        ScheduleBank([Schedule(0.0, 1.0, "linear")])

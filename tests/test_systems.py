@@ -169,6 +169,26 @@ FORCE0 = np.array([7.0, -3.0])  # N, the previously held force
 VELOCITY0 = np.array([0.4, -0.2, 0.05, 0.1])  # the held [v, v'] (m/s, m/s^2)
 
 
+def set_sample(context, sample):
+    """Sets a sampled sync controller's state from one vector in the order
+    [force, w, s, M hat, M hat', hold, reference velocity] (one robot)."""
+    force, w, s, mass, rate, hold, velocity = np.split(
+        np.asarray(sample, dtype=float), [2, 4, 6, 8, 10, 24]
+    )
+    for k, value in enumerate(
+        (force, w, mass, velocity, np.concatenate([s, rate, hold]))
+    ):
+        context.SetDiscreteState(k, value)
+
+
+def sample_of(values):
+    """The inverse of :func:`set_sample`: a DiscreteValues as one vector."""
+    force, w, mass, velocity, rest = (
+        values.get_vector(k).CopyToVector() for k in range(5)
+    )
+    return np.concatenate([force, w, rest[0:2], mass, rest[2:4], rest[4:], velocity])
+
+
 def _sync_context(system, mode, x, refs):
     """A context with fixed inputs and a non-trivial (w, M hat) state."""
     context = system.CreateDefaultContext()
@@ -176,8 +196,9 @@ def _sync_context(system, mode, x, refs):
     if mode == "continuous":
         context.SetContinuousState(np.concatenate([W0, MASS0]))
     else:
-        context.SetDiscreteState(
-            np.concatenate([FORCE0, W0, S0, MASS0, MASS_RATE0, HOLD0, VELOCITY0])
+        set_sample(
+            context,
+            np.concatenate([FORCE0, W0, S0, MASS0, MASS_RATE0, HOLD0, VELOCITY0]),
         )
     return context
 
@@ -186,8 +207,7 @@ def _sync_force(system, mode, context):
     """The force the controller applies from this context on."""
     if mode == "continuous":
         return system.get_force_output_port().Eval(context)
-    update = system.EvalUniquePeriodicDiscreteUpdate(context).get_vector()
-    return update.CopyToVector()[0:2]
+    return system.EvalUniquePeriodicDiscreteUpdate(context).get_vector(0).value()
 
 
 def _sync_law_inputs(mode):
@@ -442,14 +462,16 @@ def test_sync_controller_initial_state():
         atol=0.0,
     )
     sampled = _sync("sampled").CreateDefaultContext()
-    state = sampled.get_discrete_state_vector().CopyToVector()
-    # [force, w, s, M hat, M hat'], then the links' hold: nothing received.
-    np.testing.assert_allclose(
-        state[:10], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.3, 1.3, 0.0, 0.0], atol=0.0
+    force, w, mass, velocity, rest = (
+        sampled.get_discrete_state(k).CopyToVector() for k in range(5)
     )
-    np.testing.assert_array_equal(state[10:22], 0.0)
-    np.testing.assert_array_equal(state[22:24], np.inf)
-    np.testing.assert_array_equal(state[24:], 0.0)  # reference velocity
+    np.testing.assert_array_equal(force, 0.0)
+    np.testing.assert_array_equal(w, 0.0)
+    np.testing.assert_array_equal(mass, [1.3, 1.3])
+    np.testing.assert_array_equal(velocity, 0.0)
+    # [s, M hat'], then the links' hold: nothing received, never.
+    np.testing.assert_array_equal(rest[:16], 0.0)
+    np.testing.assert_array_equal(rest[16:], np.inf)
 
 
 @pytest.mark.parametrize("t", [0.0, 0.7])
@@ -511,7 +533,7 @@ def test_sync_controller_sampled_updates(t):
         sync.get_mass_estimate_output_port().Eval(context), MASS0, atol=0.0
     )
 
-    first = sync.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+    first = sample_of(sync.EvalUniquePeriodicDiscreteUpdate(context))
     w1, mass1 = W0 + PERIOD * S0, MASS0 + PERIOD * MASS_RATE0
     terms = _expected_terms(x, refs, w=w1, mass=mass1)
     np.testing.assert_allclose(
@@ -526,8 +548,8 @@ def test_sync_controller_sampled_updates(t):
         atol=ATOL_LARGE,
     )
 
-    context.SetDiscreteState(first)
-    second = sync.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+    set_sample(context, first)
+    second = sample_of(sync.EvalUniquePeriodicDiscreteUpdate(context))
     w2 = w1 + PERIOD * terms.integral_rate
     mass2 = mass1 + PERIOD * terms.mass_rate
     terms2 = _expected_terms(x, refs, w=w2, mass=mass2)

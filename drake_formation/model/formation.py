@@ -14,8 +14,10 @@ matrix c_i(t) such that c_1 e_1 = ... = c_n e_n is the formation goal (eq. 6):
   the desired curve at q_i^d (docs/equations.md section 2); orthonormal and never
   singular for m < 2.
 
-Everything is vectorized over robots and differentiated exactly in time with
-:mod:`drake_formation.model.jet`. Pure NumPy; no Drake here.
+Everything is vectorized over robots and times, evaluated in one pass (what
+does not move is computed once), and differentiated exactly in time with the
+jet kernels of :mod:`drake_formation.model.jet`. The schedules are read when
+the formation is made. Pure NumPy; no Drake here.
 """
 
 import dataclasses
@@ -25,7 +27,6 @@ import typing
 import numpy as np
 
 from drake_formation.model import jet
-from drake_formation.model.jet import Jet
 from drake_formation.model.schedules import Schedule, ScheduleBank, degrees
 
 COUPLINGS = ("inverse_shape", "curve_frame")
@@ -85,9 +86,21 @@ class Reference:
         return Reference(**fields)
 
 
-def _put(out, index, value: Jet) -> None:
-    """Writes a jet's value and derivatives into out[0], out[1], out[2]."""
-    out[0][index], out[1][index], out[2][index] = value.v, value.d1, value.d2
+# The formation's parameters, by their columns in its schedule bank: a, b,
+# m, centre x, centre y, then the angles.
+_COLUMNS = {
+    "radii": slice(0, 2),
+    "exponent": 2,
+    "center": slice(3, 5),
+    "phases": slice(5, None),
+}
+_TWO = np.array(2.0)
+
+
+def _pair(x, n):
+    """x (2,) as a contiguous (n, 2) array: NumPy combines arrays of one
+    shape faster than it broadcasts."""
+    return np.ascontiguousarray(np.broadcast_to(x, (n, 2)))
 
 
 class SuperellipseFormation:
@@ -99,6 +112,12 @@ class SuperellipseFormation:
         phases: one angle schedule per robot (rad).
         center_x, center_y: formation centre schedules (m); default 0.
         coupling: ``inverse_shape`` or ``curve_frame``.
+
+    The schedules are read once, here: whatever depends on them only (their
+    grouping, and the parts of the formation that do not move) is computed
+    once; :meth:`reference` evaluates the rest in one vectorized pass over
+    robots and times, with the jet kernels of :mod:`drake_formation.model.jet`
+    (derivatives of constant schedules are known zeros, not computed).
     """
 
     def __init__(
@@ -122,44 +141,162 @@ class SuperellipseFormation:
         self.center_y = center_y or Schedule()
         self.coupling = coupling
         self.count = len(self.phases)
-        self._phases = ScheduleBank(self.phases)
+        shared = (self.a, self.b, self.m, self.center_x, self.center_y)
+        self._bank = ScheduleBank([*shared, *self.phases])
+        moving = [not constant for constant in self._bank.is_constant]
+        self._moving = {
+            name: bool(np.any(moving[index])) for name, index in _COLUMNS.items()
+        }
+        # What does not move, computed once (at t = 0) with one time's
+        # shapes (n, ...), which broadcast over times. Quietly: a formation
+        # whose values overflow is the callers' to report (run.check_scenario).
+        with np.errstate(all="ignore"):
+            self._precompute()
+
+    def _precompute(self):
+        n, at_zero = self.count, self._bank.evaluate_stacked(np.float64(0.0))
+        self._static = {}
+        for name in ("radii", "center"):
+            if not self._moving[name]:
+                value = at_zero[0, _COLUMNS[name]]
+                self._static[name] = (_pair(value, n), None, None)
+        if not self._moving["radii"]:
+            # [b, a], for the curve frame's tangent (see _vectors).
+            radii = at_zero[0, _COLUMNS["radii"]]
+            self._static["radii_swapped"] = (_pair(radii[::-1], n), None, None)
+        if not self._moving["phases"]:
+            self._static["angles"] = self._angles(at_zero)
+            if not self._moving["exponent"]:
+                self._static["shape"] = self._shape(at_zero, self._static["angles"])
+                if not (self._moving["radii"] or self._moving["center"]):
+                    self._static["vectors"] = self._vectors(np.float64(0.0))
+
+    def _jet(self, stacked, name):
+        """The jet of parameter ``name`` from the bank's output, its shapes
+        broadcasting against (..., n, 2); derivatives None when constant."""
+        static = self._static.get(name)
+        if static is not None:
+            return static
+        index = _COLUMNS[name]
+        if stacked.ndim == 2:  # one time: radii (2,), m a 0-d array
+            parts = [stacked[k, index, ...] for k in range(3)]
+        elif name == "exponent":
+            parts = [stacked[k, :, index, None, None] for k in range(3)]
+        else:
+            parts = [stacked[k, :, None, index] for k in range(3)]
+        return tuple(parts) if self._moving[name] else (parts[0], None, None)
+
+    def _angles(self, stacked):
+        """The jet of [cos phi_i, sin phi_i] (..., n, 2), the signed power's
+        parts of it (jet.signed_power_parts) and x'^2."""
+        phi, phi1, phi2 = (stacked[k, ..., _COLUMNS["phases"]] for k in range(3))
+        cos, sin = np.cos(phi), np.sin(phi)
+        x = np.empty((*phi.shape, 2))
+        x[..., 0], x[..., 1] = cos, sin
+        x1 = x2 = x1_squared = None
+        if self._moving["phases"]:
+            # d/dt [cos, sin] = [-sin, cos] phi'.
+            rotated = np.empty_like(x)
+            np.negative(sin, out=rotated[..., 0])
+            rotated[..., 1] = cos
+            phi1, phi2 = phi1[..., None], phi2[..., None]
+            x1 = rotated * phi1
+            x2 = -x * phi1**2 + rotated * phi2
+            x1_squared = x1**2
+        return (x, x1, x2), jet.signed_power_parts(x), x1_squared
+
+    def _shape(self, stacked, angles):
+        """spow([cos, sin], m) (..., n, 2) and, with curve_frame, also
+        spow([cos, sin], 2 - m)."""
+        x, parts, x1_squared = angles
+        m = self._jet(stacked, "exponent")
+        shape = jet.signed_power_of(x, m, parts, x1_squared)
+        if self.coupling == "inverse_shape":
+            return shape, None
+        mv, m1, m2 = m
+        exponent = (_TWO - mv, None if m1 is None else -m1, None if m2 is None else -m2)
+        return shape, jet.signed_power_of(x, exponent, parts, x1_squared)
+
+    def _vectors(self, t, extra: int = 0) -> np.ndarray:
+        """(..., n, REFERENCE_SIZE + extra) at t (s), a scalar or shape (T,);
+        the extra columns are zero."""
+        lead, n = t.shape, self.count
+        out = np.zeros((*lead, n, REFERENCE_SIZE + extra))
+        static = self._static.get("vectors")
+        if static is not None:
+            out[..., :REFERENCE_SIZE] = static
+            return out
+        stacked = self._bank.evaluate_stacked(t)
+        angles = self._static.get("angles")
+        if angles is None:
+            angles = self._angles(stacked)
+        shapes = self._static.get("shape")
+        if shapes is None:
+            shapes = self._shape(stacked, angles)
+        shape, tangent_shape = shapes
+        radii = self._jet(stacked, "radii")
+        q = jet.mul(radii, shape)
+        center = self._jet(stacked, "center")
+        for k in range(3):
+            value = jet.plus(q[k], center[k])
+            if value is not None:
+                out[..., 2 * k : 2 * k + 2] = value
+        coupling = out[..., 6:18].reshape((*lead, n, 3, 4))
+        if self.coupling == "inverse_shape":
+            c = jet.reciprocal_of(shape)
+            for k in range(3):
+                if c[k] is not None:
+                    coupling[..., k, ::3] = c[k]
+            return out
+        # The raw tangent d q^d / d phi scaled by |cos|^(1-m) |sin|^(1-m)
+        # (a positive factor), smooth and non-zero for m < 2, is
+        # t = [-a spow(sin, 2 - m), b spow(cos, 2 - m)]. Here w = [t_y, -t_x]
+        # = [b, a] spow([cos, sin], 2 - m), its length |t| in both columns.
+        swapped = self._static.get("radii_swapped")
+        if swapped is None:
+            swapped = tuple(None if p is None else p[..., ::-1] for p in radii)
+        w = jet.mul(swapped, tangent_shape)
+        squares = jet.mul(w, w)
+        length = jet.sqrt_of(
+            tuple(None if p is None else p + p[..., ::-1] for p in squares)
+        )
+        w = jet.mul(w, jet.reciprocal_of(length))
+        # c = [[t_x, t_y], [t_y, -t_x]] / |t| = [[-w_1, w_0], [w_0, w_1]].
+        for k in range(3):
+            if w[k] is not None:
+                np.negative(w[k][..., 1], out=coupling[..., k, 0])
+                coupling[..., k, 1:3] = w[k][..., :1]
+                coupling[..., k, 3] = w[k][..., 1]
+        return out
+
+    def reference_vectors(self, t, *, extra: int = 0) -> np.ndarray:
+        """Returns every robot's reference vector at t (s), laid out as
+        REFERENCE_FIELDS: shape t.shape + (n, REFERENCE_SIZE + extra), the
+        ``extra`` trailing columns zero (for the caller to fill). A scalar t
+        and an array of times give the same numbers."""
+        t = np.asarray(t, dtype=float)
+        if t.ndim <= 1:
+            return self._vectors(t, extra)
+        out = self._vectors(t.reshape(-1), extra)
+        return out.reshape((*t.shape, *out.shape[1:]))
 
     def reference(self, t) -> Reference:
         """Returns every robot's desired trajectory and coupling at t (s).
 
         A scalar t gives arrays (n, 2) and (n, 2, 2); an array of times,
-        shape (T,), gives (T, n, 2) and (T, n, 2, 2).
+        shape (T,), gives (T, n, 2) and (T, n, 2, 2). The arrays are views of
+        one :meth:`reference_vectors` array.
         """
-        t = np.asarray(t, dtype=float)
-        column = t[..., None]  # broadcasts the shared schedules over robots
-        a, b, m, cx, cy = (
-            Jet(*s.evaluate(column))
-            for s in (self.a, self.b, self.m, self.center_x, self.center_y)
+        x = self.reference_vectors(t)
+        matrix = (*x.shape[:-1], 2, 2)
+        return Reference(
+            x[..., 0:2],
+            x[..., 2:4],
+            x[..., 4:6],
+            x[..., 6:10].reshape(matrix),
+            x[..., 10:14].reshape(matrix),
+            x[..., 14:18].reshape(matrix),
         )
-        phi = Jet(*self._phases.evaluate(t))
-        cos_phi, sin_phi = jet.cos(phi), jet.sin(phi)
-        ax = jet.signed_power(cos_phi, m)
-        ay = jet.signed_power(sin_phi, m)
-        shape = (3, *phi.v.shape)
-        q = np.empty((*shape, 2))
-        _put(q, (Ellipsis, 0), a * ax + cx)
-        _put(q, (Ellipsis, 1), b * ay + cy)
-        c = np.zeros((*shape, 2, 2))
-        if self.coupling == "inverse_shape":
-            _put(c, (Ellipsis, 0, 0), ax.reciprocal())
-            _put(c, (Ellipsis, 1, 1), ay.reciprocal())
-        else:
-            # The raw tangent d q^d / d phi scaled by |cos|^(1-m) |sin|^(1-m)
-            # (a positive factor): smooth and non-zero for m < 2.
-            tx = -1.0 * a * jet.signed_power(sin_phi, 2.0 - m)
-            ty = b * jet.signed_power(cos_phi, 2.0 - m)
-            norm = jet.sqrt(tx * tx + ty * ty)
-            tx, ty = tx / norm, ty / norm
-            _put(c, (Ellipsis, 0, 0), tx)
-            _put(c, (Ellipsis, 0, 1), ty)
-            _put(c, (Ellipsis, 1, 0), ty)
-            _put(c, (Ellipsis, 1, 1), -1.0 * tx)
-        return Reference(q[0], q[1], q[2], c[0], c[1], c[2])
 
     def check(self, times, *, axis_tolerance_deg: float) -> None:
         """Raises FormationError if the run cannot be tracked at some time.

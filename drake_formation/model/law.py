@@ -1,14 +1,24 @@
-"""The synchronization formation control law of Sun et al. (2009), in NumPy.
+"""The synchronization formation control law of Sun et al. (2009).
 
-Every function is vectorized over leading axes: a vector argument has shape
-(..., 2), a matrix (..., 2, 2), a per-robot scalar (...). The per-robot Drake
-systems call these with one robot's data; whole-fleet code and the analysis
-of logs call them with (n, ...) or (T, n, ...) arrays. Gains beta, Lambda,
-K_eps, K_r, k_p, k_v are scalars (the paper's diagonal matrices with equal
-entries). Equation numbers are the paper's; docs/equations.md restates them.
-No Drake here.
+The law is written once, by components: a 2-vector is a pair (x, y), a 2x2
+matrix the 4-tuple (m00, m01, m10, m11) of its rows, and each component
+is any scalar that has + - * / (a float, a NumPy array of any shape, and
+so also Drake's AutoDiffXd or symbolic Expression). One robot's Drake
+systems evaluate it on floats (the fastest Python allows: no array
+overhead); the fleet build on arrays of n robots; the analysis of logs on
+(T, n) arrays. These component functions end in ``_terms`` or take pairs.
+
+The array functions below them (``synchronous_control``,
+``translational_law``, ``heading_law``, ...) take and return arrays
+vectorized over leading axes: a vector has shape (..., 2), a matrix
+(..., 2, 2), a per-robot scalar (...); they split their arguments into
+components and call the component functions. Gains beta, Lambda, K_eps,
+K_r, k_p, k_v are scalars (the paper's diagonal matrices with equal
+entries). Equation numbers are the paper's; docs/equations.md restates
+them. No Drake here.
 """
 
+import math
 import typing
 
 import numpy as np
@@ -26,44 +36,62 @@ HEADING_TARGETS = ("goal", "velocity")
 DRIVES = ("point_mass", "differential_drive")
 
 
-# Above this many 2x2 products in one call, matvec works on the four
-# entries as arrays: np.matmul loops over a stack of tiny matrices one by one
-# (measured, (1000, 2, 2) @ (1000, 2): 186 us against 39 us; at 20 the two
-# cost the same, and for one robot matmul is 4x faster).
-_STACK_THRESHOLD = 64
+# Components: pairs for vectors, row-major 4-tuples for 2x2 matrices.
 
 
-def _entrywise(c00, c01, c10, c11, x):
-    """Returns [[c00, c01], [c10, c11]] x with the entries as arrays."""
-    x0, x1 = x[..., 0], x[..., 1]
-    return np.stack([c00 * x0 + c01 * x1, c10 * x0 + c11 * x1], axis=-1)
+def split(x):
+    """Returns the components (x[..., 0], x[..., 1]) of vectors (..., 2)."""
+    return x[..., 0], x[..., 1]
+
+
+def split_matrix(c):
+    """Returns the entries (c00, c01, c10, c11) of matrices (..., 2, 2)."""
+    return c[..., 0, 0], c[..., 0, 1], c[..., 1, 0], c[..., 1, 1]
+
+
+def join(v):
+    """Returns the vectors (..., 2) of a pair of components."""
+    return np.stack(np.broadcast_arrays(*v), axis=-1)
+
+
+def mv(c, x):
+    """Returns c x (components)."""
+    return c[0] * x[0] + c[1] * x[1], c[2] * x[0] + c[3] * x[1]
+
+
+def tmv(c, x):
+    """Returns c^T x (components)."""
+    return c[0] * x[0] + c[2] * x[1], c[1] * x[0] + c[3] * x[1]
+
+
+def inv(c):
+    """Returns c^{-1} by the adjugate (components)."""
+    det = c[0] * c[3] - c[1] * c[2]
+    return c[3] / det, -c[1] / det, -c[2] / det, c[0] / det
 
 
 def matvec(c, x):
     """Returns c x for stacks of 2x2 matrices and 2-vectors."""
-    if c.size > 4 * _STACK_THRESHOLD:
-        return _entrywise(c[..., 0, 0], c[..., 0, 1], c[..., 1, 0], c[..., 1, 1], x)
-    return np.matmul(c, x[..., None])[..., 0]
+    return join(mv(split_matrix(c), split(x)))
 
 
 def transpose_matvec(c, x):
     """Returns c^T x for stacks of 2x2 matrices and 2-vectors."""
-    if c.size > 4 * _STACK_THRESHOLD:
-        return _entrywise(c[..., 0, 0], c[..., 1, 0], c[..., 0, 1], c[..., 1, 1], x)
-    return np.matmul(x[..., None, :], c)[..., 0, :]
+    return join(tmv(split_matrix(c), split(x)))
 
 
 def inverse(c):
     """Returns c^{-1} of a stack of 2x2 matrices by the adjugate."""
-    det = c[..., 0, 0] * c[..., 1, 1] - c[..., 0, 1] * c[..., 1, 0]
-    adj = np.stack(
-        [
-            np.stack([c[..., 1, 1], -c[..., 0, 1]], axis=-1),
-            np.stack([-c[..., 1, 0], c[..., 0, 0]], axis=-1),
-        ],
-        axis=-2,
-    )
-    return adj / det[..., None, None]
+    a, b, c_, d = inv(split_matrix(c))
+    return np.stack([join((a, b)), join((c_, d))], axis=-2)
+
+
+def coupled_error_terms(c, c_dot, e, e_dot):
+    """Returns z = c e and z' = c' e + c e' (components; see
+    :func:`coupled_error`)."""
+    z = mv(c, e)
+    a, b = mv(c_dot, e), mv(c, e_dot)
+    return z, (a[0] + b[0], a[1] + b[1])
 
 
 def coupled_error(c, c_dot, e, e_dot):
@@ -72,7 +100,24 @@ def coupled_error(c, c_dot, e, e_dot):
     e = q^d - q (m) and e' (m/s); z in m (c is dimensionless for both
     couplings: A_i^{-1} of eq. 37, or orthonormal rows).
     """
-    return matvec(c, e), matvec(c_dot, e) + matvec(c, e_dot)
+    z, z_dot = coupled_error_terms(
+        split_matrix(c), split_matrix(c_dot), split(e), split(e_dot)
+    )
+    return join(z), join(z_dot)
+
+
+def sync_error_terms(
+    z, z_dot, z_next, z_dot_next, z_prev, z_dot_prev, link_next=1.0, link_prev=1.0
+):
+    """Returns eps_i, s_i and s_i' (components; see :func:`sync_errors`)."""
+    eps = (link_next * (z[0] - z_next[0]), link_next * (z[1] - z_next[1]))
+    eps_prev = (link_prev * (z_prev[0] - z[0]), link_prev * (z_prev[1] - z[1]))
+    s = (eps[0] - eps_prev[0], eps[1] - eps_prev[1])
+    s_dot = tuple(
+        link_next * (z_dot[k] - z_dot_next[k]) - link_prev * (z_dot_prev[k] - z_dot[k])
+        for k in (0, 1)
+    )
+    return eps, s, s_dot
 
 
 def sync_errors(
@@ -84,13 +129,12 @@ def sync_errors(
     the link to robot i+1 (from robot i-1) exists and 0 where an open chain
     removes it (Remark 2: eps_n is held at 0).
     """
-    link_next = np.asarray(link_next, dtype=float)[..., None]
-    link_prev = np.asarray(link_prev, dtype=float)[..., None]
-    eps = link_next * (z - z_next)
-    eps_prev = link_prev * (z_prev - z)
-    s = eps - eps_prev
-    s_dot = link_next * (z_dot - z_dot_next) - link_prev * (z_dot_prev - z_dot)
-    return eps, s, s_dot
+    terms = sync_error_terms(
+        *map(split, (z, z_dot, z_next, z_dot_next, z_prev, z_dot_prev)),
+        np.asarray(link_next, dtype=float),
+        np.asarray(link_prev, dtype=float),
+    )
+    return tuple(join(v) for v in terms)
 
 
 class LawTerms(typing.NamedTuple):
@@ -102,13 +146,68 @@ class LawTerms(typing.NamedTuple):
     velocity: c^{-1} u, the velocity the law steers the robot to (eq. 10;
         rho = velocity - q'), m/s.
     velocity_rate: its time derivative c^{-1} (u' - c' c^{-1} u), m/s^2.
+
+    Arrays (..., 2) from :func:`translational_law`, pairs of components from
+    :func:`law_terms`.
     """
 
-    force: np.ndarray
-    acceleration: np.ndarray
-    rho: np.ndarray
-    velocity: np.ndarray
-    velocity_rate: np.ndarray
+    force: typing.Any
+    acceleration: typing.Any
+    rho: typing.Any
+    velocity: typing.Any
+    velocity_rate: typing.Any
+
+
+def law_terms(
+    e,
+    e_dot,
+    v_desired,
+    a_desired,
+    v,
+    c,
+    c_dot,
+    c_ddot,
+    z,
+    z_dot,
+    s,
+    s_dot,
+    w,
+    mass_estimate,
+    beta,
+    Lambda,
+    K_eps,
+    K_r,
+) -> LawTerms:
+    """:func:`translational_law` by components: vectors are pairs, matrices
+    4-tuples, ``mass_estimate`` a pair (the diagonal of M hat); returns
+    LawTerms of pairs."""
+    cv_d, cd_e, c_v = mv(c, v_desired), mv(c_dot, e), mv(c, v)
+    cd_vd, c_ad = mv(c_dot, v_desired), mv(c, a_desired)
+    cdd_e, cd_ed, cd_v = mv(c_ddot, e), mv(c_dot, e_dot), mv(c_dot, v)
+    c_inv = inv(c)
+    u, r, u_dot, a_dot = [], [], [], []
+    for k in (0, 1):
+        E = z[k] + beta * w[k]
+        E_dot = z_dot[k] + beta * s[k]
+        u_k = cv_d[k] + cd_e[k] + beta * s[k] + Lambda * E
+        u.append(u_k)
+        r.append(u_k - c_v[k])
+        u_dot_k = (
+            cd_vd[k] + c_ad[k] + cdd_e[k] + cd_ed[k] + beta * s_dot[k] + Lambda * E_dot
+        )
+        u_dot.append(u_dot_k)
+        a_dot.append(u_dot_k - cd_v[k])
+    acceleration = mv(c_inv, a_dot)
+    rho = mv(c_inv, r)
+    coupling = tmv(c, s)
+    force = tuple(
+        mass_estimate[k] * acceleration[k] + K_r * rho[k] + K_eps * coupling[k]
+        for k in (0, 1)
+    )
+    velocity = mv(c_inv, u)
+    cd_vel = mv(c_dot, velocity)
+    velocity_rate = mv(c_inv, (u_dot[0] - cd_vel[0], u_dot[1] - cd_vel[1]))
+    return LawTerms(force, acceleration, rho, velocity, velocity_rate)
 
 
 def translational_law(
@@ -151,26 +250,16 @@ def translational_law(
         mass_estimate: diagonal of M (or M hat), kg, shape (..., 2).
         beta, Lambda, K_eps: scalar gains (1/s, 1/s, N/m); K_r per robot (N s/m).
     """
-    E = z + beta * w
-    E_dot = z_dot + beta * s
-    u = matvec(c, v_desired) + matvec(c_dot, e) + beta * s + Lambda * E
-    r = u - matvec(c, v)
-    u_dot = (
-        matvec(c_dot, v_desired)
-        + matvec(c, a_desired)
-        + matvec(c_ddot, e)
-        + matvec(c_dot, e_dot)
-        + beta * s_dot
-        + Lambda * E_dot
+    terms = law_terms(
+        *map(split, (e, e_dot, v_desired, a_desired, v)),
+        *map(split_matrix, (c, c_dot, c_ddot)),
+        *map(split, (z, z_dot, s, s_dot, w, mass_estimate)),
+        beta,
+        Lambda,
+        K_eps,
+        np.asarray(K_r, dtype=float),
     )
-    c_inv = inverse(c)
-    acceleration = matvec(c_inv, u_dot - matvec(c_dot, v))
-    rho = matvec(c_inv, r)
-    K_r = np.asarray(K_r, dtype=float)[..., None]
-    force = mass_estimate * acceleration + K_r * rho + K_eps * transpose_matvec(c, s)
-    velocity = matvec(c_inv, u)
-    velocity_rate = matvec(c_inv, u_dot - matvec(c_dot, velocity))
-    return LawTerms(force, acceleration, rho, velocity, velocity_rate)
+    return LawTerms(*(join(v) for v in terms))
 
 
 def adaptation_rate(acceleration, rho, gain):
@@ -183,17 +272,118 @@ def adaptation_rate(acceleration, rho, gain):
     return gain * acceleration * rho
 
 
+class _FloatOps:
+    """The functions the component law needs beyond + - * /, on floats."""
+
+    sqrt = staticmethod(math.sqrt)  # correctly rounded, as np.sqrt
+
+    @staticmethod
+    def atan2(y, x):
+        # NumPy's own atan2, not math.atan2: they differ in the last bit for
+        # about 7% of arguments (measured), and one robot must get the same
+        # numbers as a fleet.
+        return float(np.arctan2(y, x))
+
+    minimum = staticmethod(min)
+    maximum = staticmethod(max)
+
+    @staticmethod
+    def where(condition, a, b):
+        return a if condition else b
+
+
+class _ArrayOps:
+    """... and on NumPy arrays."""
+
+    atan2 = staticmethod(np.arctan2)
+    sqrt = staticmethod(np.sqrt)
+    minimum = staticmethod(np.minimum)
+    maximum = staticmethod(np.maximum)
+    where = staticmethod(np.where)
+
+
+def _ops(x):
+    return _FloatOps if isinstance(x, float) else _ArrayOps
+
+
+def saturate_terms(force, limit):
+    """:func:`saturate` by components: ``force`` a pair, ``limit`` a scalar."""
+    ops = _ops(force[0])
+    norm = ops.sqrt(force[0] * force[0] + force[1] * force[1])
+    scale = ops.minimum(1.0, limit / ops.where(norm > 0.0, norm, 1.0))
+    return force[0] * scale, force[1] * scale
+
+
 def saturate(force, limit):
     """Returns ``force`` (..., 2) scaled down to norm ``limit`` (...) where it
     is longer (actuator saturation keeps the direction); inf: no limit."""
-    norm = np.linalg.norm(force, axis=-1)
-    scale = np.minimum(1.0, limit / np.where(norm > 0.0, norm, 1.0))
-    return force * scale[..., None]
+    return join(saturate_terms(split(np.asarray(force, dtype=float)), limit))
 
 
 def wrap_angle(x):
     """Returns x wrapped to (-pi, pi] (rad)."""
     return np.pi - np.remainder(np.pi - x, 2.0 * np.pi)
+
+
+def _wrap(x):
+    # Python's float % has np.remainder's sign convention.
+    if isinstance(x, float):
+        return math.pi - (math.pi - x) % (2.0 * math.pi)
+    return wrap_angle(x)
+
+
+# The width of the smooth edge of the heading dead bands in continuous mode,
+# in units of the band (see _band_edge).
+BAND_EDGE = 4.0
+
+
+def _band_edge(norm2, deadband, width):
+    """Returns the weight of the heading law at |x|^2 = ``norm2`` beside a
+    dead band of radius ``deadband``: 0 inside it, 1 beyond (1 + width)
+    deadband, and between them the quintic smoothstep u^3 (10 - 15 u + 6 u^2)
+    of u = (|x| - deadband) / (width deadband), twice continuously
+    differentiable in |x|."""
+    ops = _ops(norm2)
+    u = (ops.sqrt(norm2) - deadband) / (width * deadband)
+    u = ops.minimum(ops.maximum(u, 0.0), 1.0)
+    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+
+
+def _blend(torque, norm2, deadband, width, inertia, k_v, omega):
+    # Inside the band the torque only damps: -I k_v omega.
+    if not width:
+        return torque
+    damping = -inertia * k_v * omega
+    return damping + _band_edge(norm2, deadband, width) * (torque - damping)
+
+
+def heading_terms(
+    e, e_dot, e_ddot, theta, omega, inertia, k_p, k_v, deadband, band_edge=0.0
+):
+    """:func:`heading_law` by components: e, e', e'' pairs, the rest scalars.
+
+    ``band_edge`` > 0 smooths the dead band's edge over [deadband, (1 +
+    band_edge) deadband] (:func:`_band_edge`): the torque goes from the band's
+    -I k_v omega to eq. 23's with a weight twice differentiable in |e|. 0 is
+    the hard switch of eq. 23's dead band.
+    """
+    ops = _ops(e[0])
+    ex, ey = e
+    norm2 = ex * ex + ey * ey
+    outside = norm2 >= deadband * deadband
+    safe2 = ops.where(outside, norm2, 1.0)
+    cross = ex * e_dot[1] - ey * e_dot[0]
+    dot = ex * e_dot[0] + ey * e_dot[1]
+    cross_dd = ex * e_ddot[1] - ey * e_ddot[0]
+    theta_d = ops.where(outside, ops.atan2(ey, ex), theta)
+    theta_d_dot = ops.where(outside, cross / safe2, 0.0)
+    theta_d_ddot = ops.where(
+        outside, cross_dd / safe2 - 2.0 * dot * cross / (safe2 * safe2), 0.0
+    )
+    torque = inertia * (
+        theta_d_ddot + k_v * (theta_d_dot - omega) + k_p * _wrap(theta_d - theta)
+    )
+    return _blend(torque, norm2, deadband, band_edge, inertia, k_v, omega)
 
 
 def heading_law(*, e, e_dot, e_ddot, theta, omega, inertia, k_p, k_v, deadband):
@@ -207,21 +397,31 @@ def heading_law(*, e, e_dot, e_ddot, theta, omega, inertia, k_p, k_v, deadband):
     heading and its rates are zero ("no update is needed"), so the torque only
     damps omega; this never divides by a small |e|^2.
     """
-    ex, ey = e[..., 0], e[..., 1]
-    norm2 = ex * ex + ey * ey
+    return heading_terms(
+        *map(split, (np.asarray(e, dtype=float), e_dot, e_ddot)),
+        np.asarray(theta, dtype=float),
+        omega,
+        inertia,
+        k_p,
+        k_v,
+        deadband,
+    )
+
+
+def velocity_heading_terms(
+    velocity, velocity_rate, theta, omega, inertia, k_p, k_v, deadband, band_edge=0.0
+):
+    """:func:`velocity_heading_law` by components (pairs and scalars);
+    ``band_edge`` as for :func:`heading_terms`, on |v|."""
+    ops = _ops(velocity[0])
+    vx, vy = velocity
+    norm2 = vx * vx + vy * vy
     outside = norm2 >= deadband * deadband
-    safe2 = np.where(outside, norm2, 1.0)
-    cross = ex * e_dot[..., 1] - ey * e_dot[..., 0]
-    dot = ex * e_dot[..., 0] + ey * e_dot[..., 1]
-    cross_dd = ex * e_ddot[..., 1] - ey * e_ddot[..., 0]
-    theta_d = np.where(outside, np.arctan2(ey, ex), theta)
-    theta_d_dot = np.where(outside, cross / safe2, 0.0)
-    theta_d_ddot = np.where(
-        outside, cross_dd / safe2 - 2.0 * dot * cross / safe2**2, 0.0
-    )
-    return inertia * (
-        theta_d_ddot + k_v * (theta_d_dot - omega) + k_p * wrap_angle(theta_d - theta)
-    )
+    theta_d = ops.where(outside, ops.atan2(vy, vx), theta)
+    cross = vx * velocity_rate[1] - vy * velocity_rate[0]
+    theta_d_dot = ops.where(outside, cross / ops.where(outside, norm2, 1.0), 0.0)
+    torque = inertia * (k_v * (theta_d_dot - omega) + k_p * _wrap(theta_d - theta))
+    return _blend(torque, norm2, deadband, band_edge, inertia, k_v, omega)
 
 
 def velocity_heading_law(
@@ -246,13 +446,16 @@ def velocity_heading_law(
     ``deadband`` (m/s) the desired heading is the actual one and its rate
     zero.
     """
-    vx, vy = velocity[..., 0], velocity[..., 1]
-    norm2 = vx * vx + vy * vy
-    outside = norm2 >= deadband * deadband
-    theta_d = np.where(outside, np.arctan2(vy, vx), theta)
-    cross = vx * velocity_rate[..., 1] - vy * velocity_rate[..., 0]
-    theta_d_dot = np.where(outside, cross / np.where(outside, norm2, 1.0), 0.0)
-    return inertia * (k_v * (theta_d_dot - omega) + k_p * wrap_angle(theta_d - theta))
+    return velocity_heading_terms(
+        split(np.asarray(velocity, dtype=float)),
+        split(velocity_rate),
+        np.asarray(theta, dtype=float),
+        omega,
+        inertia,
+        k_p,
+        k_v,
+        deadband,
+    )
 
 
 def wheel_torques(
@@ -384,15 +587,83 @@ class ControlTerms(typing.NamedTuple):
     rho: c^{-1} r (Theorem 1), m/s.
     velocity, velocity_rate: c^{-1} u (eq. 10), m/s, and its rate, m/s^2
         (:class:`LawTerms`).
+
+    Arrays (..., 2) from :func:`synchronous_control`, pairs from
+    :func:`control_terms`.
     """
 
-    force: np.ndarray
-    sync_error: np.ndarray
-    integral_rate: np.ndarray
-    mass_rate: np.ndarray
-    rho: np.ndarray
-    velocity: np.ndarray
-    velocity_rate: np.ndarray
+    force: typing.Any
+    sync_error: typing.Any
+    integral_rate: typing.Any
+    mass_rate: typing.Any
+    rho: typing.Any
+    velocity: typing.Any
+    velocity_rate: typing.Any
+
+
+def control_terms(
+    e,
+    e_dot,
+    v_desired,
+    a_desired,
+    v,
+    c,
+    c_dot,
+    c_ddot,
+    w,
+    mass_estimate,
+    z_next,
+    z_dot_next,
+    z_prev,
+    z_dot_prev,
+    link_next,
+    link_prev,
+    beta,
+    Lambda,
+    K_eps,
+    K_r,
+    adaptation_gain,
+    z=None,
+    z_dot=None,
+) -> ControlTerms:
+    """:func:`synchronous_control` by components (pairs, 4-tuples, scalars);
+    returns ControlTerms of pairs."""
+    if z is None:
+        z, z_dot = coupled_error_terms(c, c_dot, e, e_dot)
+    eps, s, s_dot = sync_error_terms(
+        z, z_dot, z_next, z_dot_next, z_prev, z_dot_prev, link_next, link_prev
+    )
+    terms = law_terms(
+        e,
+        e_dot,
+        v_desired,
+        a_desired,
+        v,
+        c,
+        c_dot,
+        c_ddot,
+        z,
+        z_dot,
+        s,
+        s_dot,
+        w,
+        mass_estimate,
+        beta,
+        Lambda,
+        K_eps,
+        K_r,
+    )
+    acceleration, rho = terms.acceleration, terms.rho
+    mass_rate = tuple(adaptation_gain * acceleration[k] * rho[k] for k in (0, 1))
+    return ControlTerms(
+        terms.force,
+        eps,
+        s,
+        mass_rate,
+        rho,
+        terms.velocity,
+        terms.velocity_rate,
+    )
 
 
 def synchronous_control(
@@ -430,41 +701,35 @@ def synchronous_control(
     The non-synchronous baseline is beta = K_eps = 0. ``z``, ``z_dot``: the
     robot's own c e and its rate, when the caller has them already.
     """
-    if z is None:
-        z, z_dot = coupled_error(c, c_dot, e, e_dot)
-    eps, s, s_dot = sync_errors(
-        z, z_dot, z_next, z_dot_next, z_prev, z_dot_prev, link_next, link_prev
-    )
-    terms = translational_law(
+    vectors = dict(
         e=e,
         e_dot=e_dot,
         v_desired=v_desired,
         a_desired=a_desired,
         v=v,
-        c=c,
-        c_dot=c_dot,
-        c_ddot=c_ddot,
-        z=z,
-        z_dot=z_dot,
-        s=s,
-        s_dot=s_dot,
         w=w,
         mass_estimate=mass_estimate,
+        z_next=z_next,
+        z_dot_next=z_dot_next,
+        z_prev=z_prev,
+        z_dot_prev=z_dot_prev,
+    )
+    if z is not None:
+        vectors.update(z=z, z_dot=z_dot)
+    terms = control_terms(
+        **{name: split(np.asarray(x, dtype=float)) for name, x in vectors.items()},
+        c=split_matrix(c),
+        c_dot=split_matrix(c_dot),
+        c_ddot=split_matrix(c_ddot),
+        link_next=np.asarray(link_next, dtype=float),
+        link_prev=np.asarray(link_prev, dtype=float),
         beta=beta,
         Lambda=Lambda,
         K_eps=K_eps,
-        K_r=K_r,
+        K_r=np.asarray(K_r, dtype=float),
+        adaptation_gain=adaptation_gain,
     )
-    mass_rate = adaptation_rate(terms.acceleration, terms.rho, adaptation_gain)
-    return ControlTerms(
-        terms.force,
-        eps,
-        s,
-        mass_rate,
-        terms.rho,
-        terms.velocity,
-        terms.velocity_rate,
-    )
+    return ControlTerms(*(join(v) for v in terms))
 
 
 def fleet_synchronous_control(

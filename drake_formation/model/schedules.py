@@ -20,6 +20,10 @@ import numpy as np
 
 PROFILES = ("constant", "exponential", "rational")
 
+# 1 and 2 as 0-d arrays: NumPy combines these with small arrays faster than
+# Python floats, with the same result.
+_ONE, _TWO = np.array(1.0), np.array(2.0)
+
 
 @dataclasses.dataclass
 class Schedule:
@@ -99,53 +103,102 @@ def evaluate_schedule(*, profile, initial, final, rate, t):
 
 
 class ScheduleBank:
-    """k schedules evaluated together: one NumPy call per profile in use.
+    """k schedules evaluated together, in one vectorized pass.
 
     ``evaluate(t)`` returns (x, x', x'') of shape t.shape + (k,), equal to
-    evaluating each schedule on its own.
+    evaluating each schedule on its own (the same operations on the same
+    numbers); :meth:`evaluate_stacked` returns them as one array. Whatever
+    depends on the schedules only (their grouping by profile, the
+    coefficients delta rate and delta rate^2, the constants) is computed
+    here, once. ``is_constant[j]`` says whether schedule j is constant.
     """
 
     def __init__(self, schedules: typing.Sequence[Schedule]):
         schedules = list(schedules)
         self.count = len(schedules)
-        self._constant = np.array([s.initial for s in schedules], dtype=float)
-        self._groups = []
-        for profile in ("exponential", "rational"):
-            index = np.array(
-                [
-                    k
-                    for k, s in enumerate(schedules)
-                    if s.profile == profile and not s.is_constant()
-                ],
-                dtype=int,
-            )
-            if index.size:
-                picked = [schedules[k] for k in index]
-                self._groups.append(
-                    (
-                        profile,
-                        index,
-                        np.array([s.initial for s in picked]),
-                        np.array([s.final_value() for s in picked]),
-                        np.array([s.rate for s in picked]),
-                    )
+        self.is_constant = [s.is_constant() for s in schedules]
+        for s in schedules:
+            if not s.is_constant() and s.profile not in PROFILES:
+                raise ValueError(
+                    f"profile must be one of {PROFILES}, got {s.profile!r}"
                 )
+        groups = [
+            [
+                k
+                for k, s in enumerate(schedules)
+                if s.profile == p and not s.is_constant()
+            ]
+            for p in ("exponential", "rational")
+        ]
+        constant = [k for k in range(self.count) if self.is_constant[k]]
+        # Columns: the exponential schedules, the rational ones, the constants.
+        order = [*groups[0], *groups[1], *constant]
+        inverse = np.argsort(np.array(order, dtype=int))
+        self._inverse = None if order == sorted(order) else inverse
+        self._constant = slice(self.count - len(constant), self.count)
+        self._template = np.zeros((3, self.count))
+        self._template[0, self._constant] = [schedules[k].initial for k in constant]
+        # Per group: its columns, rate (negated for the exponential), initial
+        # value, delta = final - initial and the coefficients of x' and x''
+        # (delta rate and -/+ delta rate^2), computed as Schedule.evaluate
+        # does (Python floats).
+        self._groups = []
+        start = 0
+        for profile, index in zip(("exponential", "rational"), groups, strict=True):
+            if not index:
+                continue
+            picked = [schedules[k] for k in index]
+            rates = [float(s.rate) for s in picked]
+            deltas = [s.final_value() - s.initial for s in picked]
+            sign = -1.0 if profile == "exponential" else 1.0
+            pairs = list(zip(deltas, rates, strict=True))
+            self._groups.append(
+                (
+                    profile,
+                    slice(start, start + len(index)),
+                    sign * np.array(rates),
+                    np.array([s.initial for s in picked], dtype=float),
+                    np.array(deltas, dtype=float),
+                    np.array([d * r for d, r in pairs]),
+                    np.array([sign * d * r**2 for d, r in pairs]),
+                )
+            )
+            start += len(index)
+
+    def evaluate_stacked(self, t) -> np.ndarray:
+        """Returns x, x', x'' of every schedule at t (s) as one array: shape
+        (3, k) for one time (t a scalar), (3, T, k) for times of shape (T,)."""
+        t = np.asarray(t, dtype=float)
+        if t.ndim == 0:
+            out, at = self._template.copy(), t
+        else:
+            out, at = np.empty((3, t.shape[0], self.count)), t[:, None]
+            out[:, :, self._constant] = self._template[:, None, self._constant]
+        x, d1, d2 = out
+        for profile, columns, rate, initial, delta, k1, k2 in self._groups:
+            if profile == "exponential":
+                # rate holds -rate: exp(-rate t).
+                decay = np.exp(rate * at)
+                np.add(initial, delta * (_ONE - decay), out=x[..., columns])
+                np.multiply(k1, decay, out=d1[..., columns])
+                np.multiply(k2, decay, out=d2[..., columns])
+            else:
+                # rational_profile's operations, with 1 + s computed once.
+                s = rate * at
+                h = np.exp(_ONE - s)
+                d = s + h
+                one_s = _ONE + s
+                np.add(initial, delta * (s / d), out=x[..., columns])
+                np.multiply(k1, h * one_s / d**2, out=d1[..., columns])
+                g2 = -h * (s * d + _TWO * one_s * (_ONE - h)) / d**3
+                np.multiply(k2, g2, out=d2[..., columns])
+        return out if self._inverse is None else out[..., self._inverse]
 
     def evaluate(self, t):
         t = np.asarray(t, dtype=float)
-        shape = (*t.shape, self.count)
-        x = np.broadcast_to(self._constant, shape).copy()
-        d1, d2 = np.zeros(shape), np.zeros(shape)
-        for profile, index, initial, final, rate in self._groups:
-            values = evaluate_schedule(
-                profile=profile,
-                initial=initial,
-                final=final,
-                rate=rate,
-                t=t[..., None],
-            )
-            x[..., index], d1[..., index], d2[..., index] = values
-        return x, d1, d2
+        out = self.evaluate_stacked(t.reshape(-1))
+        out = out.reshape((3, *t.shape, self.count))
+        return out[0], out[1], out[2]
 
 
 def degrees(schedule: Schedule) -> Schedule:

@@ -21,68 +21,51 @@ from drake_formation.systems import _common, layout, sensors
 _BETA, _LAMBDA, _K_EPS, _GAMMA, _K_R = range(5)
 
 
-def _matrices(ref, part):
-    return ref[..., part].reshape((*ref.shape[:-1], 2, 2))
+def _pair(fields, part):
+    return fields[part.start], fields[part.start + 1]
 
 
-def _coupled_error(reference, state):
-    """z = c e and z' of robots given their reference and state rows."""
-    e = reference[..., layout.Q_DESIRED] - state[..., layout.POSITION]
-    e_dot = reference[..., layout.V_DESIRED] - state[..., layout.VELOCITY]
-    return law.coupled_error(
-        _matrices(reference, layout.COUPLING),
-        _matrices(reference, layout.COUPLING_DOT),
-        e,
-        e_dot,
+def _matrix(fields, part):
+    k = part.start
+    return fields[k], fields[k + 1], fields[k + 2], fields[k + 3]
+
+
+def _neighbor_error(ref, x):
+    """A neighbour's z = c e and z', times its ``active`` (0: virtual)."""
+    e, e_dot = _common.errors(ref, x)
+    z, z_dot = law.coupled_error_terms(
+        _matrix(ref, layout.COUPLING), _matrix(ref, layout.COUPLING_DOT), e, e_dot
     )
+    active = ref[layout.ACTIVE]
+    return [active * v for v in z], [active * v for v in z_dot]
 
 
-def _velocity_block(terms):
-    """[v, v'] per robot, raveled: ``terms``' reference velocity and rate."""
-    return np.concatenate([terms.velocity, terms.velocity_rate], axis=-1).ravel()
-
-
-def _control(
-    ref,
-    x,
-    ref_prev,
-    x_prev,
-    ref_next,
-    x_next,
-    w,
-    mass_estimate,
-    link_next,
-    link_prev,
-    gains,
-):
+def _control(ref, x, ref_prev, x_prev, ref_next, x_next, w, mass_estimate, gains):
     """The law at one robot's (or every robot's) readings of itself and of
-    its neighbours i-1 and i+1: vectors (..., 20) and (..., 6).
+    its neighbours i-1 and i+1: field-indexed references (20) and state
+    readings (6), each field a float or an (n,) array.
 
     A neighbour whose reference says inactive is virtual (c e = 0, Remark 3);
     an inactive robot computes its own law with its own c e = 0.
     """
-    active = ref[..., layout.ACTIVE, None]
-    z_prev, z_dot_prev = _coupled_error(ref_prev, x_prev)
-    z_next, z_dot_next = _coupled_error(ref_next, x_next)
-    active_prev = ref_prev[..., layout.ACTIVE, None]
-    active_next = ref_next[..., layout.ACTIVE, None]
-    return law.synchronous_control(
-        e=active * (ref[..., layout.Q_DESIRED] - x[..., layout.POSITION]),
-        e_dot=active * (ref[..., layout.V_DESIRED] - x[..., layout.VELOCITY]),
-        v_desired=ref[..., layout.V_DESIRED],
-        a_desired=ref[..., layout.A_DESIRED],
-        v=x[..., layout.VELOCITY],
-        c=_matrices(ref, layout.COUPLING),
-        c_dot=_matrices(ref, layout.COUPLING_DOT),
-        c_ddot=_matrices(ref, layout.COUPLING_DDOT),
-        w=w,
-        mass_estimate=mass_estimate,
-        z_next=active_next * z_next,
-        z_dot_next=active_next * z_dot_next,
-        z_prev=active_prev * z_prev,
-        z_dot_prev=active_prev * z_dot_prev,
-        link_next=link_next,
-        link_prev=link_prev,
+    e, e_dot = _common.errors(ref, x, ref[layout.ACTIVE])
+    z_prev, z_dot_prev = _neighbor_error(ref_prev, x_prev)
+    z_next, z_dot_next = _neighbor_error(ref_next, x_next)
+    return law.control_terms(
+        e,
+        e_dot,
+        _pair(ref, layout.V_DESIRED),
+        _pair(ref, layout.A_DESIRED),
+        _pair(x, layout.VELOCITY),
+        _matrix(ref, layout.COUPLING),
+        _matrix(ref, layout.COUPLING_DOT),
+        _matrix(ref, layout.COUPLING_DDOT),
+        w,
+        mass_estimate,
+        z_next,
+        z_dot_next,
+        z_prev,
+        z_dot_prev,
         **gains,
     )
 
@@ -95,10 +78,11 @@ class _SyncControllerBase(LeafSystem):
     ``sampled``: a periodic discrete update at t_k = k h (k = 0 included)
     computes the force from the inputs at t_k and holds it over
     [t_k, t_k + h); w_{k+1} = w_k + h s_k and M hat likewise. The discrete
-    state is that sample: [force, w_k, s_k, M hat_k, M hat'_k], each block
-    2 per robot, then the network's hold: the last neighbour readings
-    received (i-1, then i+1; 6 per robot each) and how long ago (2 per
-    robot, s; inf: never), then the reference velocity (4 per robot).
+    state is that sample, in five groups: force, w_k, M hat_k (2 per robot
+    each), the reference velocity (4 per robot), then [s_k, M hat'_k (2 per
+    robot each), the network's hold: the last neighbour readings received
+    (i-1, then i+1; 6 per robot each) and how long ago (2 per robot, s;
+    inf: never)]. The first four are the outputs of the same names.
 
     ``reference_velocity`` is [v, v'] per robot: the velocity c^{-1} u the
     law steers the robot to (eq. 10), m/s, and its rate, m/s^2
@@ -110,6 +94,8 @@ class _SyncControllerBase(LeafSystem):
 
     Subclasses declare the inputs and implement ``_readings``.
     """
+
+    _one_robot = False
 
     def __init__(
         self,
@@ -132,26 +118,32 @@ class _SyncControllerBase(LeafSystem):
         super().__init__()
         _common.check_timing(mode, period)
         self._count = n = count
-        self._link_next = np.broadcast_to(np.asarray(link_next, dtype=float), (n,))
-        self._link_prev = np.broadcast_to(np.asarray(link_prev, dtype=float), (n,))
+        # One robot's law runs on floats, a fleet's on (n,) arrays.
+        self._as = _common.OneRobot if self._one_robot else _common.Fleet
+        self._links = [
+            self._as.fields(np.broadcast_to(np.asarray(v, dtype=float), (n,)), 1)[0]
+            for v in (link_next, link_prev)
+        ]
         self._mode = mode
         self._period = period
         # (robot row, 0 for i-1 or 1 for i+1, start s, end s) of each drop.
         self._links_down = tuple(links_down)
         self._timeout = np.inf if link_timeout is None else float(link_timeout)
-        self._max_force = np.broadcast_to(np.asarray(max_force, dtype=float), (n,))
+        max_force = np.broadcast_to(np.asarray(max_force, dtype=float), (n,))
+        self._saturates = bool(np.any(np.isfinite(max_force)))
+        self._limit = self._as.fields(max_force, 1)[0]
         K_r = np.broadcast_to(np.asarray(K_r, dtype=float), (n,))
         self.DeclareNumericParameter(
             BasicVector(np.concatenate([[beta, Lambda, K_eps, adaptation_gain], K_r]))
         )
+        # The last group of the sampled state: s_k, M hat'_k, the held
+        # readings of i-1 and i+1 (6 per robot each) and their ages.
+        self._rates = (slice(0, 2 * n), slice(2 * n, 4 * n))
+        self._held = (slice(4 * n, 10 * n), slice(10 * n, 16 * n))
+        self._age = slice(16 * n, 18 * n)
         mass0 = np.repeat(
             np.broadcast_to(np.asarray(initial_mass_estimate, dtype=float), (n,)), 2
         )
-        self._blocks = [slice(2 * n * k, 2 * n * (k + 1)) for k in range(5)]
-        self._held = (slice(10 * n, 16 * n), slice(16 * n, 22 * n))
-        self._age = slice(22 * n, 24 * n)
-        self._velocity = slice(24 * n, 28 * n)
-        force, w, _, mass, _ = self._blocks
         if mode == "continuous":
             self.DeclareContinuousState(
                 BasicVector(np.concatenate([np.zeros(2 * n), mass0]))
@@ -173,20 +165,30 @@ class _SyncControllerBase(LeafSystem):
             self._velocity_port = self.DeclareVectorOutputPort(
                 "reference_velocity",
                 4 * n,
-                lambda c, o: o.SetFromVector(_velocity_block(self._terms.Eval(c)[0])),
+                lambda c, o: o.SetFromVector(self._velocity(self._terms.Eval(c)[0])),
                 prerequisites_of_calc={self._terms.ticket()},
             )
         else:
-            sample0 = np.zeros(28 * n)
-            sample0[mass] = mass0
-            sample0[self._age] = np.inf
-            self.DeclareDiscreteState(sample0)
+            # One discrete-state group per output, so that the outputs are
+            # Drake's own state ports (no Python per read); the rest of the
+            # sample in the last group.
+            groups = [
+                self.DeclareDiscreteState(value)
+                for value in (
+                    np.zeros(2 * n),
+                    np.zeros(2 * n),
+                    mass0,
+                    np.zeros(4 * n),
+                    np.concatenate([np.zeros(16 * n), np.full(2 * n, np.inf)]),
+                )
+            ]
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-            self._force_port = self._discrete_slice_port("force", force)
-            self._integral_port = self._discrete_slice_port("integral", w)
-            self._mass_port = self._discrete_slice_port("mass_estimate", mass)
-            self._velocity_port = self._discrete_slice_port(
-                "reference_velocity", self._velocity
+            force, w, mass, velocity, _ = groups
+            self._force_port = self.DeclareStateOutputPort("force", force)
+            self._integral_port = self.DeclareStateOutputPort("integral", w)
+            self._mass_port = self.DeclareStateOutputPort("mass_estimate", mass)
+            self._velocity_port = self.DeclareStateOutputPort(
+                "reference_velocity", velocity
             )
 
     def _continuous_slice_port(self, name, index):
@@ -197,14 +199,6 @@ class _SyncControllerBase(LeafSystem):
                 c.get_continuous_state_vector().CopyToVector()[index]
             ),
             prerequisites_of_calc={self.xc_ticket()},
-        )
-
-    def _discrete_slice_port(self, name, index):
-        return self.DeclareVectorOutputPort(
-            name,
-            index.stop - index.start,
-            lambda c, o: o.SetFromVector(c.get_discrete_state_vector().value()[index]),
-            prerequisites_of_calc={self.xd_ticket()},
         )
 
     def get_force_output_port(self):
@@ -221,24 +215,27 @@ class _SyncControllerBase(LeafSystem):
 
     def _gains(self, context):
         p = context.get_numeric_parameter(0).value()
+        beta, Lambda, K_eps, gamma = p[:_K_R].tolist()
         return dict(
-            beta=p[_BETA],
-            Lambda=p[_LAMBDA],
-            K_eps=p[_K_EPS],
-            adaptation_gain=p[_GAMMA],
-            K_r=p[_K_R:],
+            link_next=self._links[0],
+            link_prev=self._links[1],
+            beta=beta,
+            Lambda=Lambda,
+            K_eps=K_eps,
+            K_r=self._as.fields(p[_K_R:], 1)[0],
+            adaptation_gain=gamma,
         )
 
     def _readings(self, context):
         """Returns (ref, x, ref_prev, x_prev, ref_next, x_next): the robots'
-        references (n, 20) and state readings (n, 6), noise included, of
-        themselves and of their neighbours i-1 and i+1."""
+        references (20 fields) and state readings (6 fields), noise
+        included, of themselves and of their neighbours i-1 and i+1."""
         raise NotImplementedError
 
     def _evaluate(self, context, w, mass_estimate, previous=None):
-        """Returns (law.ControlTerms with (n, 2) arrays, actuator gains (n,),
-        the network's new hold state or None). ``previous`` is the last
-        discrete state (sampled mode), whose hold the links update."""
+        """Returns (law.ControlTerms of pairs, actuator gains, the network's
+        new hold state or None). ``previous`` is the last sample's last state
+        group (sampled mode), whose hold the links update."""
         ref, x, ref_prev, x_prev, ref_next, x_next = self._readings(context)
         hold = None
         if previous is not None and self._links_down:
@@ -254,15 +251,13 @@ class _SyncControllerBase(LeafSystem):
             x_next,
             w,
             mass_estimate,
-            self._link_next,
-            self._link_prev,
             self._gains(context),
         )
-        return terms, ref[:, layout.ACTUATOR_GAIN], hold
+        return terms, ref[layout.ACTUATOR_GAIN], hold
 
     def _hold(self, t, previous, readings, references):
         """Applies dropped links at t: held readings, virtual neighbours."""
-        n = self._count
+        n, rows = self._count, self._as.rows
         up = np.ones((n, 2), dtype=bool)
         for row, side, start, end in self._links_down:
             if start - TIME_SLACK <= t < end - TIME_SLACK:
@@ -272,65 +267,74 @@ class _SyncControllerBase(LeafSystem):
         used, refs, held = [], [], []
         for side in (0, 1):
             last = previous[self._held[side]].reshape(n, 6)
-            reading = np.where(up[:, side, None], readings[side], last)
-            used.append(reading)
+            reading = np.where(up[:, side, None], rows(readings[side]), last)
+            used.append(self._as.unrows(reading))
             held.append(reading.ravel())
-            ref = references[side].copy()
+            ref = rows(references[side])
             ref[:, layout.ACTIVE] *= ~virtual[:, side]
-            refs.append(ref)
+            refs.append(self._as.unrows(ref))
         return used, refs, np.concatenate([*held, age.ravel()])
 
     def _applied(self, gain, force):
         """The force the actuators deliver: the law's, times the actuator
-        gain, saturated at ``max_force``."""
-        return law.saturate(gain[:, None] * force, self._max_force)
+        gain, saturated at ``max_force``; one vector."""
+        force = (gain * force[0], gain * force[1])
+        if self._saturates:
+            force = law.saturate_terms(force, self._limit)
+        return self._as.pack(*force)
+
+    def _velocity(self, terms):
+        return self._as.pack(*terms.velocity, *terms.velocity_rate)
 
     # Continuous mode.
     def _calc_terms(self, context, value):
         xc = context.get_continuous_state_vector().CopyToVector()
         n = self._count
         terms, gain, _ = self._evaluate(
-            context, xc[0 : 2 * n].reshape(n, 2), xc[2 * n :].reshape(n, 2)
+            context,
+            self._as.fields(xc[0 : 2 * n], 2),
+            self._as.fields(xc[2 * n :], 2),
         )
         value.set_value((terms, gain))
 
     def _calc_continuous_force(self, context, output):
         terms, gain = self._terms.Eval(context)
-        output.SetFromVector(self._applied(gain, terms.force).ravel())
+        output.SetFromVector(self._applied(gain, terms.force))
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         if self._mode != "continuous":
             return  # Drake calls this for the empty state of a sampled system.
         terms, _ = self._terms.Eval(context)
+        pack = self._as.pack
         derivatives.get_mutable_vector().SetFromVector(
-            np.concatenate([terms.integral_rate.ravel(), terms.mass_rate.ravel()])
+            np.concatenate([pack(*terms.integral_rate), pack(*terms.mass_rate)])
         )
 
     # Sampled mode.
     def _update(self, context, discrete_state):
-        previous = context.get_discrete_state_vector().value()
-        _, w_block, s_block, mass_block, rate_block = self._blocks
-        h, n = self._period, self._count
-        w = previous[w_block] + h * previous[s_block]
-        mass = previous[mass_block] + h * previous[rate_block]
-        terms, gain, hold = self._evaluate(
-            context, w.reshape(n, 2), mass.reshape(n, 2), previous
-        )
+        values, fields = context.get_discrete_state(), self._as.fields
+        w, mass = fields(values.value(1), 2), fields(values.value(2), 2)
+        rest = values.value(4)
+        s, rate = (fields(rest[part], 2) for part in self._rates)
+        h = self._period
+        w = [w[0] + h * s[0], w[1] + h * s[1]]
+        mass = [mass[0] + h * rate[0], mass[1] + h * rate[1]]
+        terms, gain, hold = self._evaluate(context, w, mass, rest)
         if hold is None:
-            hold = previous[10 * n : 24 * n]
-        discrete_state.get_mutable_vector().SetFromVector(
-            np.concatenate(
-                [
-                    self._applied(gain, terms.force).ravel(),
-                    w,
-                    terms.integral_rate.ravel(),
-                    mass,
-                    terms.mass_rate.ravel(),
-                    hold,
-                    _velocity_block(terms),
-                ]
+            hold = rest[self._held[0].start :]
+        pack = self._as.pack
+        for k, value in enumerate(
+            (
+                self._applied(gain, terms.force),
+                pack(*w),
+                pack(*mass),
+                self._velocity(terms),
+                np.concatenate(
+                    [pack(*terms.integral_rate), pack(*terms.mass_rate), hold]
+                ),
             )
-        )
+        ):
+            discrete_state.set_value(k, value)
 
 
 class SyncController(_SyncControllerBase):
@@ -380,6 +384,8 @@ class SyncController(_SyncControllerBase):
     :class:`_SyncControllerBase` (unknown names raise TypeError).
     """
 
+    _one_robot = True
+
     def __init__(self, *, link_next: float, link_prev: float, **options):
         super().__init__(
             count=1, link_next=[link_next], link_prev=[link_prev], **options
@@ -425,17 +431,17 @@ class SyncController(_SyncControllerBase):
         return self._next_reference_port
 
     def _readings(self, context):
-        noise = self._noise_port.Eval(context)
-        return tuple(
-            value[None, :]
-            for value in (
-                self._reference_port.Eval(context),
-                _common.read(self._state_port.Eval(context), noise[sensors.SELF]),
-                self._prev_reference_port.Eval(context),
-                _common.read(self._prev_state_port.Eval(context), noise[sensors.PREV]),
-                self._next_reference_port.Eval(context),
-                _common.read(self._next_state_port.Eval(context), noise[sensors.NEXT]),
-            )
+        noise = self._noise_port.Eval(context).tolist()
+        state = self._state_port.Eval(context).tolist()
+        prev = self._prev_state_port.Eval(context).tolist()
+        next_ = self._next_state_port.Eval(context).tolist()
+        return (
+            self._reference_port.Eval(context).tolist(),
+            _common.read(state, noise, sensors.SELF.start),
+            self._prev_reference_port.Eval(context).tolist(),
+            _common.read(prev, noise, sensors.PREV.start),
+            self._next_reference_port.Eval(context).tolist(),
+            _common.read(next_, noise, sensors.NEXT.start),
         )
 
 
@@ -512,17 +518,19 @@ class FleetSyncController(_SyncControllerBase):
         return self._noise_port
 
     def _readings(self, context):
-        n = self._count
-        x = _common.fields(self._state_port.Eval(context), n)
-        neighbors = _common.fields(self._neighbor_state_port.Eval(context), n)
-        ref = _common.fields(self._reference_port.Eval(context), n)
-        heard = _common.fields(self._neighbor_reference_port.Eval(context), n)
-        noise = _common.fields(self._noise_port.Eval(context), n)
+        fields = _common.Fleet.fields
+        state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
+        x = fields(self._state_port.Eval(context), state)
+        neighbors = fields(self._neighbor_state_port.Eval(context), state)
+        ref = fields(self._reference_port.Eval(context), reference)
+        heard = fields(self._neighbor_reference_port.Eval(context), reference)
+        noise = fields(self._noise_port.Eval(context), sensors.NOISE_SIZE)
+        shift, read = _common.shift, _common.read
         return (
             ref,
-            _common.read(x, noise[:, sensors.SELF]),
-            law.ring_shift(heard, 1),
-            _common.read(law.ring_shift(neighbors, 1), noise[:, sensors.PREV]),
-            law.ring_shift(heard, -1),
-            _common.read(law.ring_shift(neighbors, -1), noise[:, sensors.NEXT]),
+            read(x, noise, sensors.SELF.start),
+            shift(heard, 1),
+            read(shift(neighbors, 1), noise, sensors.PREV.start),
+            shift(heard, -1),
+            read(shift(neighbors, -1), noise, sensors.NEXT.start),
         )

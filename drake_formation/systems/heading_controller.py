@@ -69,9 +69,16 @@ class HeadingController(LeafSystem):
                 f"got {target!r}"
             )
         self._target = target
+        # A hard switch is harmless at samples; integrated, it makes an
+        # error-controlled integrator creep across each crossing.
+        self._band_edge = law.BAND_EDGE if mode == "continuous" else 0.0
         self._velocity_deadband = float(velocity_deadband)
         self._count = n = count
-        self._max_torque = np.broadcast_to(np.asarray(max_torque, dtype=float), (n,))
+        # One robot's law runs on floats, a fleet's on (n,) arrays.
+        self._as = _common.OneRobot if n == 1 else _common.Fleet
+        max_torque = np.broadcast_to(np.asarray(max_torque, dtype=float), (n,))
+        self._clips = bool(np.any(np.isfinite(max_torque)))
+        self._limit = self._as.fields(max_torque, 1)[0]
         inertia = np.broadcast_to(np.asarray(rotational_inertia, dtype=float), (n,))
         self.DeclareNumericParameter(
             BasicVector(np.concatenate([[k_p, k_v, deadband], inertia]))
@@ -95,7 +102,7 @@ class HeadingController(LeafSystem):
             self.DeclarePeriodicDiscreteUpdateEvent(
                 period,
                 0.0,
-                lambda c, s: s.get_mutable_vector().SetFromVector(self._torque(c)),
+                lambda c, s: s.set_value(0, self._torque(c)),
             )
             self._torque_port = self.DeclareStateOutputPort("heading_torque", index)
 
@@ -121,43 +128,48 @@ class HeadingController(LeafSystem):
         return self._torque_port
 
     def _torque(self, context):
-        n = self._count
+        fields = self._as.fields
         p = context.get_numeric_parameter(0).value()
-        noise = _common.fields(self._noise_port.Eval(context), n)
+        k_p, k_v, deadband = p[0:3].tolist()
+        inertia = fields(p[3:], 1)[0]
+        noise = fields(self._noise_port.Eval(context), sensors.NOISE_SIZE)
         x = _common.read(
-            _common.fields(self._state_port.Eval(context), n), noise[:, sensors.SELF]
+            fields(self._state_port.Eval(context), layout.STATE_SIZE),
+            noise,
+            sensors.SELF.start,
         )
-        ref = _common.fields(self._reference_port.Eval(context), n)
+        ref = fields(self._reference_port.Eval(context), layout.REFERENCE_SIZE)
+        theta, omega = x[layout.HEADING], x[layout.HEADING_RATE]
         if self._target == "velocity":
-            velocity = self._velocity_port.Eval(context).reshape(n, 4)
-            torque = law.velocity_heading_law(
-                velocity=velocity[:, 0:2],
-                velocity_rate=velocity[:, 2:4],
-                theta=x[:, layout.HEADING],
-                omega=x[:, layout.HEADING_RATE],
-                inertia=p[3:],
-                k_p=p[0],
-                k_v=p[1],
-                deadband=self._velocity_deadband,
+            v = fields(self._velocity_port.Eval(context), 4)
+            torque = law.velocity_heading_terms(
+                (v[0], v[1]),
+                (v[2], v[3]),
+                theta,
+                omega,
+                inertia,
+                k_p,
+                k_v,
+                self._velocity_deadband,
+                self._band_edge,
             )
-            return self._scaled(ref, torque)
-        mass = self._mass_port.Eval(context)
-        acceleration = np.divide(
-            self._force_port.Eval(context), mass, out=np.zeros(2 * n), where=mass > 0.0
-        ).reshape(n, 2)
-        torque = law.heading_law(
-            e=ref[:, layout.Q_DESIRED] - x[:, layout.POSITION],
-            e_dot=ref[:, layout.V_DESIRED] - x[:, layout.VELOCITY],
-            e_ddot=ref[:, layout.A_DESIRED] - acceleration,
-            theta=x[:, layout.HEADING],
-            omega=x[:, layout.HEADING_RATE],
-            inertia=p[3:],
-            k_p=p[0],
-            k_v=p[1],
-            deadband=p[2],
-        )
-        return self._scaled(ref, torque)
-
-    def _scaled(self, ref, torque):
-        torque = ref[:, layout.ACTUATOR_GAIN] * torque
-        return np.clip(torque, -self._max_torque, self._max_torque)
+        else:
+            force = fields(self._force_port.Eval(context), 2)
+            mass = fields(self._mass_port.Eval(context), 2)
+            divide = self._as.divide
+            acceleration = (divide(force[0], mass[0]), divide(force[1], mass[1]))
+            torque = law.heading_terms(
+                *_common.errors(ref, x),
+                _common.acceleration_error(ref, acceleration),
+                theta,
+                omega,
+                inertia,
+                k_p,
+                k_v,
+                deadband,
+                self._band_edge,
+            )
+        torque = ref[layout.ACTUATOR_GAIN] * torque
+        if self._clips:
+            torque = self._as.clip(torque, self._limit)
+        return self._as.pack(torque)

@@ -7,6 +7,7 @@ from pydrake.common.value import Value
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from drake_formation.model.events import (
+    TIME_SLACK,
     Abandonment,
     Fault,
     fleet_status,
@@ -16,6 +17,10 @@ from drake_formation.systems import layout
 
 # Sample times whose references are computed together (see FormationPlanner).
 REFERENCE_BLOCK = 256
+# Other times whose references are remembered (the most recent ones): an
+# integrator evaluates the same time more than once (a step's last stage and
+# the next step's start, a retried step, the monitor and the logger).
+RECENT_TIMES = 8
 
 
 class FormationPlanner(LeafSystem):
@@ -47,7 +52,9 @@ class FormationPlanner(LeafSystem):
     The desired motion is a pure function of time. With a ``sample_period`` h,
     those at the sample times k h are computed REFERENCE_BLOCK at a time in one
     vectorized call and memoized (the controllers read them only there);
-    other times are evaluated directly.
+    other times are evaluated directly, and the RECENT_TIMES most recent
+    remembered. The status (``active``, ``actuator_gain``) is piecewise
+    constant in time: it is tabulated once, between the events' times.
 
     Args:
         formation: the superellipse formation of all robots.
@@ -73,10 +80,26 @@ class FormationPlanner(LeafSystem):
         super().__init__()
         self._period = sample_period
         self._memo = (None, None)  # (block index, its references)
+        self._recent = {}  # time -> references, the most recent last
         self._formation = formation
         self._faults = tuple(faults)
         self._abandon = tuple(abandon)
         self._count = formation.count
+        # fleet_status changes only at the events' times (less the slack):
+        # row j of the table holds it from the j-th of these times on (row 0
+        # before the first).
+        self._status_times = np.unique(
+            [event.time - TIME_SLACK for event in (*self._faults, *self._abandon)]
+        )
+        self._status = np.stack(
+            fleet_status(
+                np.concatenate([[-np.inf], self._status_times]),
+                self._count,
+                self._faults,
+                self._abandon,
+            ),
+            axis=-1,
+        )
         self._detect = detect_position_error > 0.0
         if self._detect:
             self._threshold, self._dwell = detect_position_error, detect_dwell
@@ -126,11 +149,15 @@ class FormationPlanner(LeafSystem):
         """Returns every robot's reference vector at time(s) t (s): shape
         t.shape + (n, 20)."""
         t = np.asarray(t, dtype=float)
-        reference = self._formation.reference(t)
-        active, gain = fleet_status(t, self._count, self._faults, self._abandon)
-        return np.concatenate(
-            [reference.to_vectors(), active[..., None], gain[..., None]], axis=-1
-        )
+        out = self._formation.reference_vectors(t, extra=2)
+        status = out[..., layout.ACTIVE :]
+        if self._status_times.size == 0:
+            status[...] = 1.0
+        else:
+            row = np.searchsorted(self._status_times, t, side="right")
+            # A NaN time, like fleet_status, is before every event.
+            status[...] = self._status[np.where(np.isnan(t), 0, row)]
+        return out
 
     def fleet_reference(self, t: float) -> np.ndarray:
         """Returns (n, 20): every robot's reference vector at time t (s)."""
@@ -144,7 +171,13 @@ class FormationPlanner(LeafSystem):
                     ) * self._period
                     self._memo = (block, self.references(times))
                 return self._memo[1][offset]
-        return self.references(t)
+        t = float(t)
+        recent = self._recent.get(t)
+        if recent is None:
+            recent = self._recent[t] = self.references(t)
+            if len(self._recent) > RECENT_TIMES:
+                del self._recent[next(iter(self._recent))]
+        return recent
 
     def _calc_fleet(self, context, value):
         reference = self.fleet_reference(context.get_time())

@@ -1,12 +1,16 @@
 """Robot plants: the point mass of eq. 1 and its differential-drive variant.
 
-Each plant models one robot, or with array parameters a whole fleet of n
-robots in one system (the ``fleet`` build); the vectors then hold the robots'
-blocks one after the other (state: n blocks of 6, force: n blocks of 2, ...).
+:class:`PointMassPlant` is one robot, a Diagram of Drake's C++ primitives
+(the double integrator is linear). :class:`FleetPointMassPlant` and
+:class:`DifferentialDrivePlant` model one robot or, with array parameters,
+a whole fleet of n robots in one system (the ``fleet`` build); the vectors
+then hold the robots' blocks one after the other (state: n blocks of 6,
+force: n blocks of 2, ...).
 """
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import LinearSystem, Multiplexer
 
 from drake_formation.model import law
 from drake_formation.systems.layout import STATE_SIZE, WRENCH_SIZE
@@ -18,6 +22,15 @@ def _positive(name, value):
     if np.any(bad):
         raise ValueError(f"robots.{name} must be > 0, got {value[bad][0]!r}")
     return value
+
+
+def _one(value, name):
+    if value.size != 1:
+        raise ValueError(
+            f"robots.{name}: PointMassPlant is one robot, got {value.size} values "
+            "(FleetPointMassPlant takes one per robot)"
+        )
+    return float(value[0])
 
 
 class _Plant(LeafSystem):
@@ -88,13 +101,31 @@ class _Plant(LeafSystem):
         wrench = self._wrench(context, x, p)
         xdot = np.empty((n, STATE_SIZE))
         xdot[:, 0:3] = x[:, 3:6]
-        xdot[:, 3:5] = (wrench[:, 0:2] + self._reaction(x, p)) / p[0:n, None]
-        xdot[:, 5] = wrench[:, 2] / p[n : 2 * n]
+        xdot[:, 3:6] = self._accelerations(wrench, x, p)
         derivatives.get_mutable_vector().SetFromVector(xdot.ravel())
 
+    def _accelerations(self, wrench, x, p):
+        """Returns (n, 3): q'' (m/s^2) and theta'' (rad/s^2)."""
+        n = self._count
+        out = np.empty((n, 3))
+        out[:, 0:2] = (wrench[:, 0:2] + self._reaction(x, p)) / p[0:n, None]
+        out[:, 2] = wrench[:, 2] / p[n : 2 * n]
+        return out
 
-class PointMassPlant(_Plant):
-    """Robots driven directly by a planar force and a heading torque (eq. 1).
+
+def double_integrator(mass: float, rotational_inertia: float):
+    """Returns (A, B, C, D) of one robot's eq. 1 as a linear system: state
+    [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s), input [tau_qx,
+    tau_qy, tau_theta] (N, N m), output the state."""
+    A = np.zeros((STATE_SIZE, STATE_SIZE))
+    A[0:3, 3:6] = np.eye(3)
+    B = np.zeros((STATE_SIZE, WRENCH_SIZE))
+    B[3:6, :] = np.diag([1.0 / mass, 1.0 / mass, 1.0 / rotational_inertia])
+    return A, B, np.eye(STATE_SIZE), np.zeros((STATE_SIZE, WRENCH_SIZE))
+
+
+class PointMassPlant(Diagram):
+    """One robot driven directly by a planar force and a heading torque (eq. 1).
 
     .. pydrake_system::
 
@@ -106,12 +137,69 @@ class PointMassPlant(_Plant):
         - state
         - applied_wrench
 
-    ``state`` is [x, y, theta, x', y', theta'] per robot (m, rad, m/s,
-    rad/s); ``applied_wrench`` is [tau_qx, tau_qy, tau_theta] per robot
-    (N, N m) as applied.
+    ``state`` is [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s);
+    ``applied_wrench`` is [tau_qx, tau_qy, tau_theta] (N, N m) as applied.
+    Inside: a Multiplexer ``applied_wrench`` of the two inputs into a
+    ``LinearSystem`` ``dynamics`` (:func:`double_integrator`), both Drake's C++
+    primitives, so no Python runs when the integrator evaluates it (the
+    mass and inertia are fixed at construction, not Context parameters).
 
     Args:
-        mass: m_i, kg (M_i = m_i I); one number, or one per robot for a fleet.
+        mass: m_i, kg (M_i = m_i I).
+        rotational_inertia: I_i, kg m^2.
+    """
+
+    def __init__(self, *, mass: float, rotational_inertia: float):
+        super().__init__()
+        mass = _one(_positive("mass", mass), "mass")
+        inertia = _one(
+            _positive("rotational_inertia", rotational_inertia), "rotational_inertia"
+        )
+        builder = DiagramBuilder()
+        wrench = builder.AddNamedSystem("applied_wrench", Multiplexer([2, 1]))
+        dynamics = builder.AddNamedSystem(
+            "dynamics", LinearSystem(*double_integrator(mass, inertia))
+        )
+        builder.Connect(wrench.get_output_port(0), dynamics.get_input_port())
+        builder.ExportInput(wrench.get_input_port(0), "force")
+        builder.ExportInput(wrench.get_input_port(1), "heading_torque")
+        builder.ExportOutput(dynamics.get_output_port(), "state")
+        builder.ExportOutput(wrench.get_output_port(0), "applied_wrench")
+        builder.BuildInto(self)
+
+    def get_force_input_port(self):
+        return self.GetInputPort("force")
+
+    def get_heading_torque_input_port(self):
+        return self.GetInputPort("heading_torque")
+
+    def get_state_output_port(self):
+        return self.GetOutputPort("state")
+
+    def get_applied_wrench_output_port(self):
+        return self.GetOutputPort("applied_wrench")
+
+
+class FleetPointMassPlant(_Plant):
+    """Every robot of the ``fleet`` build driven by its planar force and
+    heading torque (eq. 1), in one system.
+
+    .. pydrake_system::
+
+        name: FleetPointMassPlant
+        input_ports:
+        - force
+        - heading_torque
+        output_ports:
+        - state
+        - applied_wrench
+
+    The vectors hold the robots' blocks one after the other; per robot as
+    :class:`PointMassPlant`. (A LinearSystem of n robots would be dense:
+    36 n^2 entries.)
+
+    Args:
+        mass: m_i, kg; one number, or one per robot.
         rotational_inertia: I_i, kg m^2, shaped like ``mass``.
     """
 
@@ -131,6 +219,13 @@ class PointMassPlant(_Plant):
         wrench[:, 0:2] = self._force_port.Eval(context).reshape(-1, 2)
         wrench[:, 2] = self._torque_port.Eval(context)
         return wrench
+
+    def _accelerations(self, wrench, x, p):
+        # Times 1/m, not / m: the rounding of PointMassPlant's B matrix, so
+        # that both builds agree to the last bit.
+        n = self._count
+        mass, inertia = p[0:n], p[n : 2 * n]
+        return wrench * (1.0 / np.column_stack([mass, mass, inertia]))
 
 
 class DifferentialDrivePlant(_Plant):

@@ -28,7 +28,8 @@ class MeasurementNoise(LeafSystem):
     t_k = k h; ``fleet_noise`` is all of them (n x 12). The noise is a pure
     function of k and ``seed``: samples are drawn NOISE_BLOCK at a time from
     ``numpy.random.default_rng([seed, block])`` and memoized, so every
-    Context and both builds see the same numbers.
+    Context and both builds see the same numbers. With both deviations 0 the
+    outputs are constant zeros (state ports that no event updates).
 
     Args:
         count: n robots. period: h, s.
@@ -52,6 +53,18 @@ class MeasurementNoise(LeafSystem):
         self._scale = np.tile(scale, 3)
         self._silent = not np.any(self._scale > 0)
         self._memo = (None, None)
+        if self._silent:
+            # Zeros that never change: Drake's own state ports, no Python.
+            self._ports = [
+                self.DeclareStateOutputPort(
+                    f"noise_{i}", self.DeclareDiscreteState(NOISE_SIZE)
+                )
+                for i in range(count)
+            ]
+            self._fleet_port = self.DeclareStateOutputPort(
+                "fleet_noise", self.DeclareDiscreteState(NOISE_SIZE * count)
+            )
+            return
         self._ports = [
             self.DeclareVectorOutputPort(
                 f"noise_{i}",
