@@ -509,3 +509,36 @@ def test_matvec_and_its_transpose_on_small_and_large_stacks(n):
         rtol=0,
         atol=1e-15,
     )
+
+
+def test_the_smooth_band_edge_joins_damping_to_eq_23():
+    deadband, width = 0.001, law.BAND_EDGE
+    gains = dict(inertia=0.3, k_p=25.0, k_v=10.0, deadband=deadband)
+    theta, omega = 0.4, -0.7
+    e_dot, e_ddot = (0.3, -0.2), (1.5, 2.0)
+    damping = -0.3 * 10.0 * omega
+
+    def torque(r, edge):
+        e = (r * np.cos(1.0), r * np.sin(1.0))
+        return law.heading_terms(
+            e, e_dot, e_ddot, theta, omega, band_edge=edge, **gains
+        )
+
+    # Inside the band and at its edge: damping only; beyond (1 + width) d:
+    # eq. 23 exactly (the hard switch's value).
+    for r in (0.5 * deadband, deadband):
+        assert torque(r, width) == pytest.approx(damping, abs=1e-12)
+    for r in ((1 + width) * deadband, 0.1):
+        assert torque(r, width) == pytest.approx(torque(r, 0.0), rel=1e-12)
+    # Between them, continuous with a continuous slope (finite differences
+    # across the two ends of the edge agree from both sides).
+    for r0 in (deadband, (1 + width) * deadband):
+        h = 1e-9
+        left = (torque(r0, width) - torque(r0 - h, width)) / h
+        right = (torque(r0 + h, width) - torque(r0, width)) / h
+        assert left == pytest.approx(right, rel=1e-3, abs=1e-3)
+    weights = [
+        law._band_edge(r * r, deadband, width) for r in np.linspace(0, 0.006, 61)
+    ]
+    assert weights[0] == 0.0 and weights[-1] == 1.0
+    assert np.all(np.diff(weights) >= 0.0)
