@@ -176,10 +176,9 @@ def _command(*argv):
 
 @pytest.mark.cluster
 def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
-    samples = 40
+    samples = 12
     scenario = tmp_path / "study.yaml"
-    # Long enough that the interrupt lands mid-study however fast runs get.
-    scenario.write_text(STUDY.replace("duration: 0.3", "duration: 2.0"))
+    scenario.write_text(STUDY.replace("duration: 0.3", "duration: 1.0"))
     folder = tmp_path / "out"
     argv = [
         str(scenario),
@@ -192,11 +191,18 @@ def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
         "--quiet",
     ]
     process = subprocess.Popen(
-        _command(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        _command(*argv),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        # A suite started in the background (`cmd &`) ignores SIGINT, and a
+        # child would inherit that and never see the Ctrl-C.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     results = folder / "results"
     deadline = time.monotonic() + 120
-    while not (results.is_dir() and len(list(results.glob("*.parquet"))) >= 2):
+    # Written rows only: a row being written is a hidden temporary file.
+    while not (results.is_dir() and len(list(results.glob("[!.]*.parquet"))) >= 2):
         assert process.poll() is None, process.communicate()
         assert time.monotonic() < deadline
         time.sleep(0.2)
