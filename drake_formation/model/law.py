@@ -654,7 +654,9 @@ def control_terms(
         K_r,
     )
     acceleration, rho = terms.acceleration, terms.rho
-    mass_rate = tuple(adaptation_gain * acceleration[k] * rho[k] for k in (0, 1))
+    mass_rate = tuple(
+        adaptation_rate(acceleration[k], rho[k], adaptation_gain) for k in (0, 1)
+    )
     return ControlTerms(
         terms.force,
         eps,
