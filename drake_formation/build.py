@@ -292,16 +292,25 @@ class FormationDiagram:
 
     def telemetry(self, data) -> np.ndarray:
         """Returns the logger's (T, width) samples as (T, n, TELEMETRY_SIZE)."""
+        return np.concatenate(
+            [self.telemetry_field(data, name) for name, _ in TELEMETRY_FIELDS], axis=2
+        )
+
+    def telemetry_field(self, data, name: str, rows=slice(None)) -> np.ndarray:
+        """Returns one TELEMETRY_FIELDS entry of the logger's samples
+        ``data[rows]`` ((T, width) samples) as (len(rows), n, size)."""
         data = np.asarray(data)
-        T, n = data.shape[0], self.count
+        n = self.count
         if self.build != "fleet":
-            return data.reshape(T, n, TELEMETRY_SIZE)
+            picked = data[rows]
+            return picked.reshape(len(picked), n, TELEMETRY_SIZE)[
+                :, :, TELEMETRY_SLICES[name]
+            ]
         # The fleet logger holds each field for all robots, field after field.
-        parts, start = [], 0
-        for _, size in TELEMETRY_FIELDS:
-            parts.append(data[:, start : start + size * n].reshape(T, n, size))
-            start += size * n
-        return np.concatenate(parts, axis=2)
+        start = TELEMETRY_SLICES[name].start * n
+        size = dict(TELEMETRY_FIELDS)[name]
+        picked = data[rows, start : start + size * n]
+        return picked.reshape(len(picked), n, size)
 
 
 def _planner(formation, events, controller, *, count, log_period) -> FormationPlanner:

@@ -1,6 +1,9 @@
 """System diagrams of a scenario: DOT text (Graphviz) and SVG rendering.
 
-For a per-robot scenario (``build: per_robot``) three diagrams are drawn:
+Whatever the scenario's ``build``, four diagrams are drawn: three of the
+per-robot build (the readable form, one sub-Diagram per robot) and one of
+the fleet build (the default for running; the same law, one system each
+for all robots):
 
 - ``<name>``: the whole closed loop drawn as a ring (:func:`ring_dot`):
   one box per robot where the formation puts it, the planner at the
@@ -10,10 +13,9 @@ For a per-robot scenario (``build: per_robot``) three diagrams are drawn:
 - ``<name>_full``: the closed loop at full depth, drawn for the scenario
   itself if it has at most :data:`FULL_DEPTH_ROBOTS` robots, otherwise for its
   3-robot variant (:func:`three_robot_variant`), as 20 expanded robots do not
-  fit on a page.
-
-A fleet scenario (``build: fleet``) has no sub-Diagrams; only ``<name>`` is
-drawn, and it is already at full depth.
+  fit on a page;
+- ``<name>_fleet``: the fleet build, which has no sub-Diagrams and so is
+  drawn at full depth for any number of robots.
 
 Every drawing but the ring is Drake's own (with each class named without
 its module path, for narrower boxes). Drake numbers its graph nodes by
@@ -444,33 +446,32 @@ def drake_dot(diagram, max_depth: int | None = None) -> str:
     return f"{HEADER}\n{first}\n{rest}"
 
 
-def _per_robot(scenario):
-    """Returns the scenario drawn with robots as sub-Diagrams."""
-    return scenario.build != "fleet"
+def _built_as(scenario, build):
+    """Returns ``scenario`` with ``build`` (the drawings choose their own)."""
+    return dataclasses.replace(scenario, build=build)
 
 
 def overview_dot(scenario) -> str:
-    """Returns the DOT text of the whole diagram with every robot collapsed
-    to one box: for a per-robot build the ring drawing of :func:`ring_dot`,
-    for a fleet build Drake's own drawing (``max_depth=1``, which is already
-    full depth)."""
-    built = build_diagram(scenario)
-    if _per_robot(scenario):
-        links = law.ring_links(scenario.robots.count, scenario.controller.topology)
-        return ring_dot(built, links)
-    return drake_dot(built.diagram, max_depth=1)
+    """Returns the DOT text of the per-robot build with every robot
+    collapsed to one box: the ring drawing of :func:`ring_dot`."""
+    built = build_diagram(_built_as(scenario, "per_robot"))
+    links = law.ring_links(scenario.robots.count, scenario.controller.topology)
+    return ring_dot(built, links)
+
+
+def fleet_dot(scenario) -> str:
+    """Returns the DOT text of the fleet build: Drake's own drawing, which
+    at ``max_depth=1`` is already full depth."""
+    return drake_dot(build_diagram(_built_as(scenario, "fleet")).diagram, max_depth=1)
 
 
 def robot_dot(scenario, robot: int = 0) -> str:
-    """Returns the DOT text of the inside of ``robot_<robot>``."""
-    if not _per_robot(scenario):
-        raise ScenarioError(
-            "build = fleet has no robot sub-Diagrams; use build = per_robot"
-        )
+    """Returns the DOT text of the inside of ``robot_<robot>`` of the
+    per-robot build."""
     count = scenario.robots.count
     if not (isinstance(robot, int) and 0 <= robot < count):
         raise ValueError(f"robot must be in [0, {count}), got {robot!r}")
-    return drake_dot(build_diagram(scenario).robots[robot])
+    return drake_dot(build_diagram(_built_as(scenario, "per_robot")).robots[robot])
 
 
 def three_robot_variant(scenario):
@@ -518,12 +519,12 @@ def three_robot_variant(scenario):
 
 
 def full_depth_dot(scenario) -> str:
-    """Returns the DOT text of the whole diagram at full depth, of the
+    """Returns the DOT text of the per-robot build at full depth, of the
     scenario if it has at most :data:`FULL_DEPTH_ROBOTS` robots, else of its
     :func:`three_robot_variant`."""
     if scenario.robots.count > FULL_DEPTH_ROBOTS:
         scenario = three_robot_variant(scenario)
-    return drake_dot(build_diagram(scenario).diagram)
+    return drake_dot(build_diagram(_built_as(scenario, "per_robot")).diagram)
 
 
 def file_stem(name: str) -> str:
@@ -536,14 +537,6 @@ def diagram_files(name: str, scenario) -> list[DiagramFile]:
     """Returns the diagrams of one scenario, named after ``name``."""
     stem = file_stem(name)
     n = scenario.robots.count
-    if not _per_robot(scenario):
-        return [
-            DiagramFile(
-                stem,
-                overview_dot(scenario),
-                f"{name}: the fleet build, {n} robots in each system",
-            )
-        ]
     full = (
         f"{n} robots"
         if n <= FULL_DEPTH_ROBOTS
@@ -554,6 +547,11 @@ def diagram_files(name: str, scenario) -> list[DiagramFile]:
         DiagramFile(f"{stem}_robot", robot_dot(scenario), f"{name}: inside robot_0"),
         DiagramFile(
             f"{stem}_full", full_depth_dot(scenario), f"{name}: full depth, {full}"
+        ),
+        DiagramFile(
+            f"{stem}_fleet",
+            fleet_dot(scenario),
+            f"{name}: the fleet build, {n} robots in each system",
         ),
     ]
 

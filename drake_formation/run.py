@@ -121,8 +121,8 @@ def check_scenario(scenario) -> None:
     grid = np.union1d(times, _log_times(scenario.duration, scenario.log_period))
     formation = make_formation(scenario.formation, scenario.robots.count)
     formation.check(grid, axis_tolerance_deg=scenario.formation.axis_tolerance_deg)
-    # About 10^6 robot-times at once, so that large fleets fit in memory.
-    step = max(1, 1_000_000 // formation.count)
+    # About 2.5 10^5 robot-times at once, so that large fleets fit in memory.
+    step = max(1, 250_000 // formation.count)
     with np.errstate(all="ignore"):
         for start in range(0, len(times), step):
             chunk = times[start : start + step]
@@ -180,6 +180,8 @@ def simulate(
     # Advance in chunks (for progress) that end on sample times, so that the
     # integration steps, and hence the results, do not depend on them.
     samples = math.ceil(end / h - 1e-9)
+    # Room for every sample at once: a growing log would copy itself.
+    built.logger.FindMutableLog(context).Reserve(samples + 2)
     chunks = np.unique(np.round(np.linspace(0, samples, min(100, samples) + 1)))
     # A diverging run overflows before the monitor sees it; the monitor
     # reports it (time, robot, quantity), so NumPy's warnings are noise here.
@@ -199,25 +201,49 @@ def simulate(
                 break
             if progress is not None:
                 progress(float(min(t, scenario.duration)))
-    log = built.logger.FindLog(context)
-    data = built.telemetry(np.array(log.data()).T)
-    sample_times = np.array(log.sample_times())
-    if sampled:
-        held = np.zeros(TELEMETRY_SIZE, dtype=bool)
-        for name in HELD_FIELDS:
-            held[TELEMETRY_SLICES[name]] = True
-        shifted = data[:-1].copy()
-        shifted[:, :, held] = data[1:, :, held]
-        data, sample_times = shifted, sample_times[:-1]
     detected = built.planner.abandon_times(built.planner.GetMyContextFromRoot(context))
     t = _log_times(scenario.duration, scenario.log_period)
-    if watch.stop_reason:
-        t = t[t <= sample_times[-1] + 1e-9 * h] if len(sample_times) else t[:0]
-    rows = np.searchsorted(sample_times, t - 1e-9 * h)
-    result = analyze(scenario, t, data[rows], detected=detected)
+    data = _logged_telemetry(
+        built,
+        built.logger.FindLog(context),
+        t,
+        h,
+        sampled,
+        stopped=bool(watch.stop_reason),
+    )
+    t = t[: len(data)]
+    result = analyze(scenario, t, data, detected=detected)
     result.complete = not watch.stop_reason
     result.stop_reason = watch.stop_reason
     return result
+
+
+def _logged_telemetry(built, log, t, h, sampled, *, stopped) -> np.ndarray:
+    """Returns (T', n, TELEMETRY_SIZE): the logged telemetry at the log
+    times ``t`` (T' = T, or fewer when a ``stopped`` run ended early).
+
+    In sampled mode the held fields at t_k are those of the sample after
+    t_k (see ``simulate``). Copied a block of times at a time, so that
+    a large fleet's log is not copied whole.
+    """
+    # The log keeps one sample after another: rows of this view are samples.
+    samples = log.data().T
+    times = np.array(log.sample_times())
+    if sampled:
+        times = times[:-1]
+    if stopped:
+        t = t[t <= times[-1] + 1e-9 * h] if len(times) else t[:0]
+    rows = np.searchsorted(times, t - 1e-9 * h)
+    out = np.empty((len(rows), built.count, TELEMETRY_SIZE))
+    step = max(1, 250_000 // built.count)
+    for name, _ in TELEMETRY_FIELDS:
+        after = int(sampled and name in HELD_FIELDS)
+        for start in range(0, len(rows), step):
+            block = rows[start : start + step] + after
+            out[start : start + len(block), :, TELEMETRY_SLICES[name]] = (
+                built.telemetry_field(samples, name, block)
+            )
+    return out
 
 
 class _Watch:
@@ -264,14 +290,13 @@ def analyze(scenario, t, telemetry, detected=None) -> Result:
     and are re-evaluated; sync errors and V are computed from the logged
     states with the same law functions the controllers use. ``detected``
     (n,) holds when the planner's detection abandoned each robot (inf:
-    never).
+    never). Every quantity at a time depends only on that time's row, so
+    the rows are computed a block at a time (a large fleet's intermediate
+    arrays stay small).
     """
     from drake_formation.scenario import scenario_to_yaml
 
     n = scenario.robots.count
-    ctrl = scenario.controller
-    formation = make_formation(scenario.formation, scenario.robots.count)
-    faults = scenario.planner.faults
     abandon = list(scenario.planner.abandon)
     if detected is not None:
         abandon += [
@@ -281,87 +306,119 @@ def analyze(scenario, t, telemetry, detected=None) -> Result:
     abandon_time = np.full(n, np.inf)
     for item in abandon:
         abandon_time[item.robot] = min(abandon_time[item.robot], item.time)
-    ref = formation.reference(t)
-    stack = {
-        name: getattr(ref, name)
-        for name in ("q_desired", "v_desired", "a_desired", "c", "c_dot", "c_ddot")
-    }
-    active, gain = fleet_status(t, n, faults, abandon)
     x, force, heading_torque, w, mass_estimate = (
         telemetry[..., TELEMETRY_SLICES[name]] for name, _ in TELEMETRY_FIELDS
     )
-    q, v = x[..., layout.POSITION], x[..., layout.VELOCITY]
-    heading_torque = heading_torque[..., 0]
-    force_command = force
-    robots = scenario.robots
-    if robots.drive == "differential_drive":
-        # Only what the wheels deliver reaches the robot (eqs. 45-48).
-        geometry = dict(
-            wheel_radius=robots.wheel_radius, half_wheel_base=robots.half_wheel_base
-        )
-        theta = x[..., layout.HEADING]
-        wheels = law.wheel_torques(
-            force, heading_torque, theta, max_force=scenario.max_forces(), **geometry
-        )
-        force, heading_torque = law.body_wrench(wheels, theta, **geometry)
-    e = stack["q_desired"] - q
-    e_dot = stack["v_desired"] - v
-    terms = law.fleet_synchronous_control(
-        e=e,
-        e_dot=e_dot,
-        v_desired=stack["v_desired"],
-        a_desired=stack["a_desired"],
-        v=v,
-        c=stack["c"],
-        c_dot=stack["c_dot"],
-        c_ddot=stack["c_ddot"],
-        w=w,
-        mass_estimate=mass_estimate,
-        active=active,
-        link_next=law.ring_links(n, ctrl.topology),
-        beta=ctrl.beta,
-        Lambda=ctrl.Lambda,
-        K_eps=ctrl.K_eps,
-        K_r=scenario.K_r_values(),
-        adaptation_gain=ctrl.adaptation_gain,
-    )
-    mass = scenario.masses()
-    mass2 = np.repeat(mass[:, None], 2, axis=1)
-    lyapunov = law.lyapunov(
-        rho=terms.rho,
-        mass=mass2,
-        eps=terms.sync_error,
-        w=w,
-        beta=ctrl.beta,
-        Lambda=ctrl.Lambda,
-        K_eps=ctrl.K_eps,
-        active=active,
-        mass_error=mass2 - mass_estimate,
-        adaptation_gain=ctrl.adaptation_gain,
-    )
+    computed = _Rows(scenario, abandon)
+    step = max(1, 100_000 // max(n, 1))
+    blocks = [slice(k, k + step) for k in range(0, len(t), step)] or [slice(0, 0)]
+    out = {}
+    for block in blocks:
+        part = computed(t[block], telemetry[block])
+        for name, value in part.items():
+            if name not in out:
+                out[name] = np.empty((len(t), *value.shape[1:]), value.dtype)
+            out[name][block] = value
+    if scenario.robots.drive != "differential_drive":
+        out["force"], out["heading_torque"] = force, heading_torque[..., 0]
     return Result(
         t=t,
-        q=q,
-        v=v,
+        q=x[..., layout.POSITION],
+        v=x[..., layout.VELOCITY],
         theta=x[..., layout.HEADING],
         omega=x[..., layout.HEADING_RATE],
-        q_desired=stack["q_desired"],
-        v_desired=stack["v_desired"],
-        position_error=e,
-        sync_error=terms.sync_error,
-        force=force,
-        force_command=force_command,
-        heading_torque=heading_torque,
-        reference_velocity=terms.velocity,
+        force_command=force,
         integral=w,
         mass_estimate=mass_estimate,
-        mass=mass,
-        active=active,
-        actuator_gain=gain,
-        lyapunov=lyapunov,
+        mass=computed.mass,
         abandon_time=abandon_time,
-        theorem1_margin=law.theorem1_margin(
-            stack["c"], stack["c_dot"], mass, scenario.K_r_values()
-        ),
         scenario=scenario_to_yaml(scenario),
+        **out,
     )
+
+
+class _Rows:
+    """The Result's computed quantities at some log times: a callable
+    (t (T,), telemetry (T, n, TELEMETRY_SIZE)) -> {name: (T, ...)}."""
+
+    def __init__(self, scenario, abandon):
+        self.scenario, self.abandon = scenario, abandon
+        n = scenario.robots.count
+        self.formation = make_formation(scenario.formation, n)
+        self.mass = scenario.masses()
+        self.K_r = scenario.K_r_values()
+        self.links = law.ring_links(n, scenario.controller.topology)
+        self.max_force = scenario.max_forces()
+
+    def __call__(self, t, telemetry):
+        scenario, ctrl = self.scenario, self.scenario.controller
+        n = scenario.robots.count
+        ref = self.formation.reference(t)
+        active, gain = fleet_status(t, n, scenario.planner.faults, self.abandon)
+        x, force, heading_torque, w, mass_estimate = (
+            telemetry[..., TELEMETRY_SLICES[name]] for name, _ in TELEMETRY_FIELDS
+        )
+        q, v = x[..., layout.POSITION], x[..., layout.VELOCITY]
+        out = {}
+        robots = scenario.robots
+        if robots.drive == "differential_drive":
+            # Only what the wheels deliver reaches the robot (eqs. 45-48).
+            geometry = dict(
+                wheel_radius=robots.wheel_radius,
+                half_wheel_base=robots.half_wheel_base,
+            )
+            theta = x[..., layout.HEADING]
+            wheels = law.wheel_torques(
+                force,
+                heading_torque[..., 0],
+                theta,
+                max_force=self.max_force,
+                **geometry,
+            )
+            out["force"], out["heading_torque"] = law.body_wrench(
+                wheels, theta, **geometry
+            )
+        e = ref.q_desired - q
+        terms = law.fleet_synchronous_control(
+            e=e,
+            e_dot=ref.v_desired - v,
+            v_desired=ref.v_desired,
+            a_desired=ref.a_desired,
+            v=v,
+            c=ref.c,
+            c_dot=ref.c_dot,
+            c_ddot=ref.c_ddot,
+            w=w,
+            mass_estimate=mass_estimate,
+            active=active,
+            link_next=self.links,
+            beta=ctrl.beta,
+            Lambda=ctrl.Lambda,
+            K_eps=ctrl.K_eps,
+            K_r=self.K_r,
+            adaptation_gain=ctrl.adaptation_gain,
+        )
+        mass2 = np.repeat(self.mass[:, None], 2, axis=1)
+        out["lyapunov"] = law.lyapunov(
+            rho=terms.rho,
+            mass=mass2,
+            eps=terms.sync_error,
+            w=w,
+            beta=ctrl.beta,
+            Lambda=ctrl.Lambda,
+            K_eps=ctrl.K_eps,
+            active=active,
+            mass_error=mass2 - mass_estimate,
+            adaptation_gain=ctrl.adaptation_gain,
+        )
+        return dict(
+            out,
+            q_desired=ref.q_desired,
+            v_desired=ref.v_desired,
+            position_error=e,
+            sync_error=terms.sync_error,
+            reference_velocity=terms.velocity,
+            active=active,
+            actuator_gain=gain,
+            theorem1_margin=law.theorem1_margin(ref.c, ref.c_dot, self.mass, self.K_r),
+        )

@@ -39,7 +39,13 @@ def _scenario(count, *overrides):
     extra = ["formation.phase_deg=[20, 140, 260]"] if count == 3 else []
     return load_scenario(
         name="paper_sync",
-        overrides=[f"robots.count={count}", "robots.mass=1.0", *extra, *overrides],
+        overrides=[
+            f"robots.count={count}",
+            "robots.mass=1.0",
+            "build=per_robot",
+            *extra,
+            *overrides,
+        ],
     )
 
 
@@ -120,10 +126,20 @@ def test_subsystem_names(count):
     assert built.logger.get_input_port().size() == count * TELEMETRY_SIZE
 
 
-def test_default_paper_sync_has_twenty_robots():
-    built = build_diagram(load_scenario(name="paper_sync"))
+def test_per_robot_paper_sync_has_twenty_robots():
+    built = build_diagram(
+        load_scenario(name="paper_sync", overrides=["build=per_robot"])
+    )
     assert len(built.robots) == 20
     assert built.planner.num_output_ports() == 21  # reference_i and fleet_reference
+
+
+def test_the_default_build_is_the_fleet():
+    built = build_diagram(load_scenario(name="paper_sync"))
+    assert built.build == "fleet"
+    assert list(built.robots) == []
+    names = {system.get_name() for system in built.diagram.GetSystems()}
+    assert "sync_controller" in names
 
 
 def test_no_logger_without_log():

@@ -18,7 +18,6 @@ from drake_formation import cli, drawings
 from drake_formation.scenario import (
     PER_ROBOT_FIELDS,
     Scenario,
-    ScenarioError,
     load_scenario,
     select_scenarios,
     validate,
@@ -109,7 +108,7 @@ def test_bundled_scenarios_with_the_same_structure_share_their_files(
     assert sorted(f.stem for f in files) == sorted(
         f"{name}{suffix}"
         for name in ("paper_sync", "paper_triangle")
-        for suffix in ("", "_robot", "_full")
+        for suffix in ("", "_robot", "_full", "_fleet")
     )
 
 
@@ -234,7 +233,8 @@ def test_overview_folds_delays_and_lists_the_planners_inputs():
     # robot_states feeds the planner: listed in its box, not an edge across
     # the ring.
     assert not [e for e in _edges(dot) if e[1] == "planner"]
-    wires = drawings.wires(drawings.build_diagram(scenario).diagram)
+    per_robot = dataclasses.replace(scenario, build="per_robot")
+    wires = drawings.wires(drawings.build_diagram(per_robot).diagram)
     state = [w for w in wires if w.input == "neighbor_state_next"]
     assert [(w.source, w.output, w.delayed) for w in state[:2]] == [
         ("robot_1", "state", True),
@@ -363,17 +363,18 @@ def test_three_robot_variant_keeps_numbers_and_the_events_of_its_robots():
 def test_scenarios_the_variant_used_to_refuse_are_drawn(override):
     scenario = load_scenario(name="paper_sync", overrides=[override])
     files = drawings.diagram_files("mine", scenario)
-    assert [f.stem for f in files] == ["mine", "mine_robot", "mine_full"]
+    assert [f.stem for f in files] == ["mine", "mine_robot", "mine_full", "mine_fleet"]
     assert _robot_names(files[2].dot) == ["robot_0", "robot_1", "robot_2"]
 
 
-def test_fleet_build_draws_one_diagram():
-    (only,) = drawings.diagram_files("fleet", _scenario(4, "build=fleet"))
-    assert only.stem == "fleet"
-    assert "name=sync_controller\n" in only.dot
-    assert _robot_names(only.dot) == []
-    with pytest.raises(ScenarioError, match="no robot sub-Diagrams"):
-        drawings.robot_dot(_scenario(4, "build=fleet"))
+@pytest.mark.parametrize("build", ["fleet", "per_robot"])
+def test_every_scenario_draws_both_builds(build):
+    files = drawings.diagram_files("mine", _scenario(4, f"build={build}"))
+    assert [f.stem for f in files] == ["mine", "mine_robot", "mine_full", "mine_fleet"]
+    assert _robot_names(files[2].dot) == [f"robot_{i}" for i in range(3)]
+    fleet = files[3].dot
+    assert "name=sync_controller\n" in fleet
+    assert _robot_names(fleet) == []
 
 
 def test_normalize_dot_renumbers_ids_and_sorts_edges():
@@ -425,7 +426,7 @@ def test_cli_writes_dot_and_svg(capsys, tmp_path):
         capsys, "diagram", "paper_sync", *SMALL, "--output-dir", str(out_dir)
     )
     assert code == 0, err
-    stems = ["paper_sync", "paper_sync_robot", "paper_sync_full"]
+    stems = ["paper_sync", "paper_sync_robot", "paper_sync_full", "paper_sync_fleet"]
     names = [f"{s}.dot" for s in stems] + [f"{s}.svg" for s in stems]
     assert [line.split(" (")[0] for line in out.splitlines()] == [
         f"wrote {out_dir / name}" for name in names
@@ -515,7 +516,8 @@ def test_cli_without_graphviz_writes_dot_then_fails_in_one_line(
     assert "Graphviz" in err and "apt-get install graphviz" in err
     assert sorted(os.listdir(out_dir)) == [
         "paper_sync.dot",
+        "paper_sync_fleet.dot",
         "paper_sync_full.dot",
         "paper_sync_robot.dot",
     ]
-    assert len(out.splitlines()) == 3
+    assert len(out.splitlines()) == 4

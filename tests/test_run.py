@@ -8,6 +8,8 @@ from drake_formation.model import law
 from drake_formation.model.formation import FormationError
 from drake_formation.run import RESULT_ARRAYS, Result, simulate
 from drake_formation.scenario import load_scenario
+from drake_formation.scenario.schema import BUILDS
+from drake_formation.systems import layout
 
 
 def test_result_arrays_shapes_and_round_trip(small_scenario, tmp_path):
@@ -221,6 +223,28 @@ def test_lyapunov_function_is_non_increasing_in_continuous_mode():
 
 
 @pytest.mark.slow
+def test_continuous_paper_run_at_rk5_keeps_v_within_the_accuracy():
+    # The issue's check as a user runs it: the bundled paper scenario, its
+    # own heading dead band, RK5 at accuracy 1e-8, 1 s. V may rise only by
+    # what the integrator's error control allows.
+    accuracy = 1e-8
+    scenario = load_scenario(
+        name="paper_sync",
+        overrides=[
+            "duration=1",
+            "controller.mode=continuous",
+            "simulator_config.integration_scheme=runge_kutta5",
+            f"simulator_config.accuracy={accuracy}",
+        ],
+    )
+    result = simulate(scenario)
+    assert result.complete, result.stop_reason
+    V = result.lyapunov
+    assert np.max(np.diff(V)) <= accuracy * V[0]
+    assert V[-1] < 0.1 * V[0]
+
+
+@pytest.mark.slow
 def test_paper_sync_beats_nonsync_and_both_converge():
     figures = {}
     for name in ("paper_sync", "paper_nonsync"):
@@ -250,18 +274,23 @@ def test_a_runaway_stops_the_run_and_keeps_what_was_logged(small_scenario, tmp_p
     assert simulate(small_scenario()).complete
 
 
-def test_a_non_finite_state_stops_the_run(small_scenario):
+@pytest.mark.parametrize("build", BUILDS)
+def test_a_non_finite_state_stops_the_run(small_scenario, build):
     # Valid scenarios bound every number, so a runaway is caught first; the
     # monitor's non-finite branch is checked on a state set by hand.
     from drake_formation.build import build_diagram
     from drake_formation.run import _Watch
 
-    built = build_diagram(small_scenario())
+    built = build_diagram(small_scenario(f"build={build}"))
     context = built.diagram.CreateDefaultContext()
     watch = _Watch(built, context, 100.0)
     assert watch(context).severity() == watch(context).Severity.kSucceeded
-    plant = built.plants[2].GetMyMutableContextFromRoot(context)
-    plant.SetContinuousState([0.0, 0.0, 0.0, np.nan, 0.0, 0.0])
+    # Robot 2's x' (the plants hold the robots' states one after another).
+    plant = built.plants[2 if build == "per_robot" else 0]
+    state = plant.GetMyMutableContextFromRoot(context).get_mutable_continuous_state()
+    vector = state.CopyToVector()
+    vector[(2 * layout.STATE_SIZE if build == "fleet" else 0) + 3] = np.nan
+    state.SetFromVector(vector)
     status = watch(context)
     assert status.severity() == status.Severity.kReachedTermination
     assert "robot 2's x' is nan" in watch.stop_reason

@@ -503,8 +503,9 @@ def scenario_to_yaml(scenario: Scenario, name: str | None = None) -> str:
     nested under ``name`` if given; loading it gives an equal Scenario."""
     text = yaml_dump_typed(scenario, schema=Scenario, child_name=name)
     # yaml_dump_typed tags numbers of `list[float] | float` fields as
-    # `!!float '0.1'`; re-emit the same data untagged and compact.
-    plain = _tagged(yaml_load_data(text, private=True))
+    # `!!float '0.1'`; re-emit the same data untagged and compact (with
+    # libyaml: a fleet's lists make the pure-Python parser take seconds).
+    plain = yaml.load(text, Loader=_TagLoader)
     return yaml.dump(plain, Dumper=_TagDumper, sort_keys=False, default_flow_style=None)
 
 
@@ -516,23 +517,27 @@ class _Tagged(dict):
         self.tag = tag
 
 
-class _TagDumper(yaml.SafeDumper):
+_Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_Dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+class _TagLoader(_Loader):
     pass
 
 
+class _TagDumper(_Dumper):
+    pass
+
+
+_TagLoader.add_multi_constructor(
+    "!",
+    lambda loader, suffix, node: _Tagged(
+        "!" + suffix, loader.construct_mapping(node, deep=True)
+    ),
+)
 _TagDumper.add_representer(
     _Tagged, lambda dumper, data: dumper.represent_mapping(data.tag, dict(data))
 )
-
-
-def _tagged(value):
-    """Turns yaml_load_data's {'_tag': ...} mappings back into tagged ones."""
-    if isinstance(value, dict):
-        items = {k: _tagged(v) for k, v in value.items() if k != "_tag"}
-        return _Tagged(value["_tag"], items) if "_tag" in value else items
-    if isinstance(value, list):
-        return [_tagged(v) for v in value]
-    return value
 
 
 def select_scenarios(source=None, *, name=None, overrides=()) -> dict:

@@ -343,10 +343,11 @@ class Scenario:
     log_period: float = 0.005
     # Seed for Monte Carlo studies (reserved), non-negative integer.
     random_seed: int = 0
-    # How the diagram is built: per_robot (a sub-Diagram per robot, the
-    # readable form) or fleet (one system each for all plants, all sync
-    # controllers and all heading controllers; the same law, faster).
-    build: str = "per_robot"
+    # How the diagram is built: fleet (one system each for all plants, all
+    # sync controllers and all heading controllers; the default: the same
+    # numbers, bit for bit, about 6x faster) or per_robot (a sub-Diagram per
+    # robot, the readable form that `drake-formation diagram` draws).
+    build: str = "fleet"
 
     def __eq__(self, other):
         # SimulatorConfig compares by identity; compare its fields instead.
