@@ -345,7 +345,7 @@ class Scenario:
     random_seed: int = 0
     # How the diagram is built: fleet (one system each for all plants, all
     # sync controllers and all heading controllers; the default: the same
-    # numbers, bit for bit, about 6x faster) or per_robot (a sub-Diagram per
+    # numbers, bit for bit, 5x faster) or per_robot (a sub-Diagram per
     # robot, the readable form that `drake-formation diagram` draws).
     build: str = "fleet"
 
