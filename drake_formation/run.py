@@ -379,30 +379,24 @@ class _Rows:
                 wheels, theta, **geometry
             )
         e = ref.q_desired - q
-        terms = law.fleet_synchronous_control(
+        sync_error, velocity, rho = law.fleet_velocity_terms(
             e=e,
             e_dot=ref.v_desired - v,
             v_desired=ref.v_desired,
-            a_desired=ref.a_desired,
             v=v,
             c=ref.c,
             c_dot=ref.c_dot,
-            c_ddot=ref.c_ddot,
             w=w,
-            mass_estimate=mass_estimate,
             active=active,
             link_next=self.links,
             beta=ctrl.beta,
             Lambda=ctrl.Lambda,
-            K_eps=ctrl.K_eps,
-            K_r=self.K_r,
-            adaptation_gain=ctrl.adaptation_gain,
         )
         mass2 = np.repeat(self.mass[:, None], 2, axis=1)
         out["lyapunov"] = law.lyapunov(
-            rho=terms.rho,
+            rho=rho,
             mass=mass2,
-            eps=terms.sync_error,
+            eps=sync_error,
             w=w,
             beta=ctrl.beta,
             Lambda=ctrl.Lambda,
@@ -416,8 +410,8 @@ class _Rows:
             q_desired=ref.q_desired,
             v_desired=ref.v_desired,
             position_error=e,
-            sync_error=terms.sync_error,
-            reference_velocity=terms.velocity,
+            sync_error=sync_error,
+            reference_velocity=velocity,
             active=active,
             actuator_gain=gain,
             theorem1_margin=law.theorem1_margin(ref.c, ref.c_dot, self.mass, self.K_r),

@@ -50,6 +50,36 @@ def _control(
     ), r
 
 
+@pytest.mark.parametrize("topology", ["ring", "chain"])
+def test_fleet_velocity_terms_are_those_of_the_whole_law_bit_for_bit(topology):
+    # analyze computes only these; they must be the controllers' own numbers.
+    formation = _formation()
+    t = np.array([0.05, 0.3, 1.2])
+    q, v, _ = _deviation(t[:, None, None])
+    r = formation.reference(t)
+    q, v = r.q_desired + q, r.v_desired + v
+    w = np.random.default_rng(2).normal(size=q.shape)
+    active = np.ones((len(t), N))
+    active[1, 2] = 0.0
+    terms, _ = _control(formation, t, q, v, w, active=active, topology=topology)
+    eps, velocity, rho = law.fleet_velocity_terms(
+        e=r.q_desired - q,
+        e_dot=r.v_desired - v,
+        v_desired=r.v_desired,
+        v=v,
+        c=r.c,
+        c_dot=r.c_dot,
+        w=w,
+        active=active,
+        link_next=law.ring_links(N, topology),
+        beta=GAINS["beta"],
+        Lambda=GAINS["Lambda"],
+    )
+    np.testing.assert_array_equal(eps, terms.sync_error)
+    np.testing.assert_array_equal(velocity, terms.velocity)
+    np.testing.assert_array_equal(rho, terms.rho)
+
+
 def test_inverse_of_2x2_stack():
     rng = np.random.default_rng(0)
     c = rng.normal(size=(7, 2, 2)) + 3 * np.eye(2)

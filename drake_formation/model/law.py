@@ -158,6 +158,22 @@ class LawTerms(typing.NamedTuple):
     velocity_rate: typing.Any
 
 
+def velocity_terms(e, v_desired, v, c, c_dot, z, s, w, beta, Lambda):
+    """Returns (velocity, rho, c^{-1}) by components: u = c q^d' + c' e
+    + beta s + Lambda E (eq. 10, E = z + beta w of eq. 8), the velocity
+    c^{-1} u (m/s) the law steers the robot to, and rho = c^{-1} r with
+    r = u - c q' (eq. 11), the velocity-level error of Theorem 1 (m/s)."""
+    cv_d, cd_e, c_v = mv(c, v_desired), mv(c_dot, e), mv(c, v)
+    c_inv = inv(c)
+    u, r = [], []
+    for k in (0, 1):
+        E = z[k] + beta * w[k]
+        u_k = cv_d[k] + cd_e[k] + beta * s[k] + Lambda * E
+        u.append(u_k)
+        r.append(u_k - c_v[k])
+    return mv(c_inv, u), mv(c_inv, r), c_inv
+
+
 def law_terms(
     e,
     e_dot,
@@ -181,30 +197,25 @@ def law_terms(
     """:func:`translational_law` by components: vectors are pairs, matrices
     4-tuples, ``mass_estimate`` a pair (the diagonal of M hat); returns
     LawTerms of pairs."""
-    cv_d, cd_e, c_v = mv(c, v_desired), mv(c_dot, e), mv(c, v)
+    velocity, rho, c_inv = velocity_terms(
+        e, v_desired, v, c, c_dot, z, s, w, beta, Lambda
+    )
     cd_vd, c_ad = mv(c_dot, v_desired), mv(c, a_desired)
     cdd_e, cd_ed, cd_v = mv(c_ddot, e), mv(c_dot, e_dot), mv(c_dot, v)
-    c_inv = inv(c)
-    u, r, u_dot, a_dot = [], [], [], []
+    u_dot, a_dot = [], []
     for k in (0, 1):
-        E = z[k] + beta * w[k]
         E_dot = z_dot[k] + beta * s[k]
-        u_k = cv_d[k] + cd_e[k] + beta * s[k] + Lambda * E
-        u.append(u_k)
-        r.append(u_k - c_v[k])
         u_dot_k = (
             cd_vd[k] + c_ad[k] + cdd_e[k] + cd_ed[k] + beta * s_dot[k] + Lambda * E_dot
         )
         u_dot.append(u_dot_k)
         a_dot.append(u_dot_k - cd_v[k])
     acceleration = mv(c_inv, a_dot)
-    rho = mv(c_inv, r)
     coupling = tmv(c, s)
     force = tuple(
         mass_estimate[k] * acceleration[k] + K_r * rho[k] + K_eps * coupling[k]
         for k in (0, 1)
     )
-    velocity = mv(c_inv, u)
     cd_vel = mv(c_dot, velocity)
     velocity_rate = mv(c_inv, (u_dot[0] - cd_vel[0], u_dot[1] - cd_vel[1]))
     return LawTerms(force, acceleration, rho, velocity, velocity_rate)
@@ -570,10 +581,13 @@ def theorem1_margin(c, c_dot, mass, K_r):
     Theorem 1 needs it >= 0 at all times. (c^{-1})' c = -c^{-1} c', so the
     matrix is K_r I + M c^{-1} c'. Shapes: c (..., 2, 2), mass and K_r (...).
     """
-    P = np.matmul(inverse(c), c_dot) * np.asarray(mass, dtype=float)[..., None, None]
-    sym = 0.5 * (P + np.swapaxes(P, -1, -2))
-    # Eigenvalues of a symmetric 2x2 [[p, q], [q, r]] in closed form.
-    p, q, r = sym[..., 0, 0], sym[..., 0, 1], sym[..., 1, 1]
+    a, b, c_, d = inv(split_matrix(c))
+    e, f, g, h = split_matrix(c_dot)
+    mass = np.asarray(mass, dtype=float)
+    # sym(M c^{-1} c') = [[p, q], [q, r]]; its eigenvalues in closed form.
+    p = (a * e + b * g) * mass
+    q = 0.5 * ((a * f + b * h) * mass + (c_ * e + d * g) * mass)
+    r = (c_ * f + d * h) * mass
     smallest = 0.5 * (p + r) - np.sqrt(0.25 * (p - r) ** 2 + q * q)
     return np.asarray(K_r, dtype=float) + smallest
 
@@ -761,13 +775,8 @@ def fleet_synchronous_control(
     their neighbours' laws (Remark 3); their own rows are computed as if their
     own c e were zero, too. Matches :func:`synchronous_control` robot by robot.
     """
-    mask = np.asarray(active, dtype=float)[..., None]
-    z, z_dot = coupled_error(c, c_dot, e, e_dot)
-    z, z_dot = z * mask, z_dot * mask
-    link_prev = ring_shift(np.asarray(link_next, dtype=float)[..., None], 1)[..., 0]
     return synchronous_control(
-        e=e * mask,
-        e_dot=e_dot * mask,
+        **_ring_inputs(e, e_dot, c, c_dot, active, link_next),
         v_desired=v_desired,
         a_desired=a_desired,
         v=v,
@@ -776,19 +785,63 @@ def fleet_synchronous_control(
         c_ddot=c_ddot,
         w=w,
         mass_estimate=mass_estimate,
+        beta=beta,
+        Lambda=Lambda,
+        K_eps=K_eps,
+        K_r=K_r,
+        adaptation_gain=adaptation_gain,
+    )
+
+
+def fleet_velocity_terms(
+    *, e, e_dot, v_desired, v, c, c_dot, w, active, link_next, beta, Lambda
+):
+    """Returns (eps, velocity, rho), arrays (..., n, 2): the sync errors
+    (eq. 7), the reference velocity c^{-1} u (eq. 10) and rho (Theorem 1)
+    of :func:`fleet_synchronous_control`, the same to the last bit, without
+    the rest of the law (forces, rates), for analysis."""
+    ring = _ring_inputs(e, e_dot, c, c_dot, active, link_next)
+    links = (np.asarray(ring.pop("link_next"), dtype=float), ring.pop("link_prev"))
+    pairs = {name: split(np.asarray(x, dtype=float)) for name, x in ring.items()}
+    eps, s, _ = sync_error_terms(
+        *(pairs[name] for name in ("z", "z_dot", "z_next", "z_dot_next")),
+        *(pairs[name] for name in ("z_prev", "z_dot_prev")),
+        *links,
+    )
+    velocity, rho, _ = velocity_terms(
+        pairs["e"],
+        split(np.asarray(v_desired, dtype=float)),
+        split(np.asarray(v, dtype=float)),
+        split_matrix(c),
+        split_matrix(c_dot),
+        pairs["z"],
+        s,
+        split(np.asarray(w, dtype=float)),
+        beta,
+        Lambda,
+    )
+    return join(eps), join(velocity), join(rho)
+
+
+def _ring_inputs(e, e_dot, c, c_dot, active, link_next) -> dict:
+    """The fleet's own and neighbour terms of :func:`synchronous_control`:
+    e, e' and z = c e, z' masked by ``active`` (inactive robots are
+    virtual), the neighbours' z and z' along the ring, and both links."""
+    mask = np.asarray(active, dtype=float)[..., None]
+    z, z_dot = coupled_error(c, c_dot, e, e_dot)
+    z, z_dot = z * mask, z_dot * mask
+    link_prev = ring_shift(np.asarray(link_next, dtype=float)[..., None], 1)[..., 0]
+    return dict(
+        e=e * mask,
+        e_dot=e_dot * mask,
+        z=z,
+        z_dot=z_dot,
         z_next=ring_shift(z, -1),
         z_dot_next=ring_shift(z_dot, -1),
         z_prev=ring_shift(z, 1),
         z_dot_prev=ring_shift(z_dot, 1),
         link_next=link_next,
         link_prev=link_prev,
-        beta=beta,
-        Lambda=Lambda,
-        K_eps=K_eps,
-        K_r=K_r,
-        adaptation_gain=adaptation_gain,
-        z=z,
-        z_dot=z_dot,
     )
 
 
