@@ -131,10 +131,12 @@ def _parser() -> argparse.ArgumentParser:
         "diagram",
         help="draw a scenario's system diagrams (.dot and .svg)",
         description="Write the system diagrams of a scenario as Graphviz .dot "
-        "and .svg: NAME (robots collapsed to one box each), NAME_robot "
-        "(robot_0 inside) and NAME_full (full depth; a 3-robot variant if the "
-        "scenario has more robots). Scenarios whose diagrams equal an earlier "
-        "one's are not written again. Rendering needs Graphviz's `dot`.",
+        "and .svg, whatever its build: of the per-robot build NAME (robots "
+        "collapsed to one box each), NAME_robot (robot_0 inside) and NAME_full "
+        "(full depth; a 3-robot variant if the scenario has more robots), and "
+        "NAME_fleet (the fleet build, which runs by default). Scenarios whose "
+        "diagrams equal an earlier one's are not written again. Rendering "
+        "needs Graphviz's `dot`.",
     )
     _add_scenario(dg, "every bundled scenario", "robots.count=6")
     _add_output_dir(dg, "diagrams", "folder to write into")
@@ -154,7 +156,7 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="only these figures (see --list)",
     )
-    _add_overrides(fg, "override a field of every scenario, e.g. --set build=fleet")
+    _add_overrides(fg, "override a field of every scenario, e.g. --set build=per_robot")
     fg.add_argument("--list", action="store_true", help="list the figure names")
     fg.add_argument("--quiet", action="store_true", help="no progress lines")
 

@@ -51,6 +51,11 @@ RESULT_ARRAYS = {
 }
 
 
+# Robot-times handled at once where a whole run's arrays would be large
+# (checking the formation, copying the log, analyze's intermediates).
+BLOCK = 250_000
+
+
 @dataclasses.dataclass
 class Result:
     """A simulated run: every array of RESULT_ARRAYS plus the scenario text."""
@@ -121,8 +126,8 @@ def check_scenario(scenario) -> None:
     grid = np.union1d(times, _log_times(scenario.duration, scenario.log_period))
     formation = make_formation(scenario.formation, scenario.robots.count)
     formation.check(grid, axis_tolerance_deg=scenario.formation.axis_tolerance_deg)
-    # About 2.5 10^5 robot-times at once, so that large fleets fit in memory.
-    step = max(1, 250_000 // formation.count)
+    # A block of robot-times at a time, so that large fleets fit in memory.
+    step = max(1, BLOCK // formation.count)
     with np.errstate(all="ignore"):
         for start in range(0, len(times), step):
             chunk = times[start : start + step]
@@ -235,7 +240,7 @@ def _logged_telemetry(built, log, t, h, sampled, *, stopped) -> np.ndarray:
         t = t[t <= times[-1] + 1e-9 * h] if len(times) else t[:0]
     rows = np.searchsorted(times, t - 1e-9 * h)
     out = np.empty((len(rows), built.count, TELEMETRY_SIZE))
-    step = max(1, 250_000 // built.count)
+    step = max(1, BLOCK // built.count)
     for name, _ in TELEMETRY_FIELDS:
         after = int(sampled and name in HELD_FIELDS)
         for start in range(0, len(rows), step):
@@ -310,7 +315,7 @@ def analyze(scenario, t, telemetry, detected=None) -> Result:
         telemetry[..., TELEMETRY_SLICES[name]] for name, _ in TELEMETRY_FIELDS
     )
     computed = _Rows(scenario, abandon)
-    step = max(1, 100_000 // max(n, 1))
+    step = max(1, BLOCK // (2 * max(n, 1)))
     blocks = [slice(k, k + step) for k in range(0, len(t), step)] or [slice(0, 0)]
     out = {}
     for block in blocks:

@@ -1,5 +1,7 @@
 """The per-robot and fleet builds run the same law: their results agree."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -25,22 +27,15 @@ COMPARED = (
 def _assert_same(scenario):
     # The same law on floats and on arrays, the same rounding in both
     # plants: the builds agree to the last bit.
-    a = simulate(scenario)
-    b = simulate(load_scenario(data=_with_build(scenario, "fleet")))
+    a = simulate(dataclasses.replace(scenario, build="per_robot"))
+    b = simulate(dataclasses.replace(scenario, build="fleet"))
+    assert "build: per_robot" in a.scenario and "build: fleet" in b.scenario
     for name in COMPARED:
         np.testing.assert_array_equal(getattr(b, name), getattr(a, name), name)
 
 
-def _with_build(scenario, build):
-    from drake_formation.scenario import scenario_to_yaml
-
-    text = scenario_to_yaml(scenario)
-    return text.replace("build: per_robot", f"build: {build}")
-
-
 def test_fleet_diagram_has_one_system_each():
-    scenario = load_scenario(name="paper_sync", overrides=["build=fleet"])
-    built = build_diagram(scenario)
+    built = build_diagram(load_scenario(name="paper_sync"))
     names = sorted(s.get_name() for s in built.diagram.GetSystems())
     assert names == [
         "heading_controller",

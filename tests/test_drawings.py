@@ -367,14 +367,20 @@ def test_scenarios_the_variant_used_to_refuse_are_drawn(override):
     assert _robot_names(files[2].dot) == ["robot_0", "robot_1", "robot_2"]
 
 
-@pytest.mark.parametrize("build", ["fleet", "per_robot"])
-def test_every_scenario_draws_both_builds(build):
-    files = drawings.diagram_files("mine", _scenario(4, f"build={build}"))
-    assert [f.stem for f in files] == ["mine", "mine_robot", "mine_full", "mine_fleet"]
-    assert _robot_names(files[2].dot) == [f"robot_{i}" for i in range(3)]
-    fleet = files[3].dot
-    assert "name=sync_controller\n" in fleet
-    assert _robot_names(fleet) == []
+def test_every_scenario_draws_both_builds_whatever_its_own():
+    drawn = {
+        build: [
+            (f.stem, f.dot)
+            for f in drawings.diagram_files("mine", _scenario(4, f"build={build}"))
+        ]
+        for build in ("fleet", "per_robot")
+    }
+    assert drawn["fleet"] == drawn["per_robot"]
+    files = dict(drawn["fleet"])
+    assert list(files) == ["mine", "mine_robot", "mine_full", "mine_fleet"]
+    assert _robot_names(files["mine_full"]) == [f"robot_{i}" for i in range(3)]
+    assert "name=sync_controller\n" in files["mine_fleet"]
+    assert _robot_names(files["mine_fleet"]) == []
 
 
 def test_normalize_dot_renumbers_ids_and_sorts_edges():

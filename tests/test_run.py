@@ -274,6 +274,40 @@ def test_a_runaway_stops_the_run_and_keeps_what_was_logged(small_scenario, tmp_p
     assert simulate(small_scenario()).complete
 
 
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["controller.mode=continuous", "duration=0.1"],
+        [
+            "robots.drive=differential_drive",
+            "formation.coupling=curve_frame",
+            "planner.abandon=[{robot: 2, time: 0.2}]",
+        ],
+        [  # stopped early by the runaway check
+            "controller.K_r=1",
+            "controller.beta=1000",
+            "controller.K_eps=500",
+            "runaway_position_error=0.3",
+        ],
+    ],
+)
+def test_results_do_not_depend_on_the_block_size(
+    small_scenario, monkeypatch, overrides
+):
+    # simulate copies the log and analyze computes a block of log times at a
+    # time; small blocks split every run into many, unevenly.
+    import drake_formation.run
+
+    whole = simulate(small_scenario(*overrides))
+    monkeypatch.setattr(drake_formation.run, "BLOCK", 24)
+    blocks = simulate(small_scenario(*overrides))
+    assert len(whole.t) > 10
+    assert whole.complete == blocks.complete
+    for name in RESULT_ARRAYS:
+        np.testing.assert_array_equal(getattr(blocks, name), getattr(whole, name), name)
+
+
 @pytest.mark.parametrize("build", BUILDS)
 def test_a_non_finite_state_stops_the_run(small_scenario, build):
     # Valid scenarios bound every number, so a runaway is caught first; the
