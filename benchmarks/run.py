@@ -276,17 +276,10 @@ def _row_derivative(spec):
     starts it, each call at a new time and state (so that no cache entry of
     the previous call is valid)."""
     from drake_formation.build import build_diagram
-    from drake_formation.systems import layout
 
     scenario = scenario_for(spec["n"], spec["duration"], spec["build"], spec["extra"])
-    built = build_diagram(scenario)
-    diagram = built.diagram
-    context = diagram.CreateDefaultContext()
-    context.SetTime(0.0)
-    q0 = scenario.initial_positions()
-    if q0 is None:
-        q0 = built.planner.fleet_reference(0.0)[:, layout.Q_DESIRED]
-    built.set_initial_state(context, q0, scenario.initial_headings_rad())
+    diagram = build_diagram(scenario).diagram
+    context = diagram.CreateDefaultContext()  # the scenario's start
     x0 = context.get_continuous_state_vector().CopyToVector()
     count = spec["evaluations"]
     times = np.linspace(0.0, scenario.duration, count + 10)

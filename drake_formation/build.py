@@ -4,7 +4,7 @@ import dataclasses
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import DiscreteTimeDelay, Multiplexer, VectorLogSink
+from pydrake.systems.primitives import Multiplexer, VectorLogSink
 
 from drake_formation.model import law
 from drake_formation.model.events import links_down
@@ -12,6 +12,7 @@ from drake_formation.model.formation import make_formation
 from drake_formation.systems import layout
 from drake_formation.systems.controllers import FleetSyncController, SyncController
 from drake_formation.systems.heading_controller import HeadingController
+from drake_formation.systems.network import NetworkDelay
 from drake_formation.systems.planner import FormationPlanner
 from drake_formation.systems.plant import (
     DifferentialDrivePlant,
@@ -94,11 +95,14 @@ ROBOT_INPUTS = (
 )
 
 
-def _add_vehicle(builder, sync, robots, ctrl, values: RobotValues, count=1):
-    """Adds the plant (true mass and inertia) and the heading controller (its
-    inertia estimate) of one robot or a fleet that ``sync`` drives, wires
-    them and returns both. ``robots`` and ``ctrl`` are the scenario's
-    ``robots`` and ``controller`` sections; ``values`` the robots' numbers."""
+def _add_vehicle(
+    builder, sync, robots, ctrl, values: RobotValues, initial_state, count=1
+):
+    """Adds the plant (true mass and inertia, starting at ``initial_state``,
+    (count, 6)) and the heading controller (its inertia estimate) of one
+    robot or a fleet that ``sync`` drives, wires them and returns both.
+    ``robots`` and ``ctrl`` are the scenario's ``robots`` and ``controller``
+    sections; ``values`` the robots' numbers."""
     heading = builder.AddNamedSystem(
         "heading_controller",
         HeadingController(
@@ -124,6 +128,7 @@ def _add_vehicle(builder, sync, robots, ctrl, values: RobotValues, count=1):
                 mass=values.mass,
                 rotational_inertia=values.inertia,
                 no_slip=robots.no_slip,
+                initial_state=initial_state,
                 **geometry,
             ),
         )
@@ -144,7 +149,12 @@ def _add_vehicle(builder, sync, robots, ctrl, values: RobotValues, count=1):
     else:
         plant_type = PointMassPlant if count == 1 else FleetPointMassPlant
         plant = builder.AddNamedSystem(
-            "plant", plant_type(mass=values.mass, rotational_inertia=values.inertia)
+            "plant",
+            plant_type(
+                mass=values.mass,
+                rotational_inertia=values.inertia,
+                initial_state=initial_state,
+            ),
         )
         builder.Connect(sync.get_force_output_port(), plant.get_force_input_port())
         builder.Connect(
@@ -193,11 +203,14 @@ def _sync_options(controller, network, values: RobotValues, robots) -> dict:
     )
 
 
-def make_robot(i: int, *, robots, controller, network, values: RobotValues) -> Diagram:
+def make_robot(
+    i: int, *, robots, controller, network, values: RobotValues, initial_state
+) -> Diagram:
     """Returns robot i's Diagram ``robot_<i>``: plant and its two controllers.
 
     ``robots``, ``controller`` and ``network`` are the scenario's sections;
-    ``values`` robot i's numbers (:meth:`RobotValues.row`).
+    ``values`` robot i's numbers (:meth:`RobotValues.row`); ``initial_state``
+    its plant's default state (6,).
 
     Exported inputs: ``reference``, ``neighbor_reference_prev``,
     ``neighbor_reference_next``, ``neighbor_state_prev``,
@@ -214,7 +227,9 @@ def make_robot(i: int, *, robots, controller, network, values: RobotValues) -> D
             **_sync_options(controller, network, values, robots=[i]),
         ),
     )
-    plant, heading = _add_vehicle(builder, sync, robots, controller, values)
+    plant, heading = _add_vehicle(
+        builder, sync, robots, controller, values, initial_state
+    )
     reference = builder.ExportInput(sync.get_reference_input_port(), "reference")
     builder.ConnectInput(reference, heading.get_reference_input_port())
     builder.ExportInput(
@@ -265,10 +280,9 @@ class FormationDiagram:
 
     def set_initial_state(self, root_context, positions, headings) -> None:
         """Puts robots at rest at ``positions`` (n, 2) m and ``headings`` (n,)
-        rad in the diagram's root context."""
-        x = np.zeros((self.count, layout.STATE_SIZE))
-        x[:, layout.POSITION] = positions
-        x[:, layout.HEADING] = headings
+        rad in the diagram's root context (the default Context already holds
+        the scenario's start, :func:`initial_state`)."""
+        x = _at_rest(positions, headings)
         rows = [x] if self.build == "fleet" else list(x[:, None, :])
         for plant, block in zip(self.plants, rows, strict=True):
             plant.GetMyMutableContextFromRoot(root_context).SetContinuousState(
@@ -287,8 +301,8 @@ class FormationDiagram:
             ]
             for delay, block in zip(delays, blocks if delays else [], strict=True):
                 state = delay.GetMyMutableContextFromRoot(root_context)
-                size = state.get_discrete_state_vector().size()
-                state.SetDiscreteState(np.resize(block.ravel(), size))
+                for k in range(delay.steps):
+                    state.SetDiscreteState(k, block.ravel())
 
     def telemetry(self, data) -> np.ndarray:
         """Returns the logger's (T, width) samples as (T, n, TELEMETRY_SIZE)."""
@@ -335,15 +349,32 @@ def logger_period(controller, log_period: float) -> float:
     return controller.period if controller.mode == "sampled" else log_period
 
 
-def _delayed(builder, port, name, *, steps: int, period: float):
-    """Returns ``port``, or a DiscreteTimeDelay of it by ``steps`` control
-    periods of ``period`` s (the neighbour measurements' transport delay)."""
+def _at_rest(positions, headings) -> np.ndarray:
+    x = np.zeros((len(headings), layout.STATE_SIZE))
+    x[:, layout.POSITION] = positions
+    x[:, layout.HEADING] = headings
+    return x
+
+
+def initial_state(scenario, references) -> np.ndarray:
+    """Returns (n, 6): every robot's state at t = 0, at rest at
+    ``robots.initial_position`` or, where the scenario gives none, at its
+    desired position in ``references`` ((n, 20), the planner's at t = 0),
+    with ``robots.initial_heading_deg``."""
+    q0 = scenario.initial_positions()
+    if q0 is None:
+        q0 = references[:, layout.Q_DESIRED]
+    return _at_rest(q0, scenario.initial_headings_rad())
+
+
+def _delayed(builder, port, name, *, steps: int, period: float, initial):
+    """Returns ``port``, or a NetworkDelay of it by ``steps`` control periods
+    of ``period`` s (the neighbour measurements' transport delay) whose
+    buffer starts full of ``initial``."""
     if steps == 0:
         return port
-    # The delay's own update at t_k sees its input before t_k's updates, like
-    # the controllers, so steps - 1 buffered updates make a delay of steps.
     delay = builder.AddNamedSystem(
-        name, DiscreteTimeDelay(period, steps - 1, port.size())
+        name, NetworkDelay(period=period, steps=steps, initial=initial)
     )
     builder.Connect(port, delay.get_input_port())
     return delay.get_output_port()
@@ -371,7 +402,8 @@ def _add_logger(builder, ports, sizes, period: float):
 
 def _add_shared(builder, scenario):
     """Adds what both builds share, the planner and the sensors; returns
-    them and a function that delays a port as the network does."""
+    them and a function that delays a port as the network does (a delayed
+    signal starts as its value at t = 0)."""
     n, ctrl = scenario.robots.count, scenario.controller
     planner = builder.AddNamedSystem(
         "planner",
@@ -390,13 +422,14 @@ def _add_shared(builder, scenario):
         ),
     )
 
-    def delayed(port, name):
+    def delayed(port, name, initial):
         return _delayed(
             builder,
             port,
             name,
             steps=scenario.network.delay_steps,
             period=ctrl.period,
+            initial=initial,
         )
 
     return planner, sensors, delayed
@@ -412,6 +445,11 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
     ``sync_controller`` and one ``heading_controller`` serve all robots with
     the same law. With ``log``, telemetry goes through a Multiplexer into a
     ``logger`` publishing every :func:`logger_period`.
+
+    The diagram's default Context is the scenario's start: the robots at
+    :func:`initial_state`, network delays full of the start. So
+    ``Simulator(diagram)`` with ``ApplySimulatorConfig(
+    scenario.simulator_config, simulator)`` runs what :func:`simulate` runs.
     """
     if scenario.build == "fleet":
         return _build_fleet(scenario, log=log)
@@ -419,6 +457,8 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
     values = RobotValues.of(scenario)
     builder = DiagramBuilder()
     planner, sensors, delayed = _add_shared(builder, scenario)
+    references = planner.fleet_reference(0.0)
+    x0 = initial_state(scenario, references)
     robots = [
         builder.AddSystem(
             make_robot(
@@ -427,17 +467,20 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
                 controller=scenario.controller,
                 network=scenario.network,
                 values=values.row(i),
+                initial_state=x0[i],
             )
         )
         for i in range(n)
     ]
     received = [
-        delayed(robot.GetOutputPort("state"), f"delay_{i}")
+        delayed(robot.GetOutputPort("state"), f"delay_{i}", x0[i])
         for i, robot in enumerate(robots)
     ]
     # What robot j's neighbours know of it: its state and reference, late.
     received_reference = [
-        delayed(planner.get_reference_output_port(i), f"reference_delay_{i}")
+        delayed(
+            planner.get_reference_output_port(i), f"reference_delay_{i}", references[i]
+        )
         for i in range(n)
     ]
     if scenario.planner.detect_position_error > 0:
@@ -480,6 +523,8 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
     values = RobotValues.of(scenario)
     builder = DiagramBuilder()
     planner, sensors, delayed = _add_shared(builder, scenario)
+    references = planner.fleet_reference(0.0)
+    x0 = initial_state(scenario, references)
     sync = builder.AddNamedSystem(
         "sync_controller",
         FleetSyncController(
@@ -488,9 +533,9 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
             **_sync_options(ctrl, network, values, robots=range(n)),
         ),
     )
-    plant, heading = _add_vehicle(builder, sync, scenario.robots, ctrl, values, n)
+    plant, heading = _add_vehicle(builder, sync, scenario.robots, ctrl, values, x0, n)
     builder.Connect(
-        delayed(plant.get_state_output_port(), "delay"),
+        delayed(plant.get_state_output_port(), "delay", x0.ravel()),
         sync.get_neighbor_state_input_port(),
     )
     if scenario.planner.detect_position_error > 0:
@@ -499,7 +544,7 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
         )
     reference = planner.get_fleet_reference_output_port()
     builder.Connect(
-        delayed(reference, "reference_delay"),
+        delayed(reference, "reference_delay", references.ravel()),
         sync.get_neighbor_reference_input_port(),
     )
     builder.Connect(reference, sync.get_reference_input_port())

@@ -38,13 +38,13 @@ import shutil
 import tempfile
 
 import pydot
-from pydrake.systems.primitives import DiscreteTimeDelay
 
 from drake_formation.build import build_diagram
 from drake_formation.model import law
 from drake_formation.model.schedules import Schedule
 from drake_formation.scenario import ScenarioError, validate
 from drake_formation.scenario.schema import PER_ROBOT_FIELDS
+from drake_formation.systems.network import NetworkDelay
 
 # Largest robot count drawn at full depth as is; larger scenarios are drawn
 # at full depth through their 3-robot variant.
@@ -182,7 +182,7 @@ def _edge_key(line: str) -> tuple:
 class Wire:
     """One connection between two direct subsystems of a Diagram, by name.
 
-    A DiscreteTimeDelay in between is folded into the wire: ``source`` and
+    A NetworkDelay in between is folded into the wire: ``source`` and
     ``output`` are what feeds the delay, and ``delayed`` is true.
     """
 
@@ -196,7 +196,7 @@ class Wire:
 
 def wires(diagram) -> list[Wire]:
     """Returns the connections among ``diagram``'s direct subsystems, each
-    DiscreteTimeDelay folded into the wire through it, sorted by destination
+    NetworkDelay folded into the wire through it, sorted by destination
     (natural order of names) and input port."""
     feeds = {
         (system.get_name(), int(port)): (source, int(output))
@@ -205,7 +205,7 @@ def wires(diagram) -> list[Wire]:
     delays = {
         system.get_name(): system
         for system in diagram.GetSystems()
-        if isinstance(system, DiscreteTimeDelay)
+        if isinstance(system, NetworkDelay)
     }
     found = []
     for (destination, port), (source, output) in feeds.items():
@@ -333,7 +333,7 @@ def ring_dot(built, links) -> str:
     systems = [
         system
         for system in diagram.GetSystems()
-        if not isinstance(system, DiscreteTimeDelay)  # folded into the wires
+        if not isinstance(system, NetworkDelay)  # folded into the wires
     ]
     kinds = {system.get_name(): type(system).__name__ for system in systems}
     row = [name for name in kinds if name != planner and name not in index]

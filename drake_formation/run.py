@@ -166,12 +166,8 @@ def simulate(
     built = build_diagram(scenario)
     simulator = Simulator(built.diagram)
     ApplySimulatorConfig(scenario.simulator_config, simulator)
+    # The default Context is the scenario's start (build_diagram).
     context = simulator.get_mutable_context()
-    context.SetTime(0.0)
-    q0 = scenario.initial_positions()
-    if q0 is None:
-        q0 = built.planner.fleet_reference(0.0)[:, layout.Q_DESIRED]
-    built.set_initial_state(context, q0, scenario.initial_headings_rad())
     watch = _Watch(built, context, scenario.runaway_position_error)
     simulator.set_monitor(watch)
     simulator.Initialize()
@@ -260,6 +256,7 @@ class _Watch:
     def __init__(self, built, root_context, bound: float):
         self._built, self._bound = built, bound
         self._contexts = [p.GetMyContextFromRoot(root_context) for p in built.plants]
+        self._planner_context = built.planner.GetMyContextFromRoot(root_context)
         self.stop_reason = ""
 
     def __call__(self, root_context):
@@ -274,7 +271,9 @@ class _Watch:
                 f"t = {t:.6g} s: robot {robot}'s {self.QUANTITIES[k]} is {x[robot, k]}"
             )
         else:
-            q_desired = self._built.planner.fleet_reference(t)[:, layout.Q_DESIRED]
+            q_desired = self._built.planner.fleet_reference(t, self._planner_context)[
+                :, layout.Q_DESIRED
+            ]
             error = np.linalg.norm(q_desired - x[:, layout.POSITION], axis=1)
             robot = int(np.argmax(error))
             if error[robot] > self._bound:

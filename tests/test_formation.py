@@ -348,7 +348,10 @@ def test_planner_references_are_the_formation_and_the_fleet_status():
             axis=-1,
         )
         np.testing.assert_array_equal(planner.references(times), want)
+        context = planner.CreateDefaultContext()
         for k, t in enumerate(times[:-1]):
-            # Twice: the second from the memo of recent times.
+            # Without a memo, then twice through it (the second from the
+            # memo of recent times).
             np.testing.assert_array_equal(planner.fleet_reference(t), want[k])
-            np.testing.assert_array_equal(planner.fleet_reference(t), want[k])
+            np.testing.assert_array_equal(planner.fleet_reference(t, context), want[k])
+            np.testing.assert_array_equal(planner.fleet_reference(t, context), want[k])

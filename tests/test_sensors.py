@@ -44,9 +44,26 @@ def test_noise_is_a_seeded_function_of_the_sample():
     )
 
 
+def test_each_context_keeps_its_own_memo_of_the_draws():
+    system = _noise()
+    first, second = system.CreateDefaultContext(), system.CreateDefaultContext()
+    late = (3 * NOISE_BLOCK + 5) * 0.01
+    a = system.noise(0.37, first).copy()
+    b = system.noise(late, second).copy()
+    # Each Context holds the block it last drew; the other's draw left it.
+    assert system._memo.Eval(first)[0] == 0
+    assert system._memo.Eval(second)[0] == 3
+    np.testing.assert_array_equal(system.noise(0.37, first), a)
+    np.testing.assert_array_equal(system.noise(late, second), b)
+    np.testing.assert_array_equal(a, system.noise(0.37))  # no memo: the same
+    clone = first.Clone()
+    np.testing.assert_array_equal(system.noise(0.37, clone), a)
+
+
 def test_noise_statistics():
     system = _noise(count=50)
-    draws = np.stack([system.noise(k * 0.01) for k in range(2 * NOISE_BLOCK)])
+    context = system.CreateDefaultContext()
+    draws = np.stack([system.noise(k * 0.01, context) for k in range(2 * NOISE_BLOCK)])
     positions = draws[..., [0, 1, 4, 5, 8, 9]]
     velocities = draws[..., [2, 3, 6, 7, 10, 11]]
     assert np.std(positions) == pytest.approx(0.002, rel=0.03)

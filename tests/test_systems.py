@@ -933,6 +933,27 @@ def test_formation_planner_references(t):
     np.testing.assert_allclose(planner.fleet_reference(t), _references(t), atol=ATOL)
 
 
+def test_each_context_keeps_its_own_memo_of_the_references():
+    from drake_formation.systems.planner import REFERENCE_BLOCK
+
+    h = 0.005
+    planner = _planner(sample_period=h)
+    first, second = planner.CreateDefaultContext(), planner.CreateDefaultContext()
+    late = (2 * REFERENCE_BLOCK + 7) * h
+    for context, t in ((first, 0.1), (second, late), (first, 0.1 + h)):
+        context.SetTime(t)
+        np.testing.assert_array_equal(
+            planner.get_fleet_reference_output_port().Eval(context),
+            planner.references(t).ravel(),
+        )
+    assert planner._memo.Eval(first).block == 0
+    assert planner._memo.Eval(second).block == 2
+    # Between samples: remembered per Context too.
+    planner.fleet_reference(0.1234, first)
+    assert 0.1234 in planner._memo.Eval(first).recent
+    assert 0.1234 not in planner._memo.Eval(second).recent
+
+
 def test_formation_planner_faults_and_abandonment_take_effect_at_their_time():
     faults = [Fault(1, 0.8, 0.25), Fault(1, 0.5, 0.4), Fault(0, 0.5, 0.9)]
     abandon = [Abandonment(2, 1.0)]

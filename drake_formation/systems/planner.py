@@ -23,6 +23,15 @@ REFERENCE_BLOCK = 256
 RECENT_TIMES = 8
 
 
+class _Memo:
+    """What one Context remembers of the references, a pure function of time:
+    the block of sample times last computed and the most recent other times."""
+
+    def __init__(self):
+        self.block, self.block_references = None, None
+        self.recent = {}  # time -> references, the most recent last
+
+
 class FormationPlanner(LeafSystem):
     """Every robot's reference: desired motion, coupling, status.
 
@@ -53,8 +62,10 @@ class FormationPlanner(LeafSystem):
     those at the sample times k h are computed REFERENCE_BLOCK at a time in one
     vectorized call and memoized (the controllers read them only there);
     other times are evaluated directly, and the RECENT_TIMES most recent
-    remembered. The status (``active``, ``actuator_gain``) is piecewise
-    constant in time: it is tabulated once, between the events' times.
+    remembered. The memo lives in each Context (a cache entry that nothing
+    invalidates), so Contexts of one diagram do not evict each other's.
+    The status (``active``, ``actuator_gain``) is piecewise constant in
+    time: it is tabulated once, between the events' times.
 
     Args:
         formation: the superellipse formation of all robots.
@@ -79,8 +90,6 @@ class FormationPlanner(LeafSystem):
     ):
         super().__init__()
         self._period = sample_period
-        self._memo = (None, None)  # (block index, its references)
-        self._recent = {}  # time -> references, the most recent last
         self._formation = formation
         self._faults = tuple(faults)
         self._abandon = tuple(abandon)
@@ -110,6 +119,14 @@ class FormationPlanner(LeafSystem):
             n = self._count
             self.DeclareDiscreteState(np.concatenate([np.zeros(n), np.full(n, np.inf)]))
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._watch)
+        self._memo = self.DeclareCacheEntry(
+            "memo",
+            ValueProducer(
+                allocate=Value(object()).Clone,
+                calc=lambda context, value: value.set_value(_Memo()),
+            ),
+            {self.nothing_ticket()},
+        )
         self._fleet = self.DeclareCacheEntry(
             "fleet_reference",
             ValueProducer(
@@ -159,28 +176,32 @@ class FormationPlanner(LeafSystem):
             status[...] = self._status[np.where(np.isnan(t), 0, row)]
         return out
 
-    def fleet_reference(self, t: float) -> np.ndarray:
-        """Returns (n, 20): every robot's reference vector at time t (s)."""
+    def fleet_reference(self, t: float, context=None) -> np.ndarray:
+        """Returns (n, 20): every robot's reference vector at time t (s),
+        through the memo of ``context`` (this system's Context) if given."""
+        t = float(t)
+        if context is None:
+            return self.references(t)
+        memo = self._memo.Eval(context)
         if self._period:
             k = round(t / self._period)
             if abs(t - k * self._period) <= 1e-12 * max(1.0, abs(t)):
                 block, offset = divmod(k, REFERENCE_BLOCK)
-                if self._memo[0] != block:
+                if memo.block != block:
                     times = (
                         block * REFERENCE_BLOCK + np.arange(REFERENCE_BLOCK)
                     ) * self._period
-                    self._memo = (block, self.references(times))
-                return self._memo[1][offset]
-        t = float(t)
-        recent = self._recent.get(t)
+                    memo.block, memo.block_references = block, self.references(times)
+                return memo.block_references[offset]
+        recent = memo.recent.get(t)
         if recent is None:
-            recent = self._recent[t] = self.references(t)
-            if len(self._recent) > RECENT_TIMES:
-                del self._recent[next(iter(self._recent))]
+            recent = memo.recent[t] = self.references(t)
+            if len(memo.recent) > RECENT_TIMES:
+                del memo.recent[next(iter(memo.recent))]
         return recent
 
     def _calc_fleet(self, context, value):
-        reference = self.fleet_reference(context.get_time())
+        reference = self.fleet_reference(context.get_time(), context)
         if self._detect:
             detected = np.isfinite(self.abandon_times(context))
             if np.any(detected):
@@ -203,7 +224,7 @@ class FormationPlanner(LeafSystem):
         state = context.get_discrete_state_vector().value()
         above, abandoned = state[:n], state[n:]
         x = self._states_port.Eval(context).reshape(n, layout.STATE_SIZE)
-        q_desired = self.fleet_reference(t)[:, layout.Q_DESIRED]
+        q_desired = self.fleet_reference(t, context)[:, layout.Q_DESIRED]
         error = np.linalg.norm(q_desired - x[:, layout.POSITION], axis=1)
         over = (error > self._threshold) & np.isinf(abandoned)
         above = np.where(over, above + h, 0.0)

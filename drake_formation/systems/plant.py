@@ -37,9 +37,11 @@ class _Plant(LeafSystem):
     """Planar rigid bodies M q'' = tau_q, I theta'' = tau_theta (eq. 1).
 
     Numeric parameters: [masses (n), rotational inertias (n), geometry...].
+    ``initial_state`` ((n, 6) or (n * 6,); zeros if None) is the default
+    Context's state.
     """
 
-    def __init__(self, mass, rotational_inertia, geometry=()):
+    def __init__(self, mass, rotational_inertia, geometry=(), initial_state=None):
         super().__init__()
         mass = _positive("mass", mass)
         inertia = _positive("rotational_inertia", rotational_inertia)
@@ -52,10 +54,11 @@ class _Plant(LeafSystem):
         self.DeclareNumericParameter(
             BasicVector(np.concatenate([mass, inertia, np.asarray(geometry, float)]))
         )
+        x0 = BasicVector(_initial_state(initial_state, n))
         if n == 1:
-            state_index = self.DeclareContinuousState(3, 3, 0)
+            state_index = self.DeclareContinuousState(x0, 3, 3, 0)
         else:
-            state_index = self.DeclareContinuousState(STATE_SIZE * n)
+            state_index = self.DeclareContinuousState(x0)
         self._state_port = self.DeclareStateOutputPort("state", state_index)
         self._wrench_port = self.DeclareVectorOutputPort(
             "applied_wrench",
@@ -113,6 +116,18 @@ class _Plant(LeafSystem):
         return out
 
 
+def _initial_state(value, count):
+    if value is None:
+        return np.zeros(STATE_SIZE * count)
+    value = np.asarray(value, dtype=float).ravel()
+    if value.size != STATE_SIZE * count:
+        raise ValueError(
+            f"initial_state has {value.size} entries, expected {STATE_SIZE * count} "
+            f"({STATE_SIZE} per robot)"
+        )
+    return value
+
+
 def double_integrator(mass: float, rotational_inertia: float):
     """Returns (A, B, C, D) of one robot's eq. 1 as a linear system: state
     [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s), input [tau_qx,
@@ -147,9 +162,10 @@ class PointMassPlant(Diagram):
     Args:
         mass: m_i, kg (M_i = m_i I).
         rotational_inertia: I_i, kg m^2.
+        initial_state: the default Context's state (6,); zeros if None.
     """
 
-    def __init__(self, *, mass: float, rotational_inertia: float):
+    def __init__(self, *, mass: float, rotational_inertia: float, initial_state=None):
         super().__init__()
         mass = _one(_positive("mass", mass), "mass")
         inertia = _one(
@@ -160,6 +176,7 @@ class PointMassPlant(Diagram):
         dynamics = builder.AddNamedSystem(
             "dynamics", LinearSystem(*double_integrator(mass, inertia))
         )
+        dynamics.configure_default_state(_initial_state(initial_state, 1))
         builder.Connect(wrench.get_output_port(0), dynamics.get_input_port())
         builder.ExportInput(wrench.get_input_port(0), "force")
         builder.ExportInput(wrench.get_input_port(1), "heading_torque")
@@ -201,10 +218,11 @@ class FleetPointMassPlant(_Plant):
     Args:
         mass: m_i, kg; one number, or one per robot.
         rotational_inertia: I_i, kg m^2, shaped like ``mass``.
+        initial_state: the default Context's state, (n, 6); zeros if None.
     """
 
-    def __init__(self, *, mass, rotational_inertia):
-        super().__init__(mass, rotational_inertia)
+    def __init__(self, *, mass, rotational_inertia, initial_state=None):
+        super().__init__(mass, rotational_inertia, initial_state=initial_state)
         self._force_port = self.DeclareVectorInputPort("force", 2 * self.count)
         self._torque_port = self.DeclareVectorInputPort("heading_torque", self.count)
 
@@ -256,6 +274,7 @@ class DifferentialDrivePlant(_Plant):
         mass: kg; rotational_inertia: kg m^2 (one number, or one per robot).
         wheel_radius: r, m. half_wheel_base: R, m (shared by all robots).
         no_slip: whether the wheels hold the robot against sliding sideways.
+        initial_state: the default Context's state, (n, 6); zeros if None.
     """
 
     def __init__(
@@ -266,10 +285,16 @@ class DifferentialDrivePlant(_Plant):
         wheel_radius: float,
         half_wheel_base: float,
         no_slip: bool = False,
+        initial_state=None,
     ):
         _positive("wheel_radius", wheel_radius)
         _positive("half_wheel_base", half_wheel_base)
-        super().__init__(mass, rotational_inertia, (wheel_radius, half_wheel_base))
+        super().__init__(
+            mass,
+            rotational_inertia,
+            (wheel_radius, half_wheel_base),
+            initial_state=initial_state,
+        )
         self._no_slip = bool(no_slip)
         self._wheel_port = self.DeclareVectorInputPort("wheel_torques", 2 * self.count)
 

@@ -1,7 +1,8 @@
 """Measurement noise on what each robot reads of itself and its neighbours."""
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common.value import Value
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 # Each robot's noise vector: own position (2, m) and velocity (2, m/s), then
 # those it reads of robot i-1, then of robot i+1.
@@ -27,9 +28,11 @@ class MeasurementNoise(LeafSystem):
     and to those of robots i-1 and i+1 when it reads them at the sample
     t_k = k h; ``fleet_noise`` is all of them (n x 12). The noise is a pure
     function of k and ``seed``: samples are drawn NOISE_BLOCK at a time from
-    ``numpy.random.default_rng([seed, block])`` and memoized, so every
-    Context and both builds see the same numbers. With both deviations 0 the
-    outputs are constant zeros (state ports that no event updates).
+    ``numpy.random.default_rng([seed, block])`` and memoized in each Context
+    (a cache entry that nothing invalidates), so every Context and both
+    builds see the same numbers and Contexts do not evict each other's.
+    With both deviations 0 the outputs are constant zeros (state ports that
+    no event updates).
 
     Args:
         count: n robots. period: h, s.
@@ -52,7 +55,6 @@ class MeasurementNoise(LeafSystem):
         scale = np.array([position_noise] * 2 + [velocity_noise] * 2)
         self._scale = np.tile(scale, 3)
         self._silent = not np.any(self._scale > 0)
-        self._memo = (None, None)
         if self._silent:
             # Zeros that never change: Drake's own state ports, no Python.
             self._ports = [
@@ -65,12 +67,21 @@ class MeasurementNoise(LeafSystem):
                 "fleet_noise", self.DeclareDiscreteState(NOISE_SIZE * count)
             )
             return
+        # [block index, its draws]
+        self._memo = self.DeclareCacheEntry(
+            "memo",
+            ValueProducer(
+                allocate=Value(object()).Clone,
+                calc=lambda context, value: value.set_value([None, None]),
+            ),
+            {self.nothing_ticket()},
+        )
         self._ports = [
             self.DeclareVectorOutputPort(
                 f"noise_{i}",
                 NOISE_SIZE,
                 lambda context, output, i=i: output.SetFromVector(
-                    self.noise(context.get_time())[i]
+                    self.noise(context.get_time(), context)[i]
                 ),
                 prerequisites_of_calc={self.time_ticket()},
             )
@@ -80,7 +91,7 @@ class MeasurementNoise(LeafSystem):
             "fleet_noise",
             NOISE_SIZE * count,
             lambda context, output: output.SetFromVector(
-                self.noise(context.get_time()).ravel()
+                self.noise(context.get_time(), context).ravel()
             ),
             prerequisites_of_calc={self.time_ticket()},
         )
@@ -91,14 +102,16 @@ class MeasurementNoise(LeafSystem):
     def get_fleet_noise_output_port(self):
         return self._fleet_port
 
-    def noise(self, t: float) -> np.ndarray:
-        """Returns (n, 12): every robot's reading noise at the sample of t."""
+    def noise(self, t: float, context=None) -> np.ndarray:
+        """Returns (n, 12): every robot's reading noise at the sample of t,
+        through the memo of ``context`` (this system's Context) if given."""
         if self._silent:
             return np.zeros((self._count, NOISE_SIZE))
         k = int(np.floor(t / self._period + 1e-9))
         block, offset = divmod(k, NOISE_BLOCK)
-        if self._memo[0] != block:
+        memo = [None, None] if context is None else self._memo.Eval(context)
+        if memo[0] != block:
             rng = np.random.default_rng([self._seed, block])
             draws = rng.standard_normal((NOISE_BLOCK, self._count, NOISE_SIZE))
-            self._memo = (block, draws * self._scale)
-        return self._memo[1][offset]
+            memo[:] = block, draws * self._scale
+        return memo[1][offset]

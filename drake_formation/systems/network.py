@@ -1,0 +1,62 @@
+"""The network between the robots: a transport delay of whole control periods."""
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+
+class NetworkDelay(LeafSystem):
+    """A signal received ``steps`` control periods late (sampled mode).
+
+    .. pydrake_system::
+
+        name: NetworkDelay
+        input_ports:
+        - u
+        output_ports:
+        - delayed_u
+
+    A periodic update every ``period`` h, at t_k = k h (k = 0 included),
+    appends the input to a buffer of ``steps`` samples and drops the oldest;
+    ``delayed_u`` is the oldest, u(t_{k-steps+1}) over [t_k, t_{k+1}). A
+    controller that reads it at t_k sees the pre-update buffer, so it reads
+    u(t_{k-steps}): the delay of docs/equations.md section 11.8. This is
+    Drake's ``DiscreteTimeDelay(period, steps - 1, size)``, whose buffer
+    starts as zeros, with a buffer that starts full of ``initial`` (the
+    signal as it was before t = 0: robots at rest at their start), so that
+    the default Context is the scenario's start.
+
+    The buffer is ``steps`` discrete-state groups, oldest first;
+    ``delayed_u`` is the first group's state port (no Python per read).
+
+    Args:
+        period: h, s.
+        steps: the delay in control periods, >= 1.
+        initial: the buffer's initial samples, (size,).
+    """
+
+    def __init__(self, *, period: float, steps: int, initial):
+        super().__init__()
+        if not steps >= 1:
+            raise ValueError(f"network.delay_steps must be >= 1 here, got {steps!r}")
+        initial = np.asarray(initial, dtype=float)
+        self._steps = int(steps)
+        self._input_port = self.DeclareVectorInputPort("u", initial.size)
+        groups = [self.DeclareDiscreteState(initial) for _ in range(self._steps)]
+        self._output_port = self.DeclareStateOutputPort("delayed_u", groups[0])
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+
+    @property
+    def steps(self) -> int:
+        return self._steps
+
+    def get_input_port(self):
+        return self._input_port
+
+    def get_output_port(self):
+        return self._output_port
+
+    def _update(self, context, discrete_state):
+        buffer = context.get_discrete_state()
+        for k in range(1, self._steps):
+            discrete_state.set_value(k - 1, buffer.value(k))
+        discrete_state.set_value(self._steps - 1, self._input_port.Eval(context))
