@@ -12,7 +12,9 @@ Typical use::
 
 The public API: :func:`load_scenario` (:mod:`drake_formation.scenario`),
 :func:`build_diagram` (:mod:`drake_formation.build`; its ``.diagram`` is the
-Drake Diagram), :func:`simulate` and :class:`Result`
+Drake Diagram), :func:`add_formation` (the closed loop in a DiagramBuilder of
+one's own, with an external force input per robot), :func:`simulate` and
+:class:`Result`
 (:mod:`drake_formation.run`). They are imported on first use, so that
 ``import drake_formation.model`` stays free of Drake.
 """
@@ -27,6 +29,7 @@ _API = {
     "Scenario": "drake_formation.scenario",
     "ScenarioError": "drake_formation.scenario",
     "build_diagram": "drake_formation.build",
+    "add_formation": "drake_formation.build",
     "simulate": "drake_formation.run",
     "Result": "drake_formation.run",
 }

@@ -1,10 +1,15 @@
-"""Wires each robot's sub-Diagram into the ring with the planner."""
+"""Wires each robot's sub-Diagram into the ring with the planner.
+
+:func:`add_formation` adds the closed loop to a user's DiagramBuilder and
+returns its systems and ports; :func:`build_diagram` builds it alone, with
+no external force, as one Diagram.
+"""
 
 import dataclasses
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import Multiplexer, VectorLogSink
+from pydrake.systems.primitives import ConstantVectorSource, Multiplexer, VectorLogSink
 
 from drake_formation.model import law
 from drake_formation.model.events import links_down
@@ -44,6 +49,9 @@ def _slices(fields):
 
 
 TELEMETRY_SLICES = _slices(TELEMETRY_FIELDS)
+
+# The source of build_diagram's zero external forces.
+NO_EXTERNAL_FORCE = "no_external_force"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,6 +100,7 @@ ROBOT_INPUTS = (
     "neighbor_state_prev",
     "neighbor_state_next",
     "measurement_noise",
+    "external_force",
 )
 
 
@@ -214,7 +223,8 @@ def make_robot(
 
     Exported inputs: ``reference``, ``neighbor_reference_prev``,
     ``neighbor_reference_next``, ``neighbor_state_prev``,
-    ``neighbor_state_next``. Exported outputs: ``state`` and ``telemetry``
+    ``neighbor_state_next``, ``measurement_noise`` and ``external_force``
+    (N, on the plant). Exported outputs: ``state`` and ``telemetry``
     (state, commands, integral, mass estimate; see TELEMETRY_FIELDS).
     """
     links = law.ring_links(robots.count, controller.topology)
@@ -248,6 +258,7 @@ def make_robot(
         sync.get_measurement_noise_input_port(), "measurement_noise"
     )
     builder.ConnectInput(noise, heading.get_measurement_noise_input_port())
+    builder.ExportInput(plant.get_external_force_input_port(), "external_force")
     builder.ExportOutput(plant.get_state_output_port(), "state")
 
     telemetry = builder.AddNamedSystem(
@@ -262,21 +273,37 @@ def make_robot(
 
 
 @dataclasses.dataclass
-class FormationDiagram:
-    """The built closed loop and the handles a simulation needs.
+class Formation:
+    """The closed loop's systems in a DiagramBuilder, and its ports.
 
     ``robots`` holds the per-robot sub-Diagrams (empty in the fleet build);
     ``plants`` one plant per robot, or the one fleet plant; ``build`` says
-    which.
+    which. The port lists are per robot in the per-robot build and hold one
+    port for all robots (robot after robot) in the fleet build:
+
+    - ``state_outputs``: [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s),
+      6 per robot;
+    - ``external_force_inputs``: a force on the robot besides its drive's
+      (N), 2 per robot; each must be connected (or fixed) before the
+      Diagram is simulated;
+    - ``telemetry_outputs``: TELEMETRY_FIELDS; per robot in the per-robot
+      build, field after field (each for all robots) in the fleet build:
+      read them with :meth:`telemetry_field`.
+
+    ``delays`` holds the network's NetworkDelay systems, of states
+    (``"state"``) and of references (``"reference"``), one per robot or one.
     """
 
-    diagram: Diagram
     planner: FormationPlanner
     robots: list
     plants: list
     logger: VectorLogSink | None
     build: str
     count: int
+    state_outputs: list
+    external_force_inputs: list
+    telemetry_outputs: list
+    delays: dict
 
     def set_initial_state(self, root_context, positions, headings) -> None:
         """Puts robots at rest at ``positions`` (n, 2) m and ``headings`` (n,)
@@ -293,12 +320,8 @@ class FormationDiagram:
         reference_rows = (
             [references] if self.build == "fleet" else list(references[:, None, :])
         )
-        for prefix, blocks in (("delay", rows), ("reference_delay", reference_rows)):
-            delays = [
-                s
-                for s in self.diagram.GetSystems()
-                if s.get_name() == prefix or s.get_name().startswith(prefix + "_")
-            ]
+        for kind, blocks in (("state", rows), ("reference", reference_rows)):
+            delays = self.delays[kind]
             for delay, block in zip(delays, blocks if delays else [], strict=True):
                 state = delay.GetMyMutableContextFromRoot(root_context)
                 for k in range(delay.steps):
@@ -325,6 +348,15 @@ class FormationDiagram:
         size = dict(TELEMETRY_FIELDS)[name]
         picked = data[rows, start : start + size * n]
         return picked.reshape(len(picked), n, size)
+
+
+@dataclasses.dataclass
+class FormationDiagram(Formation):
+    """The closed loop built alone (:func:`build_diagram`): its ``diagram``
+    and the handles of :class:`Formation`, whose external force inputs are
+    fed zeros."""
+
+    diagram: Diagram
 
 
 def _planner(formation, events, controller, *, count, log_period) -> FormationPlanner:
@@ -367,15 +399,16 @@ def initial_state(scenario, references) -> np.ndarray:
     return _at_rest(q0, scenario.initial_headings_rad())
 
 
-def _delayed(builder, port, name, *, steps: int, period: float, initial):
+def _delayed(builder, port, name, *, steps: int, period: float, initial, delays):
     """Returns ``port``, or a NetworkDelay of it by ``steps`` control periods
     of ``period`` s (the neighbour measurements' transport delay) whose
-    buffer starts full of ``initial``."""
+    buffer starts full of ``initial``, appended to the list ``delays``."""
     if steps == 0:
         return port
     delay = builder.AddNamedSystem(
         name, NetworkDelay(period=period, steps=steps, initial=initial)
     )
+    delays.append(delay)
     builder.Connect(port, delay.get_input_port())
     return delay.get_output_port()
 
@@ -391,19 +424,23 @@ def _sensors(measurement, *, count: int, period: float, seed: int) -> Measuremen
     )
 
 
-def _add_logger(builder, ports, sizes, period: float):
-    mux = builder.AddNamedSystem("telemetry", Multiplexer(list(sizes)))
+def _mux(builder, ports, name):
+    mux = builder.AddNamedSystem(name, Multiplexer([port.size() for port in ports]))
     for k, port in enumerate(ports):
         builder.Connect(port, mux.get_input_port(k))
-    logger = builder.AddNamedSystem("logger", VectorLogSink(sum(sizes), period))
-    builder.Connect(mux.get_output_port(0), logger.get_input_port())
+    return mux.get_output_port(0)
+
+
+def _add_logger(builder, port, period: float):
+    logger = builder.AddNamedSystem("logger", VectorLogSink(port.size(), period))
+    builder.Connect(port, logger.get_input_port())
     return logger
 
 
 def _add_shared(builder, scenario):
     """Adds what both builds share, the planner and the sensors; returns
-    them and a function that delays a port as the network does (a delayed
-    signal starts as its value at t = 0)."""
+    them, a function that delays a port as the network does (a delayed
+    signal starts as its value at t = 0) and the delays it adds, by kind."""
     n, ctrl = scenario.robots.count, scenario.controller
     planner = builder.AddNamedSystem(
         "planner",
@@ -422,6 +459,8 @@ def _add_shared(builder, scenario):
         ),
     )
 
+    delays = {"state": [], "reference": []}
+
     def delayed(port, name, initial):
         return _delayed(
             builder,
@@ -430,33 +469,67 @@ def _add_shared(builder, scenario):
             steps=scenario.network.delay_steps,
             period=ctrl.period,
             initial=initial,
+            delays=delays["reference" if name.startswith("reference") else "state"],
         )
 
-    return planner, sensors, delayed
+    return planner, sensors, delayed, delays
 
 
 def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
-    """Builds the closed loop of a scenario as one Diagram.
-
-    ``scenario.build == "per_robot"``: robots are sub-Diagrams ``robot_<i>``;
-    robot i's synchronous controller reads robots i-1 and i+1 (modulo n; an
-    open chain still wires them and zeroes the missing link in the law) and
-    the planner's references of all three. ``"fleet"``: one ``plant``, one
-    ``sync_controller`` and one ``heading_controller`` serve all robots with
-    the same law. With ``log``, telemetry goes through a Multiplexer into a
-    ``logger`` publishing every :func:`logger_period`.
+    """Builds the closed loop of a scenario alone as one Diagram ``formation``:
+    :func:`add_formation` with zeros (``no_external_force``) into the external
+    force inputs. The Diagram exports the state outputs (``state_<i>`` per
+    robot, or ``state``) and the telemetry outputs (``telemetry_<i>``, or
+    ``telemetry``), so it can sit in a user's own Diagram; to drive the
+    robots with forces of one's own, call :func:`add_formation` instead.
 
     The diagram's default Context is the scenario's start: the robots at
     :func:`initial_state`, network delays full of the start. So
     ``Simulator(diagram)`` with ``ApplySimulatorConfig(
     scenario.simulator_config, simulator)`` runs what :func:`simulate` runs.
     """
+    builder = DiagramBuilder()
+    formation = add_formation(builder, scenario, log=log)
+    size = formation.external_force_inputs[0].size()
+    zero = builder.AddNamedSystem(
+        NO_EXTERNAL_FORCE, ConstantVectorSource(np.zeros(size))
+    )
+    for port in formation.external_force_inputs:
+        builder.Connect(zero.get_output_port(), port)
+    for kind, ports in (
+        ("state", formation.state_outputs),
+        ("telemetry", formation.telemetry_outputs),
+    ):
+        for i, port in enumerate(ports):
+            builder.ExportOutput(port, kind if len(ports) == 1 else f"{kind}_{i}")
+    diagram = builder.Build()
+    diagram.set_name("formation")
+    return FormationDiagram(
+        **{f.name: getattr(formation, f.name) for f in dataclasses.fields(formation)},
+        diagram=diagram,
+    )
+
+
+def add_formation(builder, scenario, *, log: bool = True) -> Formation:
+    """Adds the closed loop of a scenario to ``builder`` and returns its
+    systems and ports (:class:`Formation`); connect its external force
+    inputs before building.
+
+    ``scenario.build == "per_robot"``: robots are sub-Diagrams ``robot_<i>``;
+    robot i's synchronous controller reads robots i-1 and i+1 (modulo n; an
+    open chain still wires them and zeroes the missing link in the law) and
+    the planner's references of all three. ``"fleet"``: one ``plant``, one
+    ``sync_controller`` and one ``heading_controller`` serve all robots with
+    the same law. With ``log``, telemetry goes through a Multiplexer
+    ``telemetry`` into a ``logger`` publishing every :func:`logger_period`.
+    The systems' names (``planner``, ``sensors``, ``robot_<i>``, ``logger``,
+    ...) must be free in ``builder``.
+    """
     if scenario.build == "fleet":
-        return _build_fleet(scenario, log=log)
+        return _add_fleet(builder, scenario, log=log)
     n = scenario.robots.count
     values = RobotValues.of(scenario)
-    builder = DiagramBuilder()
-    planner, sensors, delayed = _add_shared(builder, scenario)
+    planner, sensors, delayed, delays = _add_shared(builder, scenario)
     references = planner.fleet_reference(0.0)
     x0 = initial_state(scenario, references)
     robots = [
@@ -503,26 +576,33 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
             ("measurement_noise", sensors.get_noise_output_port(i)),
         ):
             builder.Connect(source, robot.GetInputPort(port))
+    telemetry = [r.GetOutputPort("telemetry") for r in robots]
     logger = None
     if log:
         logger = _add_logger(
             builder,
-            [r.GetOutputPort("telemetry") for r in robots],
-            [TELEMETRY_SIZE] * n,
+            _mux(builder, telemetry, "telemetry"),
             logger_period(scenario.controller, scenario.log_period),
         )
-    diagram = builder.Build()
-    diagram.set_name("formation")
-    plants = [r.GetSubsystemByName("plant") for r in robots]
-    return FormationDiagram(diagram, planner, robots, plants, logger, "per_robot", n)
+    return Formation(
+        planner=planner,
+        robots=robots,
+        plants=[r.GetSubsystemByName("plant") for r in robots],
+        logger=logger,
+        build="per_robot",
+        count=n,
+        state_outputs=[r.GetOutputPort("state") for r in robots],
+        external_force_inputs=[r.GetInputPort("external_force") for r in robots],
+        telemetry_outputs=telemetry,
+        delays=delays,
+    )
 
 
-def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
+def _add_fleet(builder, scenario, *, log: bool) -> Formation:
     n = scenario.robots.count
     ctrl, network = scenario.controller, scenario.network
     values = RobotValues.of(scenario)
-    builder = DiagramBuilder()
-    planner, sensors, delayed = _add_shared(builder, scenario)
+    planner, sensors, delayed, delays = _add_shared(builder, scenario)
     references = planner.fleet_reference(0.0)
     x0 = initial_state(scenario, references)
     sync = builder.AddNamedSystem(
@@ -552,14 +632,21 @@ def _build_fleet(scenario, *, log: bool) -> FormationDiagram:
     noise = sensors.get_fleet_noise_output_port()
     builder.Connect(noise, sync.get_measurement_noise_input_port())
     builder.Connect(noise, heading.get_measurement_noise_input_port())
+    telemetry = _mux(builder, _telemetry_ports(plant, sync, heading), "telemetry")
     logger = None
     if log:
         logger = _add_logger(
-            builder,
-            _telemetry_ports(plant, sync, heading),
-            [size * n for _, size in TELEMETRY_FIELDS],
-            logger_period(ctrl, scenario.log_period),
+            builder, telemetry, logger_period(ctrl, scenario.log_period)
         )
-    diagram = builder.Build()
-    diagram.set_name("formation")
-    return FormationDiagram(diagram, planner, [], [plant], logger, "fleet", n)
+    return Formation(
+        planner=planner,
+        robots=[],
+        plants=[plant],
+        logger=logger,
+        build="fleet",
+        count=n,
+        state_outputs=[plant.get_state_output_port()],
+        external_force_inputs=[plant.get_external_force_input_port()],
+        telemetry_outputs=[telemetry],
+        delays=delays,
+    )

@@ -39,7 +39,7 @@ import tempfile
 
 import pydot
 
-from drake_formation.build import build_diagram
+from drake_formation.build import NO_EXTERNAL_FORCE, build_diagram
 from drake_formation.model import law
 from drake_formation.model.schedules import Schedule
 from drake_formation.scenario import ScenarioError, validate
@@ -330,10 +330,13 @@ def ring_dot(built, links) -> str:
     robots = [robot.get_name() for robot in built.robots]
     index = {name: i for i, name in enumerate(robots)}
     planner = built.planner.get_name()
+    # Delays are folded into the wires; the zeros into the robots' external
+    # force inputs are left out (they would add a box and n wires).
     systems = [
         system
         for system in diagram.GetSystems()
-        if not isinstance(system, NetworkDelay)  # folded into the wires
+        if not isinstance(system, NetworkDelay)
+        and system.get_name() != NO_EXTERNAL_FORCE
     ]
     kinds = {system.get_name(): type(system).__name__ for system in systems}
     row = [name for name in kinds if name != planner and name not in index]
@@ -341,6 +344,8 @@ def ring_dot(built, links) -> str:
     spokes, drawn = [], []
     listed: dict[str, list[Wire]] = {name: [] for name in [planner, *row]}
     for wire in wires(diagram):
+        if wire.source == NO_EXTERNAL_FORCE:
+            continue
         if wire.source in index and wire.destination in index:
             pair = tuple(sorted((wire.source, wire.destination), key=index.get))
             ring.setdefault(pair, []).append(wire)

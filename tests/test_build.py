@@ -80,6 +80,7 @@ def _ring_connections(n):
         expected[(robot, "neighbor_state_prev")] = (f"robot_{prev}", "state")
         expected[(robot, "neighbor_state_next")] = (f"robot_{next_}", "state")
         expected[(robot, "measurement_noise")] = ("sensors", f"noise_{i}")
+        expected[(robot, "external_force")] = ("no_external_force", "y0")
         expected[("telemetry", f"u{i}")] = (robot, "telemetry")
     expected[("logger", "data")] = ("telemetry", "y0")
     return expected
@@ -117,7 +118,7 @@ def test_subsystem_names(count):
     names = [system.get_name() for system in built.diagram.GetSystems()]
     robots = [f"robot_{i}" for i in range(count)]
     assert sorted(names) == sorted(
-        ["planner", "sensors", *robots, "telemetry", "logger"]
+        ["planner", "sensors", *robots, "telemetry", "logger", "no_external_force"]
     )
     assert [robot.get_name() for robot in built.robots] == robots
     assert isinstance(built.planner, FormationPlanner)
@@ -145,7 +146,14 @@ def test_the_default_build_is_the_fleet():
 def test_no_logger_without_log():
     built = build_diagram(_scenario(3), log=False)
     names = {system.get_name() for system in built.diagram.GetSystems()}
-    assert names == {"planner", "sensors", "robot_0", "robot_1", "robot_2"}
+    assert names == {
+        "planner",
+        "sensors",
+        "robot_0",
+        "robot_1",
+        "robot_2",
+        "no_external_force",
+    }
     assert built.logger is None
 
 
@@ -175,7 +183,9 @@ def test_robot_subdiagram(drive, plant_type):
         assert inputs == list(ROBOT_INPUTS)
         for name in ROBOT_INPUTS:
             size = (
-                NOISE_SIZE
+                2
+                if name == "external_force"
+                else NOISE_SIZE
                 if name == "measurement_noise"
                 else layout.STATE_SIZE
                 if "state" in name
@@ -237,8 +247,9 @@ def test_robot_internal_wiring(drive):
         ("heading_controller", "reference"),
         ("sync_controller", "reference"),
     ]
-    for name in ROBOT_INPUTS[1:-1]:
+    for name in ROBOT_INPUTS[1:-2]:
         assert exported(name) == [("sync_controller", name)]
+    assert exported("external_force") == [("plant", "external_force")]
     assert exported("measurement_noise") == [
         ("heading_controller", "measurement_noise"),
         ("sync_controller", "measurement_noise"),

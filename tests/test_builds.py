@@ -40,6 +40,7 @@ def test_fleet_diagram_has_one_system_each():
     assert names == [
         "heading_controller",
         "logger",
+        "no_external_force",
         "planner",
         "plant",
         "sensors",

@@ -1,12 +1,15 @@
 """The closed loop used as a Drake user uses a Diagram: its default Context,
-a Simulator of one's own."""
+a Simulator of one's own, the loop in one's own DiagramBuilder with forces
+of one's own."""
 
 import numpy as np
 import pytest
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
 
-from drake_formation import build_diagram, simulate
-from drake_formation.build import initial_state
+from drake_formation import add_formation, build_diagram, simulate
+from drake_formation.build import Formation, FormationDiagram, initial_state
 from drake_formation.run import _log_times
 from drake_formation.systems import layout
 from drake_formation.systems.network import NetworkDelay
@@ -125,3 +128,98 @@ def test_set_initial_state_moves_the_robots_as_the_scenario_would(small_scenario
         ApplySimulatorConfig(moved.simulator_config, simulator)
         simulator.AdvanceTo(0.2)
     np.testing.assert_array_equal(_states(built, context), _states(expected, reference))
+
+
+def _with_external_force(scenario, force_of):
+    """Simulates ``scenario`` in a user's DiagramBuilder, robot i pushed by
+    the constant ``force_of(i)`` (N); returns the Formation and the root
+    Context at the end."""
+    builder = DiagramBuilder()
+    formation = add_formation(builder, scenario)
+    forces = np.array([force_of(i) for i in range(scenario.robots.count)], float)
+    blocks = [forces] if formation.build == "fleet" else list(forces[:, None, :])
+    for port, block in zip(formation.external_force_inputs, blocks, strict=True):
+        source = builder.AddSystem(ConstantVectorSource(block.ravel()))
+        builder.Connect(source.get_output_port(), port)
+    simulator = Simulator(builder.Build())
+    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    simulator.AdvanceTo(scenario.duration)
+    return formation, simulator.get_context()
+
+
+@pytest.mark.parametrize("build", ["per_robot", "fleet"])
+def test_add_formation_with_no_external_force_is_build_diagram(small_scenario, build):
+    scenario = small_scenario(f"build={build}", "duration=0.2")
+    formation, context = _with_external_force(scenario, lambda i: [0.0, 0.0])
+    built = build_diagram(scenario)
+    simulator = Simulator(built.diagram)
+    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    simulator.AdvanceTo(0.2)
+    np.testing.assert_array_equal(
+        formation.logger.FindLog(context).data(),
+        built.logger.FindLog(simulator.get_context()).data(),
+    )
+    assert isinstance(formation, Formation)
+    assert not isinstance(formation, FormationDiagram)
+
+
+@pytest.mark.parametrize("build", ["per_robot", "fleet"])
+@pytest.mark.parametrize("drive", ["point_mass", "differential_drive"])
+def test_an_external_force_accelerates_its_robot_by_force_over_mass(
+    small_scenario, build, drive
+):
+    """Over the first control period every command is the undisturbed one,
+    so robot 1's velocity differs by F h / m (F its push) and no other
+    robot's by anything."""
+    h = 0.005
+    push = np.array([0.8, -0.3])
+    scenario = small_scenario(
+        f"build={build}", f"robots.drive={drive}", f"duration={h}", "robots.mass=2.0"
+    )
+    pushed, context = _with_external_force(
+        scenario, lambda i: push if i == 1 else [0.0, 0.0]
+    )
+    still, still_context = _with_external_force(scenario, lambda i: [0.0, 0.0])
+    dv = _states(pushed, context) - _states(still, still_context)
+    np.testing.assert_allclose(dv[1, layout.VELOCITY], push * h / 2.0, rtol=1e-9)
+    np.testing.assert_allclose(dv[1, layout.POSITION], push * h**2 / 4.0, rtol=1e-6)
+    np.testing.assert_array_equal(np.delete(dv, 1, axis=0), 0.0)
+
+
+def test_both_builds_agree_under_an_external_force(small_scenario):
+    results = []
+    for build in ("per_robot", "fleet"):
+        scenario = small_scenario(f"build={build}", "duration=0.3")
+        formation, context = _with_external_force(
+            scenario, lambda i: [0.5 * np.cos(i), 0.2 * i]
+        )
+        data = formation.logger.FindLog(context).data().T
+        results.append(formation.telemetry(data))
+    np.testing.assert_array_equal(results[0], results[1])
+
+
+def test_the_built_diagram_exports_states_and_telemetry(small_scenario):
+    for build, names in (
+        (
+            "per_robot",
+            [*(f"state_{i}" for i in range(4)), *(f"telemetry_{i}" for i in range(4))],
+        ),
+        ("fleet", ["state", "telemetry"]),
+    ):
+        built = build_diagram(small_scenario(f"build={build}"))
+        diagram = built.diagram
+        assert diagram.num_input_ports() == 0
+        outputs = [
+            diagram.get_output_port(k).get_name()
+            for k in range(diagram.num_output_ports())
+        ]
+        assert outputs == names
+        context = diagram.CreateDefaultContext()
+        states = np.concatenate(
+            [
+                diagram.GetOutputPort(name).Eval(context)
+                for name in names
+                if "state" in name
+            ]
+        )
+        np.testing.assert_array_equal(states, _states(built, context).ravel())

@@ -225,11 +225,12 @@ def test_point_mass_plant_ports():
     plant = PointMassPlant(mass=1.5, rotational_inertia=0.2)
     _assert_ports(
         plant,
-        {"force": 2, "heading_torque": 1},
+        {"force": 2, "heading_torque": 1, "external_force": 2},
         {"state": layout.STATE_SIZE, "applied_wrench": layout.WRENCH_SIZE},
     )
     _assert_accessor(plant.get_force_input_port(), "force")
     _assert_accessor(plant.get_heading_torque_input_port(), "heading_torque")
+    _assert_accessor(plant.get_external_force_input_port(), "external_force")
     _assert_accessor(plant.get_state_output_port(), "state")
     _assert_accessor(plant.get_applied_wrench_output_port(), "applied_wrench")
     assert plant.num_continuous_states() == layout.STATE_SIZE
@@ -245,13 +246,17 @@ def test_point_mass_plant_ports():
 )
 def test_point_mass_plant_derivatives(x, force, torque):
     mass, inertia = 1.5, 0.2
+    external = np.array([0.4, -0.1])
     plant = PointMassPlant(mass=mass, rotational_inertia=inertia)
     context = plant.CreateDefaultContext()
     context.SetContinuousState(x)
     plant.get_force_input_port().FixValue(context, force)
     plant.get_heading_torque_input_port().FixValue(context, [torque])
+    plant.get_external_force_input_port().FixValue(context, external)
     x = np.asarray(x)
-    expected = np.concatenate([x[3:6], np.asarray(force) / mass, [torque / inertia]])
+    expected = np.concatenate(
+        [x[3:6], (np.asarray(force) + external) / mass, [torque / inertia]]
+    )
     np.testing.assert_allclose(
         plant.EvalTimeDerivatives(context).CopyToVector(), expected, atol=ATOL
     )
@@ -269,15 +274,17 @@ def test_point_mass_plant_simulation_under_constant_force():
     force, torque = np.array([0.6, -0.9]), 0.05
     x0 = np.array([1.0, -2.0, 0.3, 0.2, 0.1, -0.4])
     t = 0.5
+    external = np.array([0.1, 0.2])
     plant = PointMassPlant(mass=mass, rotational_inertia=inertia)
     simulator = Simulator(plant)
     context = simulator.get_mutable_context()
     context.SetContinuousState(x0)
     plant.get_force_input_port().FixValue(context, force)
     plant.get_heading_torque_input_port().FixValue(context, [torque])
+    plant.get_external_force_input_port().FixValue(context, external)
     simulator.AdvanceTo(t)
     x = context.get_continuous_state_vector().CopyToVector()
-    acceleration = np.concatenate([force / mass, [torque / inertia]])
+    acceleration = np.concatenate([(force + external) / mass, [torque / inertia]])
     # Constant acceleration: every Runge-Kutta step of order >= 2 is exact.
     np.testing.assert_allclose(
         x[0:3], x0[0:3] + x0[3:6] * t + 0.5 * acceleration * t**2, atol=1e-10
@@ -299,10 +306,11 @@ def test_differential_drive_plant_ports():
     plant = _diff_drive()
     _assert_ports(
         plant,
-        {"wheel_torques": 2},
+        {"wheel_torques": 2, "external_force": 2},
         {"state": layout.STATE_SIZE, "applied_wrench": layout.WRENCH_SIZE},
     )
     _assert_accessor(plant.get_wheel_torques_input_port(), "wheel_torques")
+    _assert_accessor(plant.get_external_force_input_port(), "external_force")
     _assert_accessor(plant.get_state_output_port(), "state")
     _assert_accessor(plant.get_applied_wrench_output_port(), "applied_wrench")
 
@@ -320,12 +328,16 @@ def test_differential_drive_plant_derivatives(theta, no_slip):
     x = np.array([0.5, -1.0, theta, 0.3, -0.2, 0.9])
     context.SetContinuousState(x)
     plant.get_wheel_torques_input_port().FixValue(context, [tau_l, tau_r])
+    external = np.array([0.3, -0.2])
+    plant.get_external_force_input_port().FixValue(context, external)
     force = np.array([np.cos(theta), np.sin(theta)]) * (tau_l + tau_r) / r
     torque = R / r * (tau_l - tau_r)
     ground = law.no_slip_force(mass, theta, x[3:5], x[5]) if no_slip else 0.0
     np.testing.assert_allclose(
         plant.EvalTimeDerivatives(context).CopyToVector(),
-        np.concatenate([x[3:6], (force + ground) / mass, [torque / inertia]]),
+        np.concatenate(
+            [x[3:6], (force + external + ground) / mass, [torque / inertia]]
+        ),
         atol=ATOL,
     )
     np.testing.assert_allclose(
@@ -347,6 +359,7 @@ def test_differential_drive_plant_turning_under_constant_wheel_torques(no_slip):
     context = simulator.get_mutable_context()
     context.SetContinuousState([0.0, 0.0, 0.0, 0.0, 0.05, 0.0])  # sideways
     plant.get_wheel_torques_input_port().FixValue(context, [tau_l, tau_r])
+    plant.get_external_force_input_port().FixValue(context, [0.0, 0.0])
     simulator.get_mutable_integrator().set_target_accuracy(1e-10)
     simulator.AdvanceTo(1.0)
     x = context.get_continuous_state_vector().CopyToVector()

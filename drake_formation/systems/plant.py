@@ -1,5 +1,10 @@
 """Robot plants: the point mass of eq. 1 and its differential-drive variant.
 
+Every plant also has an ``external_force`` input (2 per robot, N): a force
+from outside the robot (wind, a push, a tether) added to what its drive
+applies; ``build_diagram`` feeds it zeros, ``add_formation`` leaves it to
+the user.
+
 :class:`PointMassPlant` is one robot, a Diagram of Drake's C++ primitives
 (the double integrator is linear). :class:`FleetPointMassPlant` and
 :class:`DifferentialDrivePlant` model one robot or, with array parameters,
@@ -75,6 +80,15 @@ class _Plant(LeafSystem):
     def count(self) -> int:
         return self._count
 
+    def _declare_external_force(self):
+        # After the subclass's own inputs, so that it is the last input.
+        self._external_port = self.DeclareVectorInputPort(
+            "external_force", 2 * self._count
+        )
+
+    def get_external_force_input_port(self):
+        return self._external_port
+
     def get_state_output_port(self):
         return self._state_port
 
@@ -90,6 +104,10 @@ class _Plant(LeafSystem):
         applied wrench, N (none for a point mass)."""
         return 0.0
 
+    def _external(self, context):
+        """Returns (n, 2): the external force on each robot, N."""
+        return self._external_port.Eval(context).reshape(-1, 2)
+
     def _calc_wrench(self, context, output):
         x = context.get_continuous_state_vector().CopyToVector()
         p = context.get_numeric_parameter(0).value()
@@ -104,14 +122,15 @@ class _Plant(LeafSystem):
         wrench = self._wrench(context, x, p)
         xdot = np.empty((n, STATE_SIZE))
         xdot[:, 0:3] = x[:, 3:6]
-        xdot[:, 3:6] = self._accelerations(wrench, x, p)
+        xdot[:, 3:6] = self._accelerations(wrench, self._external(context), x, p)
         derivatives.get_mutable_vector().SetFromVector(xdot.ravel())
 
-    def _accelerations(self, wrench, x, p):
-        """Returns (n, 3): q'' (m/s^2) and theta'' (rad/s^2)."""
+    def _accelerations(self, wrench, external, x, p):
+        """Returns (n, 3): q'' (m/s^2) and theta'' (rad/s^2) under the
+        applied ``wrench`` (n, 3) and the ``external`` force (n, 2)."""
         n = self._count
         out = np.empty((n, 3))
-        out[:, 0:2] = (wrench[:, 0:2] + self._reaction(x, p)) / p[0:n, None]
+        out[:, 0:2] = (wrench[:, 0:2] + external + self._reaction(x, p)) / p[0:n, None]
         out[:, 2] = wrench[:, 2] / p[n : 2 * n]
         return out
 
@@ -131,12 +150,14 @@ def _initial_state(value, count):
 def double_integrator(mass: float, rotational_inertia: float):
     """Returns (A, B, C, D) of one robot's eq. 1 as a linear system: state
     [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s), input [tau_qx,
-    tau_qy, tau_theta] (N, N m), output the state."""
+    tau_qy, tau_theta, f_x, f_y] (N, N m, N: the applied wrench, then the
+    external force), output the state."""
     A = np.zeros((STATE_SIZE, STATE_SIZE))
     A[0:3, 3:6] = np.eye(3)
-    B = np.zeros((STATE_SIZE, WRENCH_SIZE))
-    B[3:6, :] = np.diag([1.0 / mass, 1.0 / mass, 1.0 / rotational_inertia])
-    return A, B, np.eye(STATE_SIZE), np.zeros((STATE_SIZE, WRENCH_SIZE))
+    B = np.zeros((STATE_SIZE, WRENCH_SIZE + 2))
+    B[3:6, 0:3] = np.diag([1.0 / mass, 1.0 / mass, 1.0 / rotational_inertia])
+    B[3:5, 3:5] = B[3:5, 0:2]
+    return A, B, np.eye(STATE_SIZE), np.zeros((STATE_SIZE, WRENCH_SIZE + 2))
 
 
 class PointMassPlant(Diagram):
@@ -148,16 +169,19 @@ class PointMassPlant(Diagram):
         input_ports:
         - force
         - heading_torque
+        - external_force
         output_ports:
         - state
         - applied_wrench
 
     ``state`` is [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s);
-    ``applied_wrench`` is [tau_qx, tau_qy, tau_theta] (N, N m) as applied.
-    Inside: a Multiplexer ``applied_wrench`` of the two inputs into a
-    ``LinearSystem`` ``dynamics`` (:func:`double_integrator`), both Drake's C++
-    primitives, so no Python runs when the integrator evaluates it (the
-    mass and inertia are fixed at construction, not Context parameters).
+    ``applied_wrench`` is [tau_qx, tau_qy, tau_theta] (N, N m) as applied by
+    the robot; ``external_force`` (N) acts besides it.
+    Inside: a Multiplexer ``inputs`` of the three inputs into a
+    ``LinearSystem`` ``dynamics`` (:func:`double_integrator`) and a
+    Multiplexer ``applied_wrench``, all Drake's C++ primitives, so no Python
+    runs when the integrator evaluates it (the mass and inertia are fixed at
+    construction, not Context parameters).
 
     Args:
         mass: m_i, kg (M_i = m_i I).
@@ -172,14 +196,17 @@ class PointMassPlant(Diagram):
             _positive("rotational_inertia", rotational_inertia), "rotational_inertia"
         )
         builder = DiagramBuilder()
+        inputs = builder.AddNamedSystem("inputs", Multiplexer([2, 1, 2]))
         wrench = builder.AddNamedSystem("applied_wrench", Multiplexer([2, 1]))
         dynamics = builder.AddNamedSystem(
             "dynamics", LinearSystem(*double_integrator(mass, inertia))
         )
         dynamics.configure_default_state(_initial_state(initial_state, 1))
-        builder.Connect(wrench.get_output_port(0), dynamics.get_input_port())
-        builder.ExportInput(wrench.get_input_port(0), "force")
-        builder.ExportInput(wrench.get_input_port(1), "heading_torque")
+        builder.Connect(inputs.get_output_port(0), dynamics.get_input_port())
+        for k, name in enumerate(("force", "heading_torque", "external_force")):
+            exported = builder.ExportInput(inputs.get_input_port(k), name)
+            if k < 2:
+                builder.ConnectInput(exported, wrench.get_input_port(k))
         builder.ExportOutput(dynamics.get_output_port(), "state")
         builder.ExportOutput(wrench.get_output_port(0), "applied_wrench")
         builder.BuildInto(self)
@@ -189,6 +216,9 @@ class PointMassPlant(Diagram):
 
     def get_heading_torque_input_port(self):
         return self.GetInputPort("heading_torque")
+
+    def get_external_force_input_port(self):
+        return self.GetInputPort("external_force")
 
     def get_state_output_port(self):
         return self.GetOutputPort("state")
@@ -207,6 +237,7 @@ class FleetPointMassPlant(_Plant):
         input_ports:
         - force
         - heading_torque
+        - external_force
         output_ports:
         - state
         - applied_wrench
@@ -225,6 +256,7 @@ class FleetPointMassPlant(_Plant):
         super().__init__(mass, rotational_inertia, initial_state=initial_state)
         self._force_port = self.DeclareVectorInputPort("force", 2 * self.count)
         self._torque_port = self.DeclareVectorInputPort("heading_torque", self.count)
+        self._declare_external_force()
 
     def get_force_input_port(self):
         return self._force_port
@@ -238,12 +270,15 @@ class FleetPointMassPlant(_Plant):
         wrench[:, 2] = self._torque_port.Eval(context)
         return wrench
 
-    def _accelerations(self, wrench, x, p):
-        # Times 1/m, not / m: the rounding of PointMassPlant's B matrix, so
-        # that both builds agree to the last bit.
+    def _accelerations(self, wrench, external, x, p):
+        # Times 1/m, not / m, and the external force's part added after: the
+        # rounding of PointMassPlant's B matrix, so that both builds agree to
+        # the last bit.
         n = self._count
         mass, inertia = p[0:n], p[n : 2 * n]
-        return wrench * (1.0 / np.column_stack([mass, mass, inertia]))
+        out = wrench * (1.0 / np.column_stack([mass, mass, inertia]))
+        out[:, 0:2] += external * (1.0 / mass[:, None])
+        return out
 
 
 class DifferentialDrivePlant(_Plant):
@@ -254,6 +289,7 @@ class DifferentialDrivePlant(_Plant):
         name: DifferentialDrivePlant
         input_ports:
         - wheel_torques
+        - external_force
         output_ports:
         - state
         - applied_wrench
@@ -297,6 +333,7 @@ class DifferentialDrivePlant(_Plant):
         )
         self._no_slip = bool(no_slip)
         self._wheel_port = self.DeclareVectorInputPort("wheel_torques", 2 * self.count)
+        self._declare_external_force()
 
     @property
     def no_slip(self) -> bool:
