@@ -85,9 +85,10 @@ _ID = re.compile(r"(?<![\w.])(_|clusters|cluster|s)(\d+)(diagram|subsystems|in|o
 # Lines that hold identifiers (the rest is label text, left alone).
 _STRUCTURAL = re.compile(r"^(digraph |subgraph |\S+ \[shape=|\S+ -> \S+)")
 _EDGE_STATEMENT = re.compile(r"^(\S+) -> (\S+)(.*)$")
-# A system's class in Drake's labels, with its module path:
-# `<B>drake_formation.systems.plant.PointMassPlant</B>`.
-_CLASS = re.compile(r"<B>(?:\w+\.)+(\w+)</B>")
+# A system's class in Drake's labels, with its module path and, for a
+# scalar-type template's instantiation, its type:
+# `<B>drake_formation.systems.planner.FormationPlanner_[float]</B>`.
+_CLASS = re.compile(r"<B>(?:\w+\.)+(\w+?)(?:_\[float\])?</B>")
 # What a file name may hold; other characters of a scenario name become `_`.
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]")
 
@@ -338,7 +339,13 @@ def ring_dot(built, links) -> str:
         if not isinstance(system, NetworkDelay)
         and system.get_name() != NO_EXTERNAL_FORCE
     ]
-    kinds = {system.get_name(): type(system).__name__ for system in systems}
+    # A scalar-type template's instantiation is named Name_[float].
+    kinds = {
+        system.get_name(): type(system).__name__.split(
+            "_\N{MATHEMATICAL BOLD SCRIPT CAPITAL T}"
+        )[0]
+        for system in systems
+    }
     row = [name for name in kinds if name != planner and name not in index]
     ring: dict[tuple[str, str], list[Wire]] = {}
     spokes, drawn = [], []

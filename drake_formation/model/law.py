@@ -313,8 +313,38 @@ class _ArrayOps:
     where = staticmethod(np.where)
 
 
+def _quiet(function):
+    # At e = 0 the derivatives of sqrt |e|^2 and atan2(e_y, e_x) are 0/0;
+    # the dead band's branch discards them, so their warnings are noise.
+    def quiet(*args):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return function(*args)
+
+    return staticmethod(quiet)
+
+
+class _ObjectOps(_FloatOps):
+    """... and on one AutoDiffXd or Expression (NumPy's functions call the
+    object's own; a comparison of Expressions is a Formula, so the dead
+    bands and saturations cannot be evaluated symbolically)."""
+
+    atan2 = _quiet(np.arctan2)
+    sqrt = _quiet(np.sqrt)
+
+
+class _ObjectArrayOps(_ArrayOps):
+    """... and on NumPy arrays of them."""
+
+    atan2 = _quiet(np.arctan2)
+    sqrt = _quiet(np.sqrt)
+
+
 def _ops(x):
-    return _FloatOps if isinstance(x, float) else _ArrayOps
+    if isinstance(x, float):
+        return _FloatOps
+    if isinstance(x, np.ndarray):
+        return _ObjectArrayOps if x.dtype == object else _ArrayOps
+    return _ObjectOps
 
 
 def saturate_terms(force, limit):
@@ -340,7 +370,10 @@ def _wrap(x):
     # Python's float % has np.remainder's sign convention.
     if isinstance(x, float):
         return math.pi - (math.pi - x) % (2.0 * math.pi)
-    return wrap_angle(x)
+    if isinstance(x, np.ndarray) and x.dtype != object:
+        return wrap_angle(x)
+    # AutoDiffXd has no %: the same wrap as x + 2 pi floor((pi - x) / 2 pi).
+    return x + 2.0 * np.pi * np.floor((np.pi - x) / (2.0 * np.pi))
 
 
 # The width of the smooth edge of the heading dead bands in continuous mode,

@@ -1,10 +1,73 @@
-"""What the synchronous and heading controllers share: their timing check
-and how they split and read the vectors on their ports."""
+"""What the systems share: scalar-type templates, the controllers' timing
+check and how they split and read the vectors on their ports."""
+
+import sys
 
 import numpy as np
+from pydrake.systems.framework import LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_formation.model import law
 from drake_formation.systems import layout
+
+
+def scalar_template(mixin):
+    """Returns the TemplateSystem ``<Name>_`` of a LeafSystem written as a
+    ``mixin`` class ``_<Name>``: its instantiation for a scalar type T
+    (float, AutoDiffXd, symbolic Expression) is ``mixin`` on
+    ``LeafSystem_[T]``, constructed by ``mixin._declare(self, **options)``
+    with ``self._T`` set; a scalar-converted copy is declared again from the
+    same options, so Drake's ``ToAutoDiffXd``, ``ToSymbolic`` and ``Clone``
+    work. ``<Name>_[None]`` is the float system."""
+    name = mixin.__name__.lstrip("_") + "_"
+
+    @TemplateSystem.define(name, scope=sys.modules[mixin.__module__])
+    def template(T):
+        class Impl(mixin, LeafSystem_[T]):
+            __doc__ = mixin.__doc__
+
+            def _construct(self, converter=None, **options):
+                LeafSystem_[T].__init__(self, converter)
+                self._T, self._options = T, options
+                mixin._declare(self, **options)
+
+            def _construct_copy(self, other, converter=None):
+                Impl._construct(self, converter=converter, **other._options)
+
+        return Impl
+
+    return template
+
+
+def ops(T, one_robot: bool):
+    """The port-vector helpers of a system of scalar type T: for one robot
+    or a fleet, on floats or on objects (AutoDiffXd, Expression)."""
+    if T is float:
+        return OneRobot if one_robot else Fleet
+    return OneRobotObjects if one_robot else FleetObjects
+
+
+def as_float(values) -> np.ndarray:
+    """Returns the float values of an array of any scalar type (for the
+    quantities a system only compares or looks up, such as times)."""
+    values = np.asarray(values)
+    if values.dtype != object:
+        return values.astype(float)
+    return np.array([_value(v) for v in values.ravel()]).reshape(values.shape)
+
+
+def _value(x) -> float:
+    if isinstance(x, float | int):
+        return float(x)
+    if hasattr(x, "value"):  # AutoDiffXd
+        return float(x.value())
+    return float(x.Evaluate())  # a constant symbolic Expression
+
+
+def time(context) -> float:
+    """The Context's time as a float, s (a symbolic time must be constant)."""
+    t = context.get_time()
+    return t if isinstance(t, float) else _value(t)
 
 
 def check_timing(mode, period):
@@ -18,6 +81,18 @@ class OneRobot:
     """One robot's port vectors as lists of floats, field by field: the law
     by components (:mod:`drake_formation.model.law`) runs on floats far
     faster than NumPy runs on 2-vectors."""
+
+    dtype = float
+
+    @staticmethod
+    def parameters(context):
+        """The system's numeric parameter vector (a view)."""
+        return context.get_numeric_parameter(0).value()
+
+    @staticmethod
+    def group(values, k):
+        """Discrete-state group k of ``values`` (a view)."""
+        return values.value(k)
 
     @staticmethod
     def fields(vector, size):
@@ -39,10 +114,10 @@ class OneRobot:
         """x clipped to [-limit, limit]."""
         return min(max(x, -limit), limit)
 
-    @staticmethod
-    def rows(fields):
+    @classmethod
+    def rows(cls, fields):
         """Returns fields as a (1, size) array."""
-        return np.asarray(fields, dtype=float)[None, :]
+        return np.asarray(fields, dtype=cls.dtype)[None, :]
 
     @staticmethod
     def unrows(rows):
@@ -54,18 +129,22 @@ class Fleet:
     """n robots' port vectors (robot after robot) as (size, n) arrays: field
     k of every robot is row k."""
 
+    dtype = float
+    parameters = staticmethod(OneRobot.parameters)
+    group = staticmethod(OneRobot.group)
+
     @staticmethod
     def fields(vector, size):
         """Returns a (n * size,) vector's fields: a (size, n) array."""
         return vector.reshape(-1, size).T
 
-    @staticmethod
-    def pack(*components):
+    @classmethod
+    def pack(cls, *components):
         """Returns one vector, robot after robot, of per-field (n,) arrays
         (or numbers, the same for every robot)."""
         size = len(components)
         n = max(np.size(c) for c in components)
-        out = np.empty(n * size)
+        out = np.empty(n * size, dtype=cls.dtype)
         for k, component in enumerate(components):
             out[k::size] = component
         return out
@@ -77,15 +156,44 @@ class Fleet:
 
     clip = staticmethod(lambda x, limit: np.clip(x, -limit, limit))
 
-    @staticmethod
-    def rows(fields):
+    @classmethod
+    def rows(cls, fields):
         """Returns fields as an (n, size) array (a copy)."""
-        return np.array(fields, dtype=float).T
+        return np.array(fields, dtype=cls.dtype).T
 
     @staticmethod
     def unrows(rows):
         """Returns an (n, size) array's fields (the inverse of ``rows``)."""
         return rows.T
+
+
+class OneRobotObjects(OneRobot):
+    """:class:`OneRobot` for a system of AutoDiffXd or Expression: vectors of
+    objects cannot be viewed, only copied."""
+
+    dtype = object
+
+    @staticmethod
+    def parameters(context):
+        return context.get_numeric_parameter(0).CopyToVector()
+
+    @staticmethod
+    def group(values, k):
+        return values.get_vector(k).CopyToVector()
+
+
+class FleetObjects(Fleet):
+    """:class:`Fleet` for a system of AutoDiffXd or Expression."""
+
+    dtype = object
+    parameters = staticmethod(OneRobotObjects.parameters)
+    group = staticmethod(OneRobotObjects.group)
+
+    @staticmethod
+    def divide(a, b):
+        """a / b, 0 where b is not positive."""
+        positive = b > 0.0
+        return np.where(positive, a / np.where(positive, b, 1.0), 0.0)
 
 
 def shift(fields, k):

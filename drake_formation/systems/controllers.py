@@ -11,7 +11,7 @@ with a ``count``, a whole fleet.
 
 import numpy as np
 from pydrake.common.value import Value
-from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+from pydrake.systems.framework import BasicVector_, ValueProducer
 
 from drake_formation.model import law
 from drake_formation.model.events import TIME_SLACK
@@ -70,7 +70,7 @@ def _control(ref, x, ref_prev, x_prev, ref_next, x_next, w, mass_estimate, gains
     )
 
 
-class _SyncControllerBase(LeafSystem):
+class _SyncControllerBase:
     """Timing, state and outputs shared by the synchronous controllers.
 
     ``continuous``: the law is evaluated continuously; the integral w = int s
@@ -92,12 +92,16 @@ class _SyncControllerBase(LeafSystem):
     (``links_down``), it uses the last reading received; once that is older
     than ``link_timeout`` (or was never received) the neighbour is virtual.
 
+    Scalar types: double, AutoDiffXd, Expression. The link drops' timing
+    uses the float values of the hold ages; saturation (``max_force``) and
+    dropped links cannot be evaluated symbolically (their branches).
+
     Subclasses declare the inputs and implement ``_readings``.
     """
 
     _one_robot = False
 
-    def __init__(
+    def _declare_base(
         self,
         *,
         count,
@@ -115,11 +119,10 @@ class _SyncControllerBase(LeafSystem):
         links_down=(),
         link_timeout=None,
     ):
-        super().__init__()
         _common.check_timing(mode, period)
         self._count = n = count
         # One robot's law runs on floats, a fleet's on (n,) arrays.
-        self._as = _common.OneRobot if self._one_robot else _common.Fleet
+        self._as = _common.ops(self._T, self._one_robot)
         self._links = [
             self._as.fields(np.broadcast_to(np.asarray(v, dtype=float), (n,)), 1)[0]
             for v in (link_next, link_prev)
@@ -134,7 +137,9 @@ class _SyncControllerBase(LeafSystem):
         self._limit = self._as.fields(max_force, 1)[0]
         K_r = np.broadcast_to(np.asarray(K_r, dtype=float), (n,))
         self.DeclareNumericParameter(
-            BasicVector(np.concatenate([[beta, Lambda, K_eps, adaptation_gain], K_r]))
+            BasicVector_[self._T](
+                np.concatenate([[beta, Lambda, K_eps, adaptation_gain], K_r])
+            )
         )
         # The last group of the sampled state: s_k, M hat'_k, the held
         # readings of i-1 and i+1 (6 per robot each) and their ages.
@@ -146,7 +151,7 @@ class _SyncControllerBase(LeafSystem):
         )
         if mode == "continuous":
             self.DeclareContinuousState(
-                BasicVector(np.concatenate([np.zeros(2 * n), mass0]))
+                BasicVector_[self._T](np.concatenate([np.zeros(2 * n), mass0]))
             )
             self._terms = self.DeclareCacheEntry(
                 "control_terms",
@@ -214,7 +219,7 @@ class _SyncControllerBase(LeafSystem):
         return self._velocity_port
 
     def _gains(self, context):
-        p = context.get_numeric_parameter(0).value()
+        p = self._as.parameters(context)
         beta, Lambda, K_eps, gamma = p[:_K_R].tolist()
         return dict(
             link_next=self._links[0],
@@ -262,7 +267,9 @@ class _SyncControllerBase(LeafSystem):
         for row, side, start, end in self._links_down:
             if start - TIME_SLACK <= t < end - TIME_SLACK:
                 up[row, side] = False
-        age = np.where(up, 0.0, previous[self._age].reshape(n, 2) + self._period)
+        age = np.where(
+            up, 0.0, _common.as_float(previous[self._age]).reshape(n, 2) + self._period
+        )
         virtual = (age > self._timeout) | np.isinf(age)
         used, refs, held = [], [], []
         for side in (0, 1):
@@ -312,9 +319,10 @@ class _SyncControllerBase(LeafSystem):
 
     # Sampled mode.
     def _update(self, context, discrete_state):
-        values, fields = context.get_discrete_state(), self._as.fields
-        w, mass = fields(values.value(1), 2), fields(values.value(2), 2)
-        rest = values.value(4)
+        values = context.get_discrete_state()
+        fields, group = self._as.fields, self._as.group
+        w, mass = fields(group(values, 1), 2), fields(group(values, 2), 2)
+        rest = group(values, 4)
         s, rate = (fields(rest[part], 2) for part in self._rates)
         h = self._period
         w = [w[0] + h * s[0], w[1] + h * s[1]]
@@ -337,7 +345,7 @@ class _SyncControllerBase(LeafSystem):
             discrete_state.set_value(k, value)
 
 
-class SyncController(_SyncControllerBase):
+class _SyncController(_SyncControllerBase):
     """Robot i's synchronous formation controller (eqs. 7-12; 28-29 adaptive).
 
     .. pydrake_system::
@@ -386,8 +394,8 @@ class SyncController(_SyncControllerBase):
 
     _one_robot = True
 
-    def __init__(self, *, link_next: float, link_prev: float, **options):
-        super().__init__(
+    def _declare(self, *, link_next: float, link_prev: float, **options):
+        self._declare_base(
             count=1, link_next=[link_next], link_prev=[link_prev], **options
         )
         state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
@@ -445,7 +453,7 @@ class SyncController(_SyncControllerBase):
         )
 
 
-class FleetSyncController(_SyncControllerBase):
+class _FleetSyncController(_SyncControllerBase):
     """Every robot's synchronous controller at once (the ``fleet`` build).
 
     .. pydrake_system::
@@ -478,9 +486,9 @@ class FleetSyncController(_SyncControllerBase):
         Others: as for :class:`SyncController`.
     """
 
-    def __init__(self, *, count: int, link_next, **options):
+    def _declare(self, *, count: int, link_next, **options):
         link_next = np.asarray(link_next, dtype=float)
-        super().__init__(
+        self._declare_base(
             count=count,
             link_next=link_next,
             link_prev=np.roll(link_next, 1),
@@ -518,7 +526,7 @@ class FleetSyncController(_SyncControllerBase):
         return self._noise_port
 
     def _readings(self, context):
-        fields = _common.Fleet.fields
+        fields = self._as.fields
         state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
         x = fields(self._state_port.Eval(context), state)
         neighbors = fields(self._neighbor_state_port.Eval(context), state)
@@ -534,3 +542,9 @@ class FleetSyncController(_SyncControllerBase):
             shift(heard, -1),
             read(shift(neighbors, -1), noise, sensors.NEXT.start),
         )
+
+
+SyncController_ = _common.scalar_template(_SyncController)
+SyncController = SyncController_[None]
+FleetSyncController_ = _common.scalar_template(_FleetSyncController)
+FleetSyncController = FleetSyncController_[None]

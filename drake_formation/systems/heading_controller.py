@@ -2,13 +2,13 @@
 eq. 10) of one robot or, with a ``count``, a whole fleet."""
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector_
 
 from drake_formation.model import law
 from drake_formation.systems import _common, layout, sensors
 
 
-class HeadingController(LeafSystem):
+class _HeadingController:
     """The heading controller (eq. 23) with its dead band, of one or n robots.
 
     .. pydrake_system::
@@ -45,9 +45,12 @@ class HeadingController(LeafSystem):
             robot; inf: none).
         count: how many robots (1 per robot; n for a fleet).
         target: "goal" or "velocity" (see above). velocity_deadband: m/s.
+
+    Scalar types: double, AutoDiffXd, Expression (a symbolic Expression
+    cannot be evaluated: the dead band and atan2's branch).
     """
 
-    def __init__(
+    def _declare(
         self,
         *,
         mode: str,
@@ -61,7 +64,6 @@ class HeadingController(LeafSystem):
         target: str = "goal",
         velocity_deadband: float = 0.001,
     ):
-        super().__init__()
         _common.check_timing(mode, period)
         if target not in law.HEADING_TARGETS:
             raise ValueError(
@@ -75,13 +77,13 @@ class HeadingController(LeafSystem):
         self._velocity_deadband = float(velocity_deadband)
         self._count = n = count
         # One robot's law runs on floats, a fleet's on (n,) arrays.
-        self._as = _common.OneRobot if n == 1 else _common.Fleet
+        self._as = _common.ops(self._T, one_robot=n == 1)
         max_torque = np.broadcast_to(np.asarray(max_torque, dtype=float), (n,))
         self._clips = bool(np.any(np.isfinite(max_torque)))
         self._limit = self._as.fields(max_torque, 1)[0]
         inertia = np.broadcast_to(np.asarray(rotational_inertia, dtype=float), (n,))
         self.DeclareNumericParameter(
-            BasicVector(np.concatenate([[k_p, k_v, deadband], inertia]))
+            BasicVector_[self._T](np.concatenate([[k_p, k_v, deadband], inertia]))
         )
         self._state_port = self.DeclareVectorInputPort("state", layout.STATE_SIZE * n)
         self._reference_port = self.DeclareVectorInputPort(
@@ -94,8 +96,16 @@ class HeadingController(LeafSystem):
             "measurement_noise", sensors.NOISE_SIZE * n
         )
         if mode == "continuous":
+            # Explicit prerequisites: Drake would otherwise probe the
+            # feedthrough symbolically, which the dead band cannot take.
             self._torque_port = self.DeclareVectorOutputPort(
-                "heading_torque", n, lambda c, o: o.SetFromVector(self._torque(c))
+                "heading_torque",
+                n,
+                lambda c, o: o.SetFromVector(self._torque(c)),
+                prerequisites_of_calc={
+                    self.all_input_ports_ticket(),
+                    self.all_parameters_ticket(),
+                },
             )
         else:
             index = self.DeclareDiscreteState(n)
@@ -129,7 +139,7 @@ class HeadingController(LeafSystem):
 
     def _torque(self, context):
         fields = self._as.fields
-        p = context.get_numeric_parameter(0).value()
+        p = self._as.parameters(context)
         k_p, k_v, deadband = p[0:3].tolist()
         inertia = fields(p[3:], 1)[0]
         noise = fields(self._noise_port.Eval(context), sensors.NOISE_SIZE)
@@ -173,3 +183,7 @@ class HeadingController(LeafSystem):
         if self._clips:
             torque = self._as.clip(torque, self._limit)
         return self._as.pack(torque)
+
+
+HeadingController_ = _common.scalar_template(_HeadingController)
+HeadingController = HeadingController_[None]

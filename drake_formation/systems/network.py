@@ -1,10 +1,11 @@
 """The network between the robots: a transport delay of whole control periods."""
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+
+from drake_formation.systems import _common
 
 
-class NetworkDelay(LeafSystem):
+class _NetworkDelay:
     """A signal received ``steps`` control periods late (sampled mode).
 
     .. pydrake_system::
@@ -27,6 +28,7 @@ class NetworkDelay(LeafSystem):
 
     The buffer is ``steps`` discrete-state groups, oldest first;
     ``delayed_u`` is the first group's state port (no Python per read).
+    Scalar types: double, AutoDiffXd, Expression.
 
     Args:
         period: h, s.
@@ -34,12 +36,12 @@ class NetworkDelay(LeafSystem):
         initial: the buffer's initial samples, (size,).
     """
 
-    def __init__(self, *, period: float, steps: int, initial):
-        super().__init__()
+    def _declare(self, *, period: float, steps: int, initial):
         if not steps >= 1:
             raise ValueError(f"network.delay_steps must be >= 1 here, got {steps!r}")
         initial = np.asarray(initial, dtype=float)
         self._steps = int(steps)
+        self._ops = _common.ops(self._T, one_robot=True)
         self._input_port = self.DeclareVectorInputPort("u", initial.size)
         groups = [self.DeclareDiscreteState(initial) for _ in range(self._steps)]
         self._output_port = self.DeclareStateOutputPort("delayed_u", groups[0])
@@ -56,7 +58,11 @@ class NetworkDelay(LeafSystem):
         return self._output_port
 
     def _update(self, context, discrete_state):
-        buffer = context.get_discrete_state()
+        buffer, group = context.get_discrete_state(), self._ops.group
         for k in range(1, self._steps):
-            discrete_state.set_value(k - 1, buffer.value(k))
+            discrete_state.set_value(k - 1, group(buffer, k))
         discrete_state.set_value(self._steps - 1, self._input_port.Eval(context))
+
+
+NetworkDelay_ = _common.scalar_template(_NetworkDelay)
+NetworkDelay = NetworkDelay_[None]

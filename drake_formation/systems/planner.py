@@ -4,7 +4,7 @@ import typing
 
 import numpy as np
 from pydrake.common.value import Value
-from pydrake.systems.framework import LeafSystem, ValueProducer
+from pydrake.systems.framework import ValueProducer
 
 from drake_formation.model.events import (
     TIME_SLACK,
@@ -13,7 +13,7 @@ from drake_formation.model.events import (
     fleet_status,
 )
 from drake_formation.model.formation import SuperellipseFormation
-from drake_formation.systems import layout
+from drake_formation.systems import _common, layout
 
 # Sample times whose references are computed together (see FormationPlanner).
 REFERENCE_BLOCK = 256
@@ -32,7 +32,7 @@ class _Memo:
         self.recent = {}  # time -> references, the most recent last
 
 
-class FormationPlanner(LeafSystem):
+class _FormationPlanner:
     """Every robot's reference: desired motion, coupling, status.
 
     .. pydrake_system::
@@ -75,9 +75,14 @@ class FormationPlanner(LeafSystem):
         detect_position_error: detection threshold, m; 0: no detection.
         detect_dwell: how long the error must stay above it, s.
         period: detection's update period, s (with detection).
+
+    Scalar types: double, AutoDiffXd, Expression. The references are a
+    function of time alone, computed in floats from the Context's time (a
+    symbolic time must be a constant); detection compares the float values
+    of the robots' states.
     """
 
-    def __init__(
+    def _declare(
         self,
         *,
         formation: SuperellipseFormation,
@@ -88,7 +93,6 @@ class FormationPlanner(LeafSystem):
         detect_dwell: float = 0.0,
         period: float | None = None,
     ):
-        super().__init__()
         self._period = sample_period
         self._formation = formation
         self._faults = tuple(faults)
@@ -201,7 +205,7 @@ class FormationPlanner(LeafSystem):
         return recent
 
     def _calc_fleet(self, context, value):
-        reference = self.fleet_reference(context.get_time(), context)
+        reference = self.fleet_reference(_common.time(context), context)
         if self._detect:
             detected = np.isfinite(self.abandon_times(context))
             if np.any(detected):
@@ -217,13 +221,16 @@ class FormationPlanner(LeafSystem):
         """Returns (n,): when detection abandoned each robot, s (inf: never)."""
         if not self._detect:
             return np.full(self._count, np.inf)
-        return context.get_discrete_state_vector().value()[self._count :].copy()
+        state = context.get_discrete_state_vector().CopyToVector()
+        return _common.as_float(state[self._count :])
 
     def _watch(self, context, discrete_state):
-        n, h, t = self._count, self._update_period, context.get_time()
-        state = context.get_discrete_state_vector().value()
+        n, h, t = self._count, self._update_period, _common.time(context)
+        state = _common.as_float(context.get_discrete_state_vector().CopyToVector())
         above, abandoned = state[:n], state[n:]
-        x = self._states_port.Eval(context).reshape(n, layout.STATE_SIZE)
+        x = _common.as_float(self._states_port.Eval(context)).reshape(
+            n, layout.STATE_SIZE
+        )
         q_desired = self.fleet_reference(t, context)[:, layout.Q_DESIRED]
         error = np.linalg.norm(q_desired - x[:, layout.POSITION], axis=1)
         over = (error > self._threshold) & np.isinf(abandoned)
@@ -234,3 +241,7 @@ class FormationPlanner(LeafSystem):
         discrete_state.get_mutable_vector().SetFromVector(
             np.concatenate([above, abandoned])
         )
+
+
+FormationPlanner_ = _common.scalar_template(_FormationPlanner)
+FormationPlanner = FormationPlanner_[None]

@@ -14,10 +14,11 @@ force: n blocks of 2, ...).
 """
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import BasicVector_, Diagram, DiagramBuilder
 from pydrake.systems.primitives import LinearSystem, Multiplexer
 
 from drake_formation.model import law
+from drake_formation.systems import _common
 from drake_formation.systems.layout import STATE_SIZE, WRENCH_SIZE
 
 
@@ -38,16 +39,15 @@ def _one(value, name):
     return float(value[0])
 
 
-class _Plant(LeafSystem):
+class _Plant:
     """Planar rigid bodies M q'' = tau_q, I theta'' = tau_theta (eq. 1).
 
     Numeric parameters: [masses (n), rotational inertias (n), geometry...].
     ``initial_state`` ((n, 6) or (n * 6,); zeros if None) is the default
-    Context's state.
+    Context's state. Scalar types: double, AutoDiffXd, Expression.
     """
 
-    def __init__(self, mass, rotational_inertia, geometry=(), initial_state=None):
-        super().__init__()
+    def _declare_plant(self, mass, rotational_inertia, geometry=(), initial_state=None):
         mass = _positive("mass", mass)
         inertia = _positive("rotational_inertia", rotational_inertia)
         if mass.shape != inertia.shape:
@@ -56,10 +56,12 @@ class _Plant(LeafSystem):
                 f"{mass.size} (one per mass)"
             )
         self._count = n = mass.size
+        self._ops = _common.ops(self._T, one_robot=False)
+        vector = BasicVector_[self._T]
         self.DeclareNumericParameter(
-            BasicVector(np.concatenate([mass, inertia, np.asarray(geometry, float)]))
+            vector(np.concatenate([mass, inertia, np.asarray(geometry, float)]))
         )
-        x0 = BasicVector(_initial_state(initial_state, n))
+        x0 = vector(_initial_state(initial_state, n))
         if n == 1:
             state_index = self.DeclareContinuousState(x0, 3, 3, 0)
         else:
@@ -110,7 +112,7 @@ class _Plant(LeafSystem):
 
     def _calc_wrench(self, context, output):
         x = context.get_continuous_state_vector().CopyToVector()
-        p = context.get_numeric_parameter(0).value()
+        p = self._ops.parameters(context)
         output.SetFromVector(
             self._wrench(context, x.reshape(-1, STATE_SIZE), p).ravel()
         )
@@ -118,9 +120,9 @@ class _Plant(LeafSystem):
     def DoCalcTimeDerivatives(self, context, derivatives):
         n = self._count
         x = context.get_continuous_state_vector().CopyToVector().reshape(n, STATE_SIZE)
-        p = context.get_numeric_parameter(0).value()
+        p = self._ops.parameters(context)
         wrench = self._wrench(context, x, p)
-        xdot = np.empty((n, STATE_SIZE))
+        xdot = np.empty((n, STATE_SIZE), dtype=self._ops.dtype)
         xdot[:, 0:3] = x[:, 3:6]
         xdot[:, 3:6] = self._accelerations(wrench, self._external(context), x, p)
         derivatives.get_mutable_vector().SetFromVector(xdot.ravel())
@@ -129,7 +131,7 @@ class _Plant(LeafSystem):
         """Returns (n, 3): q'' (m/s^2) and theta'' (rad/s^2) under the
         applied ``wrench`` (n, 3) and the ``external`` force (n, 2)."""
         n = self._count
-        out = np.empty((n, 3))
+        out = np.empty((n, 3), dtype=self._ops.dtype)
         out[:, 0:2] = (wrench[:, 0:2] + external + self._reaction(x, p)) / p[0:n, None]
         out[:, 2] = wrench[:, 2] / p[n : 2 * n]
         return out
@@ -181,7 +183,9 @@ class PointMassPlant(Diagram):
     ``LinearSystem`` ``dynamics`` (:func:`double_integrator`) and a
     Multiplexer ``applied_wrench``, all Drake's C++ primitives, so no Python
     runs when the integrator evaluates it (the mass and inertia are fixed at
-    construction, not Context parameters).
+    construction, not Context parameters). It converts to AutoDiffXd and
+    Expression like any Diagram of Drake's primitives, but a converted
+    ``LinearSystem`` starts at zero: copy a double Context's state into it.
 
     Args:
         mass: m_i, kg (M_i = m_i I).
@@ -227,7 +231,7 @@ class PointMassPlant(Diagram):
         return self.GetOutputPort("applied_wrench")
 
 
-class FleetPointMassPlant(_Plant):
+class _FleetPointMassPlant(_Plant):
     """Every robot of the ``fleet`` build driven by its planar force and
     heading torque (eq. 1), in one system.
 
@@ -244,7 +248,7 @@ class FleetPointMassPlant(_Plant):
 
     The vectors hold the robots' blocks one after the other; per robot as
     :class:`PointMassPlant`. (A LinearSystem of n robots would be dense:
-    36 n^2 entries.)
+    36 n^2 entries.) Scalar types: double, AutoDiffXd, Expression.
 
     Args:
         mass: m_i, kg; one number, or one per robot.
@@ -252,8 +256,8 @@ class FleetPointMassPlant(_Plant):
         initial_state: the default Context's state, (n, 6); zeros if None.
     """
 
-    def __init__(self, *, mass, rotational_inertia, initial_state=None):
-        super().__init__(mass, rotational_inertia, initial_state=initial_state)
+    def _declare(self, *, mass, rotational_inertia, initial_state=None):
+        self._declare_plant(mass, rotational_inertia, initial_state=initial_state)
         self._force_port = self.DeclareVectorInputPort("force", 2 * self.count)
         self._torque_port = self.DeclareVectorInputPort("heading_torque", self.count)
         self._declare_external_force()
@@ -265,7 +269,7 @@ class FleetPointMassPlant(_Plant):
         return self._torque_port
 
     def _wrench(self, context, x, p):
-        wrench = np.empty((self.count, 3))
+        wrench = np.empty((self.count, 3), dtype=self._ops.dtype)
         wrench[:, 0:2] = self._force_port.Eval(context).reshape(-1, 2)
         wrench[:, 2] = self._torque_port.Eval(context)
         return wrench
@@ -281,7 +285,7 @@ class FleetPointMassPlant(_Plant):
         return out
 
 
-class DifferentialDrivePlant(_Plant):
+class _DifferentialDrivePlant(_Plant):
     """Robots driven by their two wheel torques (eqs. 1, 45, 46).
 
     .. pydrake_system::
@@ -304,7 +308,8 @@ class DifferentialDrivePlant(_Plant):
     (q' = v [cos theta, sin theta], a unicycle). Without it (the default),
     translation obeys the point-mass model of eq. 1 literally, as the paper
     writes it: nothing resists a sideways velocity, so a robot that turns
-    keeps sliding in its old direction.
+    keeps sliding in its old direction. Scalar types: double, AutoDiffXd,
+    Expression.
 
     Args:
         mass: kg; rotational_inertia: kg m^2 (one number, or one per robot).
@@ -313,7 +318,7 @@ class DifferentialDrivePlant(_Plant):
         initial_state: the default Context's state, (n, 6); zeros if None.
     """
 
-    def __init__(
+    def _declare(
         self,
         *,
         mass,
@@ -325,7 +330,7 @@ class DifferentialDrivePlant(_Plant):
     ):
         _positive("wheel_radius", wheel_radius)
         _positive("half_wheel_base", half_wheel_base)
-        super().__init__(
+        self._declare_plant(
             mass,
             rotational_inertia,
             (wheel_radius, half_wheel_base),
@@ -357,7 +362,7 @@ class DifferentialDrivePlant(_Plant):
         return np.column_stack([force, torque])
 
 
-class WheelTorqueMap(LeafSystem):
+class _WheelTorqueMap:
     """Wheel torques that realize a wanted force and heading torque (eqs. 47-48).
 
     .. pydrake_system::
@@ -380,9 +385,12 @@ class WheelTorqueMap(LeafSystem):
         count: how many robots (1 per robot; n for a fleet).
         max_force: the largest force along the heading, N (one number or one
             per robot; inf: none).
+
+    Scalar types: double, AutoDiffXd, Expression (a symbolic Expression
+    cannot be evaluated: eqs. 47-48 choose a branch).
     """
 
-    def __init__(
+    def _declare(
         self,
         *,
         wheel_radius: float,
@@ -390,14 +398,24 @@ class WheelTorqueMap(LeafSystem):
         count: int = 1,
         max_force=np.inf,
     ):
-        super().__init__()
         self._max_force = np.broadcast_to(np.asarray(max_force, dtype=float), (count,))
-        self.DeclareNumericParameter(BasicVector([wheel_radius, half_wheel_base]))
+        self._ops = _common.ops(self._T, one_robot=False)
+        self.DeclareNumericParameter(
+            BasicVector_[self._T]([wheel_radius, half_wheel_base])
+        )
         self._force_port = self.DeclareVectorInputPort("force", 2 * count)
         self._torque_port = self.DeclareVectorInputPort("heading_torque", count)
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * count)
+        # Explicit prerequisites: Drake would otherwise probe the
+        # feedthrough symbolically, which eqs. 47-48's branch cannot take.
         self._output_port = self.DeclareVectorOutputPort(
-            "wheel_torques", 2 * count, self._calc
+            "wheel_torques",
+            2 * count,
+            self._calc,
+            prerequisites_of_calc={
+                self.all_input_ports_ticket(),
+                self.all_parameters_ticket(),
+            },
         )
 
     def get_force_input_port(self):
@@ -413,7 +431,7 @@ class WheelTorqueMap(LeafSystem):
         return self._output_port
 
     def _calc(self, context, output):
-        p = context.get_numeric_parameter(0).value()
+        p = self._ops.parameters(context)
         theta = self._state_port.Eval(context).reshape(-1, STATE_SIZE)[:, 2]
         output.SetFromVector(
             law.wheel_torques(
@@ -425,3 +443,11 @@ class WheelTorqueMap(LeafSystem):
                 max_force=self._max_force,
             ).ravel()
         )
+
+
+FleetPointMassPlant_ = _common.scalar_template(_FleetPointMassPlant)
+FleetPointMassPlant = FleetPointMassPlant_[None]
+DifferentialDrivePlant_ = _common.scalar_template(_DifferentialDrivePlant)
+DifferentialDrivePlant = DifferentialDrivePlant_[None]
+WheelTorqueMap_ = _common.scalar_template(_WheelTorqueMap)
+WheelTorqueMap = WheelTorqueMap_[None]

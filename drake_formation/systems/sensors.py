@@ -2,7 +2,9 @@
 
 import numpy as np
 from pydrake.common.value import Value
-from pydrake.systems.framework import LeafSystem, ValueProducer
+from pydrake.systems.framework import ValueProducer
+
+from drake_formation.systems import _common
 
 # Each robot's noise vector: own position (2, m) and velocity (2, m/s), then
 # those it reads of robot i-1, then of robot i+1.
@@ -12,7 +14,7 @@ SELF, PREV, NEXT = slice(0, 4), slice(4, 8), slice(8, 12)
 NOISE_BLOCK = 256
 
 
-class MeasurementNoise(LeafSystem):
+class _MeasurementNoise:
     """Seeded Gaussian noise on every robot's readings, per control sample.
 
     .. pydrake_system::
@@ -31,17 +33,20 @@ class MeasurementNoise(LeafSystem):
     ``numpy.random.default_rng([seed, block])`` and memoized in each Context
     (a cache entry that nothing invalidates), so every Context and both
     builds see the same numbers and Contexts do not evict each other's.
-    With both deviations 0 the outputs are constant zeros (state ports that
-    no event updates).
+    With both deviations 0 the outputs are constant zeros (no state; each
+    computed once per Context).
 
     Args:
         count: n robots. period: h, s.
         position_noise: standard deviation on each position coordinate, m.
         velocity_noise: standard deviation on each velocity coordinate, m/s.
         seed: a non-negative integer.
+
+    Scalar types: double, AutoDiffXd, Expression; the draws are the same
+    numbers in every type (constants: a derivative does not see them).
     """
 
-    def __init__(
+    def _declare(
         self,
         *,
         count: int,
@@ -50,22 +55,24 @@ class MeasurementNoise(LeafSystem):
         velocity_noise: float,
         seed: int,
     ):
-        super().__init__()
         self._count, self._period, self._seed = count, period, int(seed)
         scale = np.array([position_noise] * 2 + [velocity_noise] * 2)
         self._scale = np.tile(scale, 3)
         self._silent = not np.any(self._scale > 0)
         if self._silent:
-            # Zeros that never change: Drake's own state ports, no Python.
-            self._ports = [
-                self.DeclareStateOutputPort(
-                    f"noise_{i}", self.DeclareDiscreteState(NOISE_SIZE)
+            # Zeros that never change: computed once per Context (nothing
+            # invalidates them), then read from Drake's cache; no state, so
+            # that a continuous-mode diagram can be linearized.
+            def zeros(size, name):
+                return self.DeclareVectorOutputPort(
+                    name,
+                    size,
+                    lambda context, output: output.SetFromVector(np.zeros(size)),
+                    prerequisites_of_calc={self.nothing_ticket()},
                 )
-                for i in range(count)
-            ]
-            self._fleet_port = self.DeclareStateOutputPort(
-                "fleet_noise", self.DeclareDiscreteState(NOISE_SIZE * count)
-            )
+
+            self._ports = [zeros(NOISE_SIZE, f"noise_{i}") for i in range(count)]
+            self._fleet_port = zeros(NOISE_SIZE * count, "fleet_noise")
             return
         # [block index, its draws]
         self._memo = self.DeclareCacheEntry(
@@ -81,7 +88,7 @@ class MeasurementNoise(LeafSystem):
                 f"noise_{i}",
                 NOISE_SIZE,
                 lambda context, output, i=i: output.SetFromVector(
-                    self.noise(context.get_time(), context)[i]
+                    self.noise(_common.time(context), context)[i]
                 ),
                 prerequisites_of_calc={self.time_ticket()},
             )
@@ -91,7 +98,7 @@ class MeasurementNoise(LeafSystem):
             "fleet_noise",
             NOISE_SIZE * count,
             lambda context, output: output.SetFromVector(
-                self.noise(context.get_time(), context).ravel()
+                self.noise(_common.time(context), context).ravel()
             ),
             prerequisites_of_calc={self.time_ticket()},
         )
@@ -115,3 +122,7 @@ class MeasurementNoise(LeafSystem):
             draws = rng.standard_normal((NOISE_BLOCK, self._count, NOISE_SIZE))
             memo[:] = block, draws * self._scale
         return memo[1][offset]
+
+
+MeasurementNoise_ = _common.scalar_template(_MeasurementNoise)
+MeasurementNoise = MeasurementNoise_[None]
