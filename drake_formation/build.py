@@ -30,13 +30,18 @@ from drake_formation.systems.sensors import MeasurementNoise
 # What each robot's ``telemetry`` output carries, in order, with sizes.
 TELEMETRY_FIELDS = (
     ("state", layout.STATE_SIZE),
-    ("force", 2),  # the sync controller's command (times the actuator gain)
-    ("heading_torque", 1),  # the heading controller's command
+    # The sync controller's command (times the actuator gain, saturated).
+    ("force_command", 2),
+    ("heading_torque_command", 1),  # the heading controller's
     ("integral", 2),
     ("mass_estimate", 2),
+    # The sync controller's c^-1 u (eq. 10) and its rate, and its eps_i
+    # (eq. 7), from its own readings.
+    ("reference_velocity", 4),
+    ("measured_sync_error", 2),
 )
-# Fields held between samples in sampled mode (see simulation.simulate).
-HELD_FIELDS = ("force", "heading_torque", "integral", "mass_estimate")
+# Fields held between samples in sampled mode (see run.simulate).
+HELD_FIELDS = tuple(name for name, _ in TELEMETRY_FIELDS if name != "state")
 TELEMETRY_SIZE = sum(size for _, size in TELEMETRY_FIELDS)
 
 
@@ -191,6 +196,8 @@ def _telemetry_ports(plant, sync, heading):
         heading.get_heading_torque_output_port(),
         sync.get_integral_output_port(),
         sync.get_mass_estimate_output_port(),
+        sync.get_reference_velocity_output_port(),
+        sync.get_sync_error_output_port(),
     )
 
 

@@ -32,14 +32,17 @@ RESULT_ARRAYS = {
     "q_desired": "(T, n, 2) m",
     "v_desired": "(T, n, 2) m/s",
     "position_error": "(T, n, 2) m, q_desired - q",
-    "sync_error": "(T, n, 2) m, eps_i of eq. 7",
+    "sync_error": "(T, n, 2) m, eps_i of eq. 7 from the true states",
+    "measured_sync_error": "(T, n, 2) m, eps_i as the synchronous controller "
+    "computed it, from its readings (noise, delays, held links)",
     "force": "(T, n, 2) N, applied",
     "force_command": "(T, n, 2) N, the synchronous controller's command "
     "(times the actuator gain; a differential drive applies its part along "
     "the heading)",
     "heading_torque": "(T, n) N m, applied",
-    "reference_velocity": "(T, n, 2) m/s, c^-1 u of eq. 10: the velocity the "
-    "law steers each robot to",
+    "reference_velocity": "(T, n, 2) m/s, c^-1 u of eq. 10 as the synchronous "
+    "controller computed it (from its readings): the velocity it steers the "
+    "robot to, the heading controller's target with heading_target velocity",
     "integral": "(T, n, 2) w_i = int s_i",
     "mass_estimate": "(T, n, 2) kg",
     "mass": "(n,) kg, true",
@@ -69,6 +72,7 @@ class Result:
     v_desired: np.ndarray
     position_error: np.ndarray
     sync_error: np.ndarray
+    measured_sync_error: np.ndarray
     force: np.ndarray
     force_command: np.ndarray
     heading_torque: np.ndarray
@@ -291,8 +295,10 @@ def analyze(scenario, t, telemetry, detected=None) -> Result:
     """Builds a Result from logged telemetry (T, n, TELEMETRY_SIZE).
 
     Desired trajectories and the planner's status are pure functions of time
-    and are re-evaluated; sync errors and V are computed from the logged
-    states with the same law functions the controllers use. ``detected``
+    and are re-evaluated; the true sync errors and V are computed from the
+    logged true states with the same law functions the controllers use;
+    what the controllers computed from their readings (commands, reference
+    velocity, their sync errors) is read from the telemetry. ``detected``
     (n,) holds when the planner's detection abandoned each robot (inf:
     never). Every quantity at a time depends only on that time's row, so
     the rows are computed a block at a time (a large fleet's intermediate
@@ -310,7 +316,7 @@ def analyze(scenario, t, telemetry, detected=None) -> Result:
     abandon_time = np.full(n, np.inf)
     for item in abandon:
         abandon_time[item.robot] = min(abandon_time[item.robot], item.time)
-    x, force, heading_torque, w, mass_estimate = (
+    x, force, heading_torque, w, mass_estimate, velocity, sync_error = (
         telemetry[..., TELEMETRY_SLICES[name]] for name, _ in TELEMETRY_FIELDS
     )
     computed = _Rows(scenario, abandon)
@@ -332,6 +338,8 @@ def analyze(scenario, t, telemetry, detected=None) -> Result:
         theta=x[..., layout.HEADING],
         omega=x[..., layout.HEADING_RATE],
         force_command=force,
+        reference_velocity=velocity[..., 0:2],
+        measured_sync_error=sync_error,
         integral=w,
         mass_estimate=mass_estimate,
         mass=computed.mass,
@@ -359,7 +367,7 @@ class _Rows:
         n = scenario.robots.count
         ref = self.formation.reference(t)
         active, gain = fleet_status(t, n, scenario.planner.faults, self.abandon)
-        x, force, heading_torque, w, mass_estimate = (
+        x, force, heading_torque, w, mass_estimate, _, _ = (
             telemetry[..., TELEMETRY_SLICES[name]] for name, _ in TELEMETRY_FIELDS
         )
         q, v = x[..., layout.POSITION], x[..., layout.VELOCITY]
@@ -383,7 +391,7 @@ class _Rows:
                 wheels, theta, **geometry
             )
         e = ref.q_desired - q
-        sync_error, velocity, rho = law.fleet_velocity_terms(
+        sync_error, _, rho = law.fleet_velocity_terms(
             e=e,
             e_dot=ref.v_desired - v,
             v_desired=ref.v_desired,
@@ -415,7 +423,6 @@ class _Rows:
             v_desired=ref.v_desired,
             position_error=e,
             sync_error=sync_error,
-            reference_velocity=velocity,
             active=active,
             actuator_gain=gain,
             theorem1_margin=law.theorem1_margin(ref.c, ref.c_dot, self.mass, self.K_r),

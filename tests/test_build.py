@@ -218,6 +218,8 @@ def test_robot_internal_wiring(drive):
         ("telemetry", "u2"): ("heading_controller", "heading_torque"),
         ("telemetry", "u3"): ("sync_controller", "integral"),
         ("telemetry", "u4"): ("sync_controller", "mass_estimate"),
+        ("telemetry", "u5"): ("sync_controller", "reference_velocity"),
+        ("telemetry", "u6"): ("sync_controller", "sync_error"),
     }
     if drive == "differential_drive":
         expected |= {

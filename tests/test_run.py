@@ -5,7 +5,7 @@ import pytest
 
 from drake_formation.analysis import metrics
 from drake_formation.model import law
-from drake_formation.model.formation import FormationError
+from drake_formation.model.formation import FormationError, make_formation
 from drake_formation.run import RESULT_ARRAYS, Result, simulate
 from drake_formation.scenario import load_scenario
 from drake_formation.scenario.schema import BUILDS
@@ -78,6 +78,68 @@ def test_sampled_command_is_computed_from_the_state_at_each_sample(small_scenari
     np.testing.assert_allclose(
         np.diff(result.integral, axis=0), 0.005 * terms.integral_rate[:-1], atol=1e-12
     )
+
+
+def _true_reference_velocity(result):
+    """c^-1 u of eq. 10 from a Result's true states (the paper's gains)."""
+    scenario = load_scenario(data=result.scenario)
+    ref = make_formation(scenario.formation, 4).reference(result.t)
+    _, velocity, _ = law.fleet_velocity_terms(
+        e=result.position_error,
+        e_dot=result.v_desired - result.v,
+        v_desired=result.v_desired,
+        v=result.v,
+        c=ref.c,
+        c_dot=ref.c_dot,
+        w=result.integral,
+        active=result.active,
+        link_next=law.ring_links(4, "ring"),
+        beta=scenario.controller.beta,
+        Lambda=scenario.controller.Lambda,
+    )
+    return velocity
+
+
+@pytest.mark.parametrize("mode", ["sampled", "continuous"])
+def test_what_the_controllers_computed_is_the_truth_when_they_read_it(
+    small_scenario, mode
+):
+    """Without noise, delays or dropped links the controllers read the true
+    states: their logged sync errors and reference velocities are the ones
+    computed from the true states."""
+    # Unequal masses, so that the robots fall out of step.
+    masses = "robots.mass=[0.5, 1.0, 1.5, 2.0]"
+    result = simulate(small_scenario(f"controller.mode={mode}", masses))
+    np.testing.assert_allclose(
+        result.measured_sync_error, result.sync_error, rtol=0, atol=1e-12
+    )
+    assert np.abs(result.sync_error).max() > 1e-4
+    np.testing.assert_allclose(
+        result.reference_velocity, _true_reference_velocity(result), rtol=0, atol=1e-10
+    )
+
+
+def test_with_noise_the_result_holds_what_the_controllers_computed(small_scenario):
+    """The controllers read noisy states: their sync errors differ from the
+    true ones by about the noise, and the reference velocity logged is theirs
+    (the heading controller's target), not one from the true states."""
+    masses = "robots.mass=[0.5, 1.0, 1.5, 2.0]"
+    quiet = simulate(small_scenario(masses))
+    noisy = simulate(
+        small_scenario(
+            masses,
+            "measurement.position_noise=0.002",
+            "measurement.velocity_noise=0.01",
+        )
+    )
+    gap = np.abs(noisy.measured_sync_error - noisy.sync_error)
+    assert 1e-4 < gap.max() < 0.05
+    np.testing.assert_allclose(
+        quiet.measured_sync_error, quiet.sync_error, rtol=0, atol=1e-12
+    )
+    # What the controllers steered to is not what the true states give.
+    off = np.abs(noisy.reference_velocity - _true_reference_velocity(noisy))
+    assert off.max() > 0.05
 
 
 def test_rk2_at_the_period_integrates_the_held_command_exactly(small_scenario):

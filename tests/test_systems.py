@@ -438,7 +438,13 @@ SYNC_INPUTS = {
     "neighbor_reference_next": layout.REFERENCE_SIZE,
     "measurement_noise": 12,
 }
-SYNC_OUTPUTS = {"force": 2, "integral": 2, "mass_estimate": 2, "reference_velocity": 4}
+SYNC_OUTPUTS = {
+    "force": 2,
+    "integral": 2,
+    "mass_estimate": 2,
+    "reference_velocity": 4,
+    "sync_error": 2,
+}
 
 
 @pytest.mark.parametrize("mode", MODES)

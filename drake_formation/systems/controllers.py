@@ -78,15 +78,18 @@ class _SyncControllerBase:
     ``sampled``: a periodic discrete update at t_k = k h (k = 0 included)
     computes the force from the inputs at t_k and holds it over
     [t_k, t_k + h); w_{k+1} = w_k + h s_k and M hat likewise. The discrete
-    state is that sample, in five groups: force, w_k, M hat_k (2 per robot
+    state is that sample, in six groups: force, w_k, M hat_k (2 per robot
     each), the reference velocity (4 per robot), then [s_k, M hat'_k (2 per
     robot each), the network's hold: the last neighbour readings received
     (i-1, then i+1; 6 per robot each) and how long ago (2 per robot, s;
-    inf: never)]. The first four are the outputs of the same names.
+    inf: never)], then eps_k (2 per robot). The first four and the last are
+    the outputs of the same names.
 
     ``reference_velocity`` is [v, v'] per robot: the velocity c^{-1} u the
     law steers the robot to (eq. 10), m/s, and its rate, m/s^2
     (``law.LawTerms``), for a heading controller that faces it.
+    ``sync_error`` is eps_i of eq. 7 (m) as the controller computes it: from
+    its readings (noise, delays, held links), not the true states.
 
     Links (sampled mode): while robot i's link from a neighbour is down
     (``links_down``), it uses the last reading received; once that is older
@@ -173,6 +176,14 @@ class _SyncControllerBase:
                 lambda c, o: o.SetFromVector(self._velocity(self._terms.Eval(c)[0])),
                 prerequisites_of_calc={self._terms.ticket()},
             )
+            self._sync_error_port = self.DeclareVectorOutputPort(
+                "sync_error",
+                2 * n,
+                lambda c, o: o.SetFromVector(
+                    self._as.pack(*self._terms.Eval(c)[0].sync_error)
+                ),
+                prerequisites_of_calc={self._terms.ticket()},
+            )
         else:
             # One discrete-state group per output, so that the outputs are
             # Drake's own state ports (no Python per read); the rest of the
@@ -185,15 +196,19 @@ class _SyncControllerBase:
                     mass0,
                     np.zeros(4 * n),
                     np.concatenate([np.zeros(16 * n), np.full(2 * n, np.inf)]),
+                    np.zeros(2 * n),
                 )
             ]
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-            force, w, mass, velocity, _ = groups
+            force, w, mass, velocity, _, sync_error = groups
             self._force_port = self.DeclareStateOutputPort("force", force)
             self._integral_port = self.DeclareStateOutputPort("integral", w)
             self._mass_port = self.DeclareStateOutputPort("mass_estimate", mass)
             self._velocity_port = self.DeclareStateOutputPort(
                 "reference_velocity", velocity
+            )
+            self._sync_error_port = self.DeclareStateOutputPort(
+                "sync_error", sync_error
             )
 
     def _continuous_slice_port(self, name, index):
@@ -217,6 +232,9 @@ class _SyncControllerBase:
 
     def get_reference_velocity_output_port(self):
         return self._velocity_port
+
+    def get_sync_error_output_port(self):
+        return self._sync_error_port
 
     def _gains(self, context):
         p = self._as.parameters(context)
@@ -340,6 +358,7 @@ class _SyncControllerBase:
                 np.concatenate(
                     [pack(*terms.integral_rate), pack(*terms.mass_rate), hold]
                 ),
+                pack(*terms.sync_error),
             )
         ):
             discrete_state.set_value(k, value)
@@ -364,6 +383,7 @@ class _SyncController(_SyncControllerBase):
         - integral
         - mass_estimate
         - reference_velocity
+        - sync_error
 
     Reads its own and its ring neighbours' (i-1, i+1) states and references
     (layouts in :mod:`drake_formation.systems.layout`), each reading plus
@@ -470,6 +490,7 @@ class _FleetSyncController(_SyncControllerBase):
         - integral
         - mass_estimate
         - reference_velocity
+        - sync_error
 
     ``state`` and ``reference`` are all robots' vectors one after the other
     (n x 6 and n x 20); ``neighbor_state`` and ``neighbor_reference`` are
