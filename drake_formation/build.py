@@ -482,13 +482,15 @@ def _add_shared(builder, scenario):
     return planner, sensors, delayed, delays
 
 
-def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
-    """Builds the closed loop of a scenario alone as one Diagram ``formation``:
-    :func:`add_formation` with zeros (``no_external_force``) into the external
-    force inputs. The Diagram exports the state outputs (``state_<i>`` per
-    robot, or ``state``) and the telemetry outputs (``telemetry_<i>``, or
-    ``telemetry``), so it can sit in a user's own Diagram; to drive the
-    robots with forces of one's own, call :func:`add_formation` instead.
+def build_diagram(scenario, *, log: bool = True, extend=None) -> FormationDiagram:
+    """Builds the closed loop of a scenario as one Diagram ``formation``:
+    :func:`add_formation`, then ``extend(builder, formation)`` if given
+    (systems of one's own: a view such as
+    ``plots.meshcat_view.meshcat_view``, forces on the robots), then zeros
+    (``no_external_force``) into the external force inputs left unconnected.
+    The Diagram exports the state outputs (``state_<i>`` per robot, or
+    ``state``) and the telemetry outputs (``telemetry_<i>``, or
+    ``telemetry``), so it can sit in a user's own Diagram.
 
     The diagram's default Context is the scenario's start: the robots at
     :func:`initial_state`, network delays full of the start. So
@@ -497,12 +499,19 @@ def build_diagram(scenario, *, log: bool = True) -> FormationDiagram:
     """
     builder = DiagramBuilder()
     formation = add_formation(builder, scenario, log=log)
-    size = formation.external_force_inputs[0].size()
-    zero = builder.AddNamedSystem(
-        NO_EXTERNAL_FORCE, ConstantVectorSource(np.zeros(size))
-    )
-    for port in formation.external_force_inputs:
-        builder.Connect(zero.get_output_port(), port)
+    if extend is not None:
+        extend(builder, formation)
+    free = [
+        port
+        for port in formation.external_force_inputs
+        if not builder.IsConnectedOrExported(port)
+    ]
+    if free:
+        zero = builder.AddNamedSystem(
+            NO_EXTERNAL_FORCE, ConstantVectorSource(np.zeros(free[0].size()))
+        )
+        for port in free:
+            builder.Connect(zero.get_output_port(), port)
     for kind, ports in (
         ("state", formation.state_outputs),
         ("telemetry", formation.telemetry_outputs),

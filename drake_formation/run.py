@@ -150,7 +150,11 @@ def check_scenario(scenario) -> None:
 
 
 def simulate(
-    scenario, *, progress: typing.Callable[[float], None] | None = None
+    scenario,
+    *,
+    progress: typing.Callable[[float], None] | None = None,
+    extend=None,
+    realtime_rate: float = 0.0,
 ) -> Result:
     """Simulates a scenario and returns its Result; prints nothing.
 
@@ -159,7 +163,12 @@ def simulate(
     The Result holds every multiple of ``log_period`` up to ``duration``;
     in sampled mode ``force`` and the other held values at t_k are those
     computed at t_k and applied from t_k on. ``progress``, if given, is
-    called now and then with the simulated time (s).
+    called now and then with the simulated time (s). ``extend(builder,
+    formation)``, if given, adds systems of one's own to the closed loop
+    (:func:`~drake_formation.build.build_diagram`; e.g. a live view,
+    ``drake_formation.plots.meshcat_view.meshcat_view``). ``realtime_rate``
+    > 0 slows the run to at most that many simulated seconds per second
+    (to watch it; 0: as fast as it goes).
 
     After every integration step the robots' states are checked: a
     non-finite value, or a position error beyond
@@ -167,9 +176,12 @@ def simulate(
     was logged until then, with ``complete`` False and ``stop_reason``.
     """
     check_scenario(scenario)
-    built = build_diagram(scenario)
+    if not (math.isfinite(realtime_rate) and realtime_rate >= 0.0):
+        raise ValueError(f"realtime_rate must be >= 0, got {realtime_rate!r}")
+    built = build_diagram(scenario, extend=extend)
     simulator = Simulator(built.diagram)
     ApplySimulatorConfig(scenario.simulator_config, simulator)
+    simulator.set_target_realtime_rate(realtime_rate)
     # The default Context is the scenario's start (build_diagram).
     context = simulator.get_mutable_context()
     watch = _Watch(built, context, scenario.runaway_position_error)

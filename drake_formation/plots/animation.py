@@ -30,17 +30,16 @@ import numpy as np
 from drake_formation.analysis.metrics import scenario_of
 from drake_formation.io import atomic_write, write_text
 from drake_formation.plots.common import desired_curves, nearest_rows, robot_colors
+from drake_formation.plots.meshcat_view import (
+    ABANDONED_RGBA,
+    CURVE_POINTS,
+    ROOT,
+    FormationScene,
+    scene_bounds,
+)
 
-# Colour of an abandoned robot, RGBA.
-ABANDONED_RGBA = (0.55, 0.55, 0.55, 1.0)
 # Colour of the desired curve, RGBA.
 CURVE_RGBA = (0.35, 0.35, 0.35, 1.0)
-# Points per desired curve.
-CURVE_POINTS = 160
-# Robot length as a fraction of the larger side of the scene's bounding box.
-ROBOT_SCALE = 0.03
-# Margin around the scene, as a fraction of the larger side.
-MARGIN = 0.08
 
 
 # ---------------------------------------------------------------------------
@@ -108,21 +107,6 @@ def _scenario_curves(result, times):
     return desired_curves(scenario_of(result), times, points=CURVE_POINTS)
 
 
-def scene_bounds(*point_sets) -> tuple[np.ndarray, np.ndarray]:
-    """Returns (low, high), each (2,) in m: the box around every finite point
-    of the given (..., 2) arrays, grown by :data:`MARGIN` and at least 1 m."""
-    points = np.concatenate(
-        [np.reshape(p, (-1, 2)) for p in point_sets if p is not None]
-    )
-    points = points[np.all(np.isfinite(points), axis=1)]
-    if len(points) == 0:
-        points = np.zeros((1, 2))
-    low, high = points.min(axis=0), points.max(axis=0)
-    centre, half = (low + high) / 2, np.maximum((high - low) / 2, 0.5)
-    half = half + MARGIN * 2 * half.max()
-    return centre - half, centre + half
-
-
 # ---------------------------------------------------------------------------
 # Meshcat.
 
@@ -139,91 +123,50 @@ def _quiet_drake_log():
         logger.setLevel(level)
 
 
+class _Frame:
+    """A recording's frame k seen as a sink for FormationScene."""
+
+    def __init__(self, animation, k: int):
+        self._animation, self._k = animation, k
+
+    def SetTransform(self, path, X):
+        self._animation.SetTransform(self._k, path, X)
+
+    def SetProperty(self, path, name, value):
+        self._animation.SetProperty(self._k, path, name, value)
+
+
 def _record(meshcat, result, times, curve_times, curves, fps) -> None:
     """Sends the scene to ``meshcat`` and publishes its recording."""
-    from pydrake.geometry import Box, Meshcat, Rgba, Sphere
-    from pydrake.math import RigidTransform, RotationMatrix
+    from pydrake.geometry import Rgba
 
     n = result.q.shape[1]
     rows = nearest_rows(result.t, times)
     q, theta = result.q[rows], result.theta[rows]
     q_desired, active = result.q_desired[rows], result.active[rows] > 0.5
-    low, high = scene_bounds(result.q, result.q_desired, curves)
-    size = ROBOT_SCALE * float(np.max(high - low))
-    height = 0.3 * size
-    colors = robot_colors(n)
-
-    # Camera: perspective, above the centre of the scene, looking down with
-    # +x right and +y up (an orthographic Set2dRenderMode camera would
-    # stretch the picture to the window's shape).
-    centre, half = (low + high) / 2, (high - low) / 2
-    fov = 45.0
-    aspect = 16.0 / 9.0  # assumed window shape
-    distance = max(half[1], half[0] / aspect) / math.tan(math.radians(fov / 2))
-    meshcat.SetCamera(Meshcat.PerspectiveCamera(fov=fov, near=0.01, far=100 * distance))
-    meshcat.SetTransform("/Cameras/default", RigidTransform([*centre, 0.0]))
-    # In the camera's y-up frame; a slight tilt keeps the orbit controls
-    # well defined.
-    meshcat.SetProperty(
-        "/Cameras/default/rotated/<object>",
-        "position",
-        [0.0, distance, 1e-3 * distance],
-    )
-
-    root = "/drake_formation"
+    scene = FormationScene(n, *scene_bounds(result.q, result.q_desired, curves))
+    scene.add_to(meshcat)
     for k, curve in enumerate(curves if curves is not None else []):
         # Just above the grid, so that the two do not flicker.
-        vertices = np.vstack([curve.T, np.full(len(curve), 0.05 * height)])
-        meshcat.SetLine(f"{root}/curve/{k}", vertices, 2.0, Rgba(*CURVE_RGBA))
-        meshcat.SetProperty(f"{root}/curve/{k}", "visible", k == 0)
-    for i in range(n):
-        robot = f"{root}/robots/robot_{i}"
-        rgba = Rgba(*colors[i][:3], 1.0)
-        for name, color in (("body", rgba), ("abandoned", Rgba(*ABANDONED_RGBA))):
-            meshcat.SetObject(f"{robot}/{name}", Box(size, 0.5 * size, height), color)
-            meshcat.SetTransform(f"{robot}/{name}", RigidTransform([0, 0, height / 2]))
-        meshcat.SetObject(
-            f"{robot}/nose", Box(0.3 * size, 0.3 * size, 1.2 * height), Rgba(0, 0, 0, 1)
-        )
-        meshcat.SetTransform(
-            f"{robot}/nose", RigidTransform([0.4 * size, 0, height / 2])
-        )
-        meshcat.SetProperty(f"{robot}/body", "visible", bool(active[0, i]))
-        meshcat.SetProperty(f"{robot}/abandoned", "visible", not active[0, i])
-        meshcat.SetObject(
-            f"{root}/desired/robot_{i}", Sphere(0.2 * size), Rgba(*colors[i][:3], 0.5)
-        )
+        vertices = np.vstack([curve.T, np.full(len(curve), 0.05 * scene.height)])
+        meshcat.SetLine(f"{ROOT}/curve/{k}", vertices, 2.0, Rgba(*CURVE_RGBA))
+        meshcat.SetProperty(f"{ROOT}/curve/{k}", "visible", k == 0)
+    scene.draw_status(meshcat, active[0])
 
     meshcat.StartRecording(
         frames_per_second=fps, set_visualizations_while_recording=False
     )
     animation = meshcat.get_mutable_recording()
     for k in range(len(times)):
-        for i in range(n):
-            robot = f"{root}/robots/robot_{i}"
-            X = RigidTransform(
-                RotationMatrix.MakeZRotation(float(theta[k, i])), [*q[k, i], 0.0]
-            )
-            animation.SetTransform(k, robot, X)
-            animation.SetProperty(
-                k,
-                f"{root}/desired/robot_{i}",
-                "position",
-                [*q_desired[k, i], height / 2],
-            )
+        scene.draw_poses(_Frame(animation, k), q[k], theta[k], q_desired[k])
     # Visibility: keys at the first frame and wherever it changes.
     changes = np.flatnonzero(np.any(active[1:] != active[:-1], axis=1)) + 1
     for k in [0, *changes]:
-        for i in range(n):
-            on = bool(active[k, i])
-            robot = f"{root}/robots/robot_{i}"
-            animation.SetProperty(k, f"{robot}/body", "visible", on)
-            animation.SetProperty(k, f"{robot}/abandoned", "visible", not on)
-            animation.SetProperty(k, f"{root}/desired/robot_{i}", "visible", on)
+        scene.draw_status(_Frame(animation, int(k)), active[k])
     if curves is not None:
         starts = nearest_rows(times, curve_times)
         for k, start in enumerate(starts):
-            path = f"{root}/curve/{k}"
+            path = f"{ROOT}/curve/{k}"
             animation.SetProperty(0, path, "visible", k == 0)
             animation.SetProperty(int(start), path, "visible", True)
             if k + 1 < len(starts) and starts[k + 1] > start:
