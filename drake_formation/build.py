@@ -468,7 +468,7 @@ def _add_shared(builder, scenario):
 
     delays = {"state": [], "reference": []}
 
-    def delayed(port, name, initial):
+    def delayed(port, name, initial, kind):
         return _delayed(
             builder,
             port,
@@ -476,7 +476,7 @@ def _add_shared(builder, scenario):
             steps=scenario.network.delay_steps,
             period=ctrl.period,
             initial=initial,
-            delays=delays["reference" if name.startswith("reference") else "state"],
+            delays=delays[kind],
         )
 
     return planner, sensors, delayed, delays
@@ -562,13 +562,16 @@ def add_formation(builder, scenario, *, log: bool = True) -> Formation:
         for i in range(n)
     ]
     received = [
-        delayed(robot.GetOutputPort("state"), f"delay_{i}", x0[i])
+        delayed(robot.GetOutputPort("state"), f"delay_{i}", x0[i], "state")
         for i, robot in enumerate(robots)
     ]
     # What robot j's neighbours know of it: its state and reference, late.
     received_reference = [
         delayed(
-            planner.get_reference_output_port(i), f"reference_delay_{i}", references[i]
+            planner.get_reference_output_port(i),
+            f"reference_delay_{i}",
+            references[i],
+            "reference",
         )
         for i in range(n)
     ]
@@ -631,7 +634,7 @@ def _add_fleet(builder, scenario, *, log: bool) -> Formation:
     )
     plant, heading = _add_vehicle(builder, sync, scenario.robots, ctrl, values, x0, n)
     builder.Connect(
-        delayed(plant.get_state_output_port(), "delay", x0.ravel()),
+        delayed(plant.get_state_output_port(), "delay", x0.ravel(), "state"),
         sync.get_neighbor_state_input_port(),
     )
     if scenario.planner.detect_position_error > 0:
@@ -640,7 +643,7 @@ def _add_fleet(builder, scenario, *, log: bool) -> Formation:
         )
     reference = planner.get_fleet_reference_output_port()
     builder.Connect(
-        delayed(reference, "reference_delay", references.ravel()),
+        delayed(reference, "reference_delay", references.ravel(), "reference"),
         sync.get_neighbor_reference_input_port(),
     )
     builder.Connect(reference, sync.get_reference_input_port())

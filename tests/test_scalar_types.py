@@ -26,6 +26,15 @@ VARIANTS = [
     ),
     pytest.param(
         [
+            "robots.drive=differential_drive",
+            "robots.no_slip=true",
+            "controller.heading_target=velocity",
+            "controller.mode=continuous",
+        ],
+        id="no_slip",
+    ),
+    pytest.param(
+        [
             "network.delay_steps=1",
             "measurement.position_noise=0.001",
             "robots.max_force=50",
@@ -229,15 +238,21 @@ def test_the_synchronous_force_is_an_expression_of_its_inputs(small_scenario):
     assert force[0].GetVariables().size() > 20
 
 
-def test_a_cloned_diagram_and_two_contexts_give_identical_runs(small_scenario):
+@pytest.mark.parametrize("build", BUILDS)
+def test_a_cloned_diagram_and_two_contexts_give_identical_runs(small_scenario, build):
     scenario = small_scenario(
-        "build=fleet",
+        f"build={build}",
         "duration=0.3",
         "measurement.position_noise=0.002",
         "network.delay_steps=1",
     )
     built = build_diagram(scenario)
     clone = built.diagram.Clone()
+    start = _state(built.diagram.CreateDefaultContext())
+    # Cloned and converted copies start where the original does.
+    np.testing.assert_array_equal(_state(clone.CreateDefaultContext()), start)
+    autodiff = built.diagram.ToAutoDiffXd().CreateDefaultContext()
+    np.testing.assert_array_equal(_values(_state(autodiff)), start)
     simulators = [Simulator(built.diagram), Simulator(built.diagram), Simulator(clone)]
     for simulator in simulators:
         ApplySimulatorConfig(scenario.simulator_config, simulator)
@@ -245,6 +260,12 @@ def test_a_cloned_diagram_and_two_contexts_give_identical_runs(small_scenario):
     for t in np.linspace(0.01, 0.3, 30):
         for simulator in simulators:
             simulator.AdvanceTo(t)
+    memos = [
+        system._memo.Eval(system.GetMyContextFromRoot(s.get_context()))
+        for system in (built.planner, built.diagram.GetSubsystemByName("sensors"))
+        for s in simulators[:2]
+    ]
+    assert memos[0] is not memos[1] and memos[2] is not memos[3]
     states = [_state(s.get_context()) for s in simulators]
     assert np.abs(states[0] - _state(built.diagram.CreateDefaultContext())).max() > 1e-3
     for other in states[1:]:

@@ -536,12 +536,13 @@ def no_slip_force(mass, theta, velocity, omega, *, settling_rate=10.0):
     (a start with a sideways velocity, or integration drift), takes it to
     zero as exp(-k t) without changing v. ``settling_rate`` k is in 1/s.
     """
-    mass = np.asarray(mass, dtype=float)[..., None]
+    # No dtype: AutoDiffXd and Expression pass through.
+    mass = np.asarray(mass)[..., None]
     h = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
     h_perp = np.stack([-h[..., 1], h[..., 0]], axis=-1)
     v = np.sum(velocity * h, axis=-1)[..., None]
     w = np.sum(velocity * h_perp, axis=-1)[..., None]
-    omega = np.asarray(omega, dtype=float)[..., None]
+    omega = np.asarray(omega)[..., None]
     return mass * ((omega * v - settling_rate * w) * h_perp - omega * w * h)
 
 

@@ -15,8 +15,11 @@ from drake_formation.model.events import (
 from drake_formation.model.formation import SuperellipseFormation
 from drake_formation.systems import _common, layout
 
-# Sample times whose references are computed together (see FormationPlanner).
+# Sample times whose references are computed together (see FormationPlanner),
+# at most; fewer for a large fleet, so that a memo holds at most
+# REFERENCE_MEMO_SIZE numbers (each Context has its own).
 REFERENCE_BLOCK = 256
+REFERENCE_MEMO_SIZE = 4_000_000
 # Other times whose references are remembered (the most recent ones): an
 # integrator evaluates the same time more than once (a step's last stage and
 # the next step's start, a retried step, the monitor and the logger).
@@ -59,8 +62,9 @@ class _FormationPlanner:
     effect (inf: never); ``abandon_times`` reads them.
 
     The desired motion is a pure function of time. With a ``sample_period`` h,
-    those at the sample times k h are computed REFERENCE_BLOCK at a time in one
-    vectorized call and memoized (the controllers read them only there);
+    those at the sample times k h are computed a block at a time (up to
+    REFERENCE_BLOCK) in one vectorized call and memoized (the controllers
+    read them only there);
     other times are evaluated directly, and the RECENT_TIMES most recent
     remembered. The memo lives in each Context (a cache entry that nothing
     invalidates), so Contexts of one diagram do not evict each other's.
@@ -94,6 +98,8 @@ class _FormationPlanner:
         period: float | None = None,
     ):
         self._period = sample_period
+        size = formation.count * layout.REFERENCE_SIZE
+        self._block = int(np.clip(REFERENCE_MEMO_SIZE // size, 1, REFERENCE_BLOCK))
         self._formation = formation
         self._faults = tuple(faults)
         self._abandon = tuple(abandon)
@@ -182,7 +188,8 @@ class _FormationPlanner:
 
     def fleet_reference(self, t: float, context=None) -> np.ndarray:
         """Returns (n, 20): every robot's reference vector at time t (s),
-        through the memo of ``context`` (this system's Context) if given."""
+        through the memo of ``context`` (this system's Context) if given
+        (then read-only: it is the memo's)."""
         t = float(t)
         if context is None:
             return self.references(t)
@@ -190,16 +197,18 @@ class _FormationPlanner:
         if self._period:
             k = round(t / self._period)
             if abs(t - k * self._period) <= 1e-12 * max(1.0, abs(t)):
-                block, offset = divmod(k, REFERENCE_BLOCK)
+                block, offset = divmod(k, self._block)
                 if memo.block != block:
-                    times = (
-                        block * REFERENCE_BLOCK + np.arange(REFERENCE_BLOCK)
-                    ) * self._period
-                    memo.block, memo.block_references = block, self.references(times)
+                    first = block * self._block
+                    times = (first + np.arange(self._block)) * self._period
+                    references = self.references(times)
+                    references.flags.writeable = False
+                    memo.block, memo.block_references = block, references
                 return memo.block_references[offset]
         recent = memo.recent.get(t)
         if recent is None:
             recent = memo.recent[t] = self.references(t)
+            recent.flags.writeable = False
             if len(memo.recent) > RECENT_TIMES:
                 del memo.recent[next(iter(memo.recent))]
         return recent

@@ -15,7 +15,7 @@ force: n blocks of 2, ...).
 
 import numpy as np
 from pydrake.systems.framework import BasicVector_, Diagram, DiagramBuilder
-from pydrake.systems.primitives import LinearSystem, Multiplexer
+from pydrake.systems.primitives import AffineSystem, Multiplexer
 
 from drake_formation.model import law
 from drake_formation.systems import _common
@@ -179,13 +179,13 @@ class PointMassPlant(Diagram):
     ``state`` is [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s);
     ``applied_wrench`` is [tau_qx, tau_qy, tau_theta] (N, N m) as applied by
     the robot; ``external_force`` (N) acts besides it.
-    Inside: a Multiplexer ``inputs`` of the three inputs into a
-    ``LinearSystem`` ``dynamics`` (:func:`double_integrator`) and a
+    Inside: a Multiplexer ``inputs`` of the three inputs into an
+    ``AffineSystem`` ``dynamics`` (:func:`double_integrator`, no offsets) and a
     Multiplexer ``applied_wrench``, all Drake's C++ primitives, so no Python
     runs when the integrator evaluates it (the mass and inertia are fixed at
     construction, not Context parameters). It converts to AutoDiffXd and
-    Expression like any Diagram of Drake's primitives, but a converted
-    ``LinearSystem`` starts at zero: copy a double Context's state into it.
+    Expression, and clones, like any Diagram of Drake's primitives, default
+    state included.
 
     Args:
         mass: m_i, kg (M_i = m_i I).
@@ -202,8 +202,13 @@ class PointMassPlant(Diagram):
         builder = DiagramBuilder()
         inputs = builder.AddNamedSystem("inputs", Multiplexer([2, 1, 2]))
         wrench = builder.AddNamedSystem("applied_wrench", Multiplexer([2, 1]))
+        # An AffineSystem with zero offsets, not a LinearSystem: Drake's
+        # LinearSystem drops its default state when copied or converted
+        # (Clone, ToAutoDiffXd), the AffineSystem keeps it.
+        A, B, C, D = double_integrator(mass, inertia)
         dynamics = builder.AddNamedSystem(
-            "dynamics", LinearSystem(*double_integrator(mass, inertia))
+            "dynamics",
+            AffineSystem(A, B, np.zeros(STATE_SIZE), C, D, np.zeros(STATE_SIZE)),
         )
         dynamics.configure_default_state(_initial_state(initial_state, 1))
         builder.Connect(inputs.get_output_port(0), dynamics.get_input_port())
@@ -280,8 +285,9 @@ class _FleetPointMassPlant(_Plant):
         # the last bit.
         n = self._count
         mass, inertia = p[0:n], p[n : 2 * n]
-        out = wrench * (1.0 / np.column_stack([mass, mass, inertia]))
-        out[:, 0:2] += external * (1.0 / mass[:, None])
+        inverse = 1.0 / np.column_stack([mass, mass, inertia])
+        out = wrench * inverse
+        out[:, 0:2] += external * inverse[:, 0:2]
         return out
 
 

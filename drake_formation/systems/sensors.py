@@ -111,7 +111,9 @@ class _MeasurementNoise:
 
     def noise(self, t: float, context=None) -> np.ndarray:
         """Returns (n, 12): every robot's reading noise at the sample of t,
-        through the memo of ``context`` (this system's Context) if given."""
+        through the memo of ``context`` (this system's Context) if given;
+        without one, every call draws the whole NOISE_BLOCK of samples that
+        holds t (the stream is drawn a block at a time)."""
         if self._silent:
             return np.zeros((self._count, NOISE_SIZE))
         k = int(np.floor(t / self._period + 1e-9))
@@ -120,7 +122,9 @@ class _MeasurementNoise:
         if memo[0] != block:
             rng = np.random.default_rng([self._seed, block])
             draws = rng.standard_normal((NOISE_BLOCK, self._count, NOISE_SIZE))
-            memo[:] = block, draws * self._scale
+            draws *= self._scale
+            draws.flags.writeable = False
+            memo[:] = block, draws
         return memo[1][offset]
 
 
