@@ -55,6 +55,8 @@ def _slices(fields):
 
 TELEMETRY_SLICES = _slices(TELEMETRY_FIELDS)
 
+# The systems whose Context parameters are the law's knobs.
+_CONTROLLERS = ("sync_controller", "heading_controller", "wheel_torque_map")
 # The source of build_diagram's zero external forces.
 NO_EXTERNAL_FORCE = "no_external_force"
 
@@ -114,9 +116,10 @@ def _add_vehicle(
 ):
     """Adds the plant (true mass and inertia, starting at ``initial_state``,
     (count, 6)) and the heading controller (its inertia estimate) of one
-    robot or a fleet that ``sync`` drives, wires them and returns both.
-    ``robots`` and ``ctrl`` are the scenario's ``robots`` and ``controller``
-    sections; ``values`` the robots' numbers."""
+    robot or a fleet that ``sync`` drives and wires them. ``robots`` and
+    ``ctrl`` are the scenario's ``robots`` and ``controller`` sections;
+    ``values`` the robots' numbers. Returns (plant, heading controller,
+    wheel torque map or None)."""
     heading = builder.AddNamedSystem(
         "heading_controller",
         HeadingController(
@@ -132,6 +135,7 @@ def _add_vehicle(
             velocity_deadband=ctrl.heading_velocity_deadband,
         ),
     )
+    wheels = None
     if robots.drive == "differential_drive":
         geometry = dict(
             wheel_radius=robots.wheel_radius, half_wheel_base=robots.half_wheel_base
@@ -186,7 +190,7 @@ def _add_vehicle(
     builder.Connect(
         sync.get_mass_estimate_output_port(), heading.get_mass_estimate_input_port()
     )
-    return plant, heading
+    return plant, heading, wheels
 
 
 def _telemetry_ports(plant, sync, heading):
@@ -244,7 +248,7 @@ def make_robot(
             **_sync_options(controller, network, values, robots=[i]),
         ),
     )
-    plant, heading = _add_vehicle(
+    plant, heading, _ = _add_vehicle(
         builder, sync, robots, controller, values, initial_state
     )
     reference = builder.ExportInput(sync.get_reference_input_port(), "reference")
@@ -299,6 +303,10 @@ class Formation:
 
     ``delays`` holds the network's NetworkDelay systems, of states
     (``"state"``) and of references (``"reference"``), one per robot or one.
+    ``controllers`` holds the systems whose Context parameters are the law's
+    knobs (sync and heading controllers, wheel torque maps), each with the
+    robots it serves: [(system, [robot indices])]; see
+    :meth:`set_parameter`.
     """
 
     planner: FormationPlanner
@@ -311,6 +319,34 @@ class Formation:
     external_force_inputs: list
     telemetry_outputs: list
     delays: dict
+    controllers: list
+
+    def set_parameter(self, root_context, name: str, value) -> None:
+        """Sets Context parameter ``name`` of every controller that has it
+        (``SYNC_PARAMETERS`` of controllers.py, ``HEADING_PARAMETERS``,
+        ``WHEEL_PARAMETERS``) to ``value`` (a number, or one per robot) in
+        ``root_context``; raises ValueError for an unknown name."""
+        found = False
+        for system, robots in self.controllers:
+            slices = system.parameter_slices()
+            if name not in slices:
+                continue
+            found = True
+            part = slices[name]
+            size = part.stop - part.start
+            values = np.broadcast_to(np.asarray(value, dtype=float), (self.count,))
+            picked = values[robots] if size == len(robots) else values[:size]
+            parameters = system.GetMyMutableContextFromRoot(
+                root_context
+            ).get_mutable_numeric_parameter(0)
+            vector = parameters.CopyToVector()
+            vector[part] = picked
+            parameters.SetFromVector(vector)
+        if not found:
+            known = sorted(
+                {n for system, _ in self.controllers for n in system.parameter_slices()}
+            )
+            raise ValueError(f"unknown parameter {name!r}; known: {', '.join(known)}")
 
     def set_initial_state(self, root_context, positions, headings) -> None:
         """Puts robots at rest at ``positions`` (n, 2) m and ``headings`` (n,)
@@ -614,6 +650,12 @@ def add_formation(builder, scenario, *, log: bool = True) -> Formation:
         external_force_inputs=[r.GetInputPort("external_force") for r in robots],
         telemetry_outputs=telemetry,
         delays=delays,
+        controllers=[
+            (robot.GetSubsystemByName(name), [i])
+            for i, robot in enumerate(robots)
+            for name in _CONTROLLERS
+            if robot.HasSubsystemNamed(name)
+        ],
     )
 
 
@@ -632,7 +674,9 @@ def _add_fleet(builder, scenario, *, log: bool) -> Formation:
             **_sync_options(ctrl, network, values, robots=range(n)),
         ),
     )
-    plant, heading = _add_vehicle(builder, sync, scenario.robots, ctrl, values, x0, n)
+    plant, heading, wheels = _add_vehicle(
+        builder, sync, scenario.robots, ctrl, values, x0, n
+    )
     builder.Connect(
         delayed(plant.get_state_output_port(), "delay", x0.ravel(), "state"),
         sync.get_neighbor_state_input_port(),
@@ -668,4 +712,9 @@ def _add_fleet(builder, scenario, *, log: bool) -> Formation:
         external_force_inputs=[plant.get_external_force_input_port()],
         telemetry_outputs=[telemetry],
         delays=delays,
+        controllers=[
+            (system, list(range(n)))
+            for system in (sync, heading, wheels)
+            if system is not None
+        ],
     )

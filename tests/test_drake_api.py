@@ -223,3 +223,64 @@ def test_the_built_diagram_exports_states_and_telemetry(small_scenario):
             ]
         )
         np.testing.assert_array_equal(states, _states(built, context).ravel())
+
+
+def _run(built, scenario, context=None):
+    simulator = Simulator(built.diagram, context)
+    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    simulator.AdvanceTo(scenario.duration)
+    return np.array(built.logger.FindLog(simulator.get_context()).data())
+
+
+DROP = "network.drops=[{robot: 1, neighbor: next, start: 0.05, end: 0.25}]"
+KNOBS = [
+    pytest.param("max_force", 5.0, ["robots.max_force=5"], [], id="max_force"),
+    pytest.param(
+        "max_force",
+        [4.0, 5.0, 6.0, 7.0],
+        ["robots.max_force=[4, 5, 6, 7]"],
+        ["robots.drive=differential_drive", "robots.initial_heading_deg=30"],
+        id="max_force-wheels",
+    ),
+    pytest.param(
+        "max_torque",
+        0.02,
+        ["robots.max_heading_torque=0.02"],
+        ["robots.initial_heading_deg=30"],
+        id="max_torque",
+    ),
+    pytest.param(
+        "velocity_deadband",
+        0.5,
+        ["controller.heading_velocity_deadband=0.5"],
+        ["controller.heading_target=velocity", "robots.initial_heading_deg=30"],
+        id="velocity_deadband",
+    ),
+    pytest.param(
+        "link_timeout", 0.02, ["network.link_timeout=0.02"], [DROP], id="link_timeout"
+    ),
+    pytest.param("K_r", 60.0, ["controller.K_r=60"], [], id="K_r"),
+]
+
+
+@pytest.mark.parametrize("name, value, built_with, base", KNOBS)
+@pytest.mark.parametrize("build", ["per_robot", "fleet"])
+def test_a_knob_set_in_the_context_runs_as_a_scenario_built_with_it(
+    small_scenario, build, name, value, built_with, base
+):
+    overrides = [f"build={build}", "duration=0.3", "robots.mass=[0.5, 1, 1.5, 2]"]
+    scenario = small_scenario(*overrides, *base)
+    built = build_diagram(scenario)
+    context = built.diagram.CreateDefaultContext()
+    built.set_parameter(context, name, value)
+    got = _run(built, scenario, context)
+    wanted_scenario = small_scenario(*overrides, *base, *built_with)
+    wanted = _run(build_diagram(wanted_scenario), wanted_scenario)
+    np.testing.assert_array_equal(got, wanted)
+    assert not np.array_equal(got, _run(built, scenario))  # the knob matters
+
+
+def test_an_unknown_parameter_is_refused(small_scenario):
+    built = build_diagram(small_scenario())
+    with pytest.raises(ValueError, match=r"unknown parameter 'beta_'; known: .*K_r"):
+        built.set_parameter(built.diagram.CreateDefaultContext(), "beta_", 1.0)

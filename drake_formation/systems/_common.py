@@ -1,6 +1,7 @@
 """What the systems share: scalar-type templates, the controllers' timing
 check and how they split and read the vectors on their ports."""
 
+import math
 import sys
 
 import numpy as np
@@ -37,6 +38,29 @@ def scalar_template(mixin):
         return Impl
 
     return template
+
+
+def parameter_slices(layout_, count: int) -> dict:
+    """Returns {name: slice} of a numeric parameter vector laid out as
+    ``layout_`` ((name, size) with size an int, or "n" for one per robot)
+    for ``count`` robots."""
+    out, start = {}, 0
+    for name, size in layout_:
+        size = count if size == "n" else size
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+def pack_parameters(slices: dict, values: dict) -> np.ndarray:
+    """Returns the parameter vector of ``values`` ({name: a number, or one
+    per robot}, numbers broadcast) laid out by ``slices``."""
+    out = np.empty(max(part.stop for part in slices.values()))
+    for name, part in slices.items():
+        out[part] = np.broadcast_to(
+            np.asarray(values[name], dtype=float), (part.stop - part.start,)
+        )
+    return out
 
 
 def ops(T, one_robot: bool):
@@ -95,6 +119,12 @@ class OneRobot:
         return values.value(k)
 
     @staticmethod
+    def any_finite(vector) -> bool:
+        """Whether any entry of a parameter vector is finite (a limit that
+        is there); one robot's has one entry."""
+        return math.isfinite(vector[0])
+
+    @staticmethod
     def fields(vector, size):
         """Returns a (size,) vector's fields: a list of floats."""
         return vector.tolist()
@@ -132,6 +162,10 @@ class Fleet:
     dtype = float
     parameters = staticmethod(OneRobot.parameters)
     group = staticmethod(OneRobot.group)
+
+    @staticmethod
+    def any_finite(vector) -> bool:
+        return bool(np.isfinite(vector).any())
 
     @staticmethod
     def fields(vector, size):
@@ -181,6 +215,10 @@ class OneRobotObjects(OneRobot):
     def group(values, k):
         return values.get_vector(k).CopyToVector()
 
+    @staticmethod
+    def any_finite(vector) -> bool:
+        return bool(np.isfinite(as_float(vector)).any())
+
 
 class FleetObjects(Fleet):
     """:class:`Fleet` for a system of AutoDiffXd or Expression."""
@@ -188,6 +226,7 @@ class FleetObjects(Fleet):
     dtype = object
     parameters = staticmethod(OneRobotObjects.parameters)
     group = staticmethod(OneRobotObjects.group)
+    any_finite = staticmethod(OneRobotObjects.any_finite)
 
     @staticmethod
     def divide(a, b):

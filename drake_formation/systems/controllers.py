@@ -17,8 +17,17 @@ from drake_formation.model import law
 from drake_formation.model.events import TIME_SLACK
 from drake_formation.systems import _common, layout, sensors
 
-# Numeric parameter entries of the sync controllers; K_r follows, per robot.
-_BETA, _LAMBDA, _K_EPS, _GAMMA, _K_R = range(5)
+# The sync controllers' numeric parameter vector, field by field: (name,
+# size in robots or 1). See _SyncControllerBase.parameter_slices.
+SYNC_PARAMETERS = (
+    ("beta", 1),
+    ("Lambda", 1),
+    ("K_eps", 1),
+    ("adaptation_gain", 1),
+    ("K_r", "n"),
+    ("max_force", "n"),
+    ("link_timeout", 1),
+)
 
 
 def _pair(fields, part):
@@ -134,15 +143,19 @@ class _SyncControllerBase:
         self._period = period
         # (robot row, 0 for i-1 or 1 for i+1, start s, end s) of each drop.
         self._links_down = tuple(links_down)
-        self._timeout = np.inf if link_timeout is None else float(link_timeout)
-        max_force = np.broadcast_to(np.asarray(max_force, dtype=float), (n,))
-        self._saturates = bool(np.any(np.isfinite(max_force)))
-        self._limit = self._as.fields(max_force, 1)[0]
-        K_r = np.broadcast_to(np.asarray(K_r, dtype=float), (n,))
+        timeout = np.inf if link_timeout is None else float(link_timeout)
+        self._slices = _common.parameter_slices(SYNC_PARAMETERS, n)
+        values = dict(
+            beta=beta,
+            Lambda=Lambda,
+            K_eps=K_eps,
+            adaptation_gain=adaptation_gain,
+            K_r=K_r,
+            max_force=max_force,
+            link_timeout=timeout,
+        )
         self.DeclareNumericParameter(
-            BasicVector_[self._T](
-                np.concatenate([[beta, Lambda, K_eps, adaptation_gain], K_r])
-            )
+            BasicVector_[self._T](_common.pack_parameters(self._slices, values))
         )
         # The last group of the sampled state: s_k, M hat'_k, the held
         # readings of i-1 and i+1 (6 per robot each) and their ages.
@@ -236,18 +249,33 @@ class _SyncControllerBase:
     def get_sync_error_output_port(self):
         return self._sync_error_port
 
-    def _gains(self, context):
-        p = self._as.parameters(context)
-        beta, Lambda, K_eps, gamma = p[:_K_R].tolist()
-        return dict(
+    def parameter_slices(self) -> dict:
+        """Where each parameter sits in the numeric parameter vector 0 of
+        this system's Context: {name: slice} (SYNC_PARAMETERS; K_r and
+        max_force one per robot, link_timeout inf for none)."""
+        return dict(self._slices)
+
+    def _parameters(self, context):
+        """Returns the law's gains (keyword arguments of law.control_terms),
+        the force limits (fields; None where none is finite) and the link
+        timeout (s, a float; read only where links drop) in ``context``."""
+        p, part, fields = self._as.parameters(context), self._slices, self._as.fields
+        beta, Lambda, K_eps, gamma = p[: part["K_r"].start].tolist()
+        gains = dict(
             link_next=self._links[0],
             link_prev=self._links[1],
             beta=beta,
             Lambda=Lambda,
             K_eps=K_eps,
-            K_r=self._as.fields(p[_K_R:], 1)[0],
+            K_r=fields(p[part["K_r"]], 1)[0],
             adaptation_gain=gamma,
         )
+        limit = p[part["max_force"]]
+        limit = fields(limit, 1)[0] if self._as.any_finite(limit) else None
+        timeout = None
+        if self._links_down:
+            timeout = _common.as_float(p[part["link_timeout"]])[0]
+        return gains, limit, timeout
 
     def _readings(self, context):
         """Returns (ref, x, ref_prev, x_prev, ref_next, x_next): the robots'
@@ -257,13 +285,19 @@ class _SyncControllerBase:
 
     def _evaluate(self, context, w, mass_estimate, previous=None):
         """Returns (law.ControlTerms of pairs, actuator gains, the network's
-        new hold state or None). ``previous`` is the last sample's last state
-        group (sampled mode), whose hold the links update."""
+        new hold state or None, the force limits or None). ``previous`` is
+        the last sample's last state group (sampled mode), whose hold the
+        links update."""
         ref, x, ref_prev, x_prev, ref_next, x_next = self._readings(context)
+        gains, limit, timeout = self._parameters(context)
         hold = None
         if previous is not None and self._links_down:
             (x_prev, x_next), (ref_prev, ref_next), hold = self._hold(
-                context.get_time(), previous, (x_prev, x_next), (ref_prev, ref_next)
+                _common.time(context),
+                previous,
+                (x_prev, x_next),
+                (ref_prev, ref_next),
+                timeout,
             )
         terms = _control(
             ref,
@@ -274,11 +308,11 @@ class _SyncControllerBase:
             x_next,
             w,
             mass_estimate,
-            self._gains(context),
+            gains,
         )
-        return terms, ref[layout.ACTUATOR_GAIN], hold
+        return terms, ref[layout.ACTUATOR_GAIN], hold, limit
 
-    def _hold(self, t, previous, readings, references):
+    def _hold(self, t, previous, readings, references, timeout):
         """Applies dropped links at t: held readings, virtual neighbours."""
         n, rows = self._count, self._as.rows
         up = np.ones((n, 2), dtype=bool)
@@ -288,7 +322,7 @@ class _SyncControllerBase:
         age = np.where(
             up, 0.0, _common.as_float(previous[self._age]).reshape(n, 2) + self._period
         )
-        virtual = (age > self._timeout) | np.isinf(age)
+        virtual = (age > timeout) | np.isinf(age)
         used, refs, held = [], [], []
         for side in (0, 1):
             last = previous[self._held[side]].reshape(n, 6)
@@ -300,12 +334,12 @@ class _SyncControllerBase:
             refs.append(self._as.unrows(ref))
         return used, refs, np.concatenate([*held, age.ravel()])
 
-    def _applied(self, gain, force):
+    def _applied(self, gain, force, limit):
         """The force the actuators deliver: the law's, times the actuator
-        gain, saturated at ``max_force``; one vector."""
+        gain, saturated at ``limit`` (None: none); one vector."""
         force = (gain * force[0], gain * force[1])
-        if self._saturates:
-            force = law.saturate_terms(force, self._limit)
+        if limit is not None:
+            force = law.saturate_terms(force, limit)
         return self._as.pack(*force)
 
     def _velocity(self, terms):
@@ -315,21 +349,21 @@ class _SyncControllerBase:
     def _calc_terms(self, context, value):
         xc = context.get_continuous_state_vector().CopyToVector()
         n = self._count
-        terms, gain, _ = self._evaluate(
+        terms, gain, _, limit = self._evaluate(
             context,
             self._as.fields(xc[0 : 2 * n], 2),
             self._as.fields(xc[2 * n :], 2),
         )
-        value.set_value((terms, gain))
+        value.set_value((terms, gain, limit))
 
     def _calc_continuous_force(self, context, output):
-        terms, gain = self._terms.Eval(context)
-        output.SetFromVector(self._applied(gain, terms.force))
+        terms, gain, limit = self._terms.Eval(context)
+        output.SetFromVector(self._applied(gain, terms.force, limit))
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         if self._mode != "continuous":
             return  # Drake calls this for the empty state of a sampled system.
-        terms, _ = self._terms.Eval(context)
+        terms = self._terms.Eval(context)[0]
         pack = self._as.pack
         derivatives.get_mutable_vector().SetFromVector(
             np.concatenate([pack(*terms.integral_rate), pack(*terms.mass_rate)])
@@ -345,13 +379,13 @@ class _SyncControllerBase:
         h = self._period
         w = [w[0] + h * s[0], w[1] + h * s[1]]
         mass = [mass[0] + h * rate[0], mass[1] + h * rate[1]]
-        terms, gain, hold = self._evaluate(context, w, mass, rest)
+        terms, gain, hold, limit = self._evaluate(context, w, mass, rest)
         if hold is None:
             hold = rest[self._held[0].start :]
         pack = self._as.pack
         for k, value in enumerate(
             (
-                self._applied(gain, terms.force),
+                self._applied(gain, terms.force, limit),
                 pack(*w),
                 pack(*mass),
                 self._velocity(terms),

@@ -7,6 +7,17 @@ from pydrake.systems.framework import BasicVector_
 from drake_formation.model import law
 from drake_formation.systems import _common, layout, sensors
 
+# The heading controller's numeric parameter vector, field by field (see
+# HeadingController.parameter_slices).
+HEADING_PARAMETERS = (
+    ("k_p", 1),
+    ("k_v", 1),
+    ("deadband", 1),
+    ("rotational_inertia", "n"),
+    ("velocity_deadband", 1),
+    ("max_torque", "n"),
+)
+
 
 class _HeadingController:
     """The heading controller (eq. 23) with its dead band, of one or n robots.
@@ -74,16 +85,20 @@ class _HeadingController:
         # A hard switch is harmless at samples; integrated, it makes an
         # error-controlled integrator creep across each crossing.
         self._band_edge = law.BAND_EDGE if mode == "continuous" else 0.0
-        self._velocity_deadband = float(velocity_deadband)
         self._count = n = count
         # One robot's law runs on floats, a fleet's on (n,) arrays.
         self._as = _common.ops(self._T, one_robot=n == 1)
-        max_torque = np.broadcast_to(np.asarray(max_torque, dtype=float), (n,))
-        self._clips = bool(np.any(np.isfinite(max_torque)))
-        self._limit = self._as.fields(max_torque, 1)[0]
-        inertia = np.broadcast_to(np.asarray(rotational_inertia, dtype=float), (n,))
+        self._slices = _common.parameter_slices(HEADING_PARAMETERS, n)
+        values = dict(
+            k_p=k_p,
+            k_v=k_v,
+            deadband=deadband,
+            rotational_inertia=rotational_inertia,
+            velocity_deadband=velocity_deadband,
+            max_torque=max_torque,
+        )
         self.DeclareNumericParameter(
-            BasicVector_[self._T](np.concatenate([[k_p, k_v, deadband], inertia]))
+            BasicVector_[self._T](_common.pack_parameters(self._slices, values))
         )
         self._state_port = self.DeclareVectorInputPort("state", layout.STATE_SIZE * n)
         self._reference_port = self.DeclareVectorInputPort(
@@ -116,6 +131,12 @@ class _HeadingController:
             )
             self._torque_port = self.DeclareStateOutputPort("heading_torque", index)
 
+    def parameter_slices(self) -> dict:
+        """Where each parameter sits in the numeric parameter vector 0 of
+        this system's Context: {name: slice} (HEADING_PARAMETERS; the
+        inertia estimate and max_torque one per robot)."""
+        return dict(self._slices)
+
     def get_state_input_port(self):
         return self._state_port
 
@@ -140,8 +161,9 @@ class _HeadingController:
     def _torque(self, context):
         fields = self._as.fields
         p = self._as.parameters(context)
+        part = self._slices
         k_p, k_v, deadband = p[0:3].tolist()
-        inertia = fields(p[3:], 1)[0]
+        inertia = fields(p[part["rotational_inertia"]], 1)[0]
         noise = fields(self._noise_port.Eval(context), sensors.NOISE_SIZE)
         x = _common.read(
             fields(self._state_port.Eval(context), layout.STATE_SIZE),
@@ -160,7 +182,7 @@ class _HeadingController:
                 inertia,
                 k_p,
                 k_v,
-                self._velocity_deadband,
+                p[part["velocity_deadband"]].tolist()[0],
                 self._band_edge,
             )
         else:
@@ -180,8 +202,9 @@ class _HeadingController:
                 self._band_edge,
             )
         torque = ref[layout.ACTUATOR_GAIN] * torque
-        if self._clips:
-            torque = self._as.clip(torque, self._limit)
+        limit = p[part["max_torque"]]
+        if self._as.any_finite(limit):
+            torque = self._as.clip(torque, fields(limit, 1)[0])
         return self._as.pack(torque)
 
 

@@ -368,6 +368,11 @@ class _DifferentialDrivePlant(_Plant):
         return np.column_stack([force, torque])
 
 
+# The wheel torque map's numeric parameter vector (see
+# WheelTorqueMap.parameter_slices).
+WHEEL_PARAMETERS = (("wheel_radius", 1), ("half_wheel_base", 1), ("max_force", "n"))
+
+
 class _WheelTorqueMap:
     """Wheel torques that realize a wanted force and heading torque (eqs. 47-48).
 
@@ -404,10 +409,15 @@ class _WheelTorqueMap:
         count: int = 1,
         max_force=np.inf,
     ):
-        self._max_force = np.broadcast_to(np.asarray(max_force, dtype=float), (count,))
         self._ops = _common.ops(self._T, one_robot=False)
+        self._slices = _common.parameter_slices(WHEEL_PARAMETERS, count)
+        values = dict(
+            wheel_radius=wheel_radius,
+            half_wheel_base=half_wheel_base,
+            max_force=max_force,
+        )
         self.DeclareNumericParameter(
-            BasicVector_[self._T]([wheel_radius, half_wheel_base])
+            BasicVector_[self._T](_common.pack_parameters(self._slices, values))
         )
         self._force_port = self.DeclareVectorInputPort("force", 2 * count)
         self._torque_port = self.DeclareVectorInputPort("heading_torque", count)
@@ -433,6 +443,12 @@ class _WheelTorqueMap:
     def get_state_input_port(self):
         return self._state_port
 
+    def parameter_slices(self) -> dict:
+        """Where each parameter sits in the numeric parameter vector 0 of
+        this system's Context: {name: slice} (WHEEL_PARAMETERS; max_force
+        one per robot, inf: none)."""
+        return dict(self._slices)
+
     def get_wheel_torques_output_port(self):
         return self._output_port
 
@@ -446,7 +462,7 @@ class _WheelTorqueMap:
                 theta,
                 wheel_radius=p[0],
                 half_wheel_base=p[1],
-                max_force=self._max_force,
+                max_force=p[self._slices["max_force"]],
             ).ravel()
         )
 
