@@ -272,12 +272,9 @@ def make_robot(
     builder.ExportInput(plant.get_external_force_input_port(), "external_force")
     builder.ExportOutput(plant.get_state_output_port(), "state")
 
-    telemetry = builder.AddNamedSystem(
-        "telemetry", Multiplexer([size for _, size in TELEMETRY_FIELDS])
+    builder.ExportOutput(
+        _mux(builder, _telemetry_ports(plant, sync, heading), "telemetry"), "telemetry"
     )
-    for k, port in enumerate(_telemetry_ports(plant, sync, heading)):
-        builder.Connect(port, telemetry.get_input_port(k))
-    builder.ExportOutput(telemetry.get_output_port(0), "telemetry")
     diagram = builder.Build()
     diagram.set_name(f"robot_{i}")
     return diagram

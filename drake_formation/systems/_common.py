@@ -5,7 +5,8 @@ import math
 import sys
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem_
+from pydrake.common.value import Value
+from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_formation.model import law
@@ -40,7 +41,39 @@ def scalar_template(mixin):
     return template
 
 
-def parameter_slices(layout_, count: int) -> dict:
+def declare_memo(system, make):
+    """Declares and returns a cache entry that nothing invalidates, holding
+    ``make()``: a memo of a pure function that lives in each Context (so
+    that Contexts do not evict each other's) and is mutated in place."""
+    return system.DeclareCacheEntry(
+        "memo",
+        ValueProducer(
+            allocate=Value(object()).Clone,
+            calc=lambda context, value: value.set_value(make()),
+        ),
+        {system.nothing_ticket()},
+    )
+
+
+class Parameterized:
+    """A mixin for a system whose numeric parameter vector 0 is laid out
+    field by field (a layout of (name, size) with size an int, or "n" for
+    one per robot)."""
+
+    def _declare_parameters(self, layout_, count: int, **values) -> None:
+        """Declares parameter vector 0 of ``values`` laid out by ``layout_``."""
+        self._slices = _layout_slices(layout_, count)
+        self.DeclareNumericParameter(
+            BasicVector_[self._T](pack_parameters(self._slices, values))
+        )
+
+    def parameter_slices(self) -> dict:
+        """Where each parameter sits in the numeric parameter vector 0 of
+        this system's Context: {name: slice}."""
+        return dict(self._slices)
+
+
+def _layout_slices(layout_, count: int) -> dict:
     """Returns {name: slice} of a numeric parameter vector laid out as
     ``layout_`` ((name, size) with size an int, or "n" for one per robot)
     for ``count`` robots."""

@@ -79,7 +79,7 @@ def _control(ref, x, ref_prev, x_prev, ref_next, x_next, w, mass_estimate, gains
     )
 
 
-class _SyncControllerBase:
+class _SyncControllerBase(_common.Parameterized):
     """Timing, state and outputs shared by the synchronous controllers.
 
     ``continuous``: the law is evaluated continuously; the integral w = int s
@@ -144,8 +144,9 @@ class _SyncControllerBase:
         # (robot row, 0 for i-1 or 1 for i+1, start s, end s) of each drop.
         self._links_down = tuple(links_down)
         timeout = np.inf if link_timeout is None else float(link_timeout)
-        self._slices = _common.parameter_slices(SYNC_PARAMETERS, n)
-        values = dict(
+        self._declare_parameters(
+            SYNC_PARAMETERS,
+            n,
             beta=beta,
             Lambda=Lambda,
             K_eps=K_eps,
@@ -153,9 +154,6 @@ class _SyncControllerBase:
             K_r=K_r,
             max_force=max_force,
             link_timeout=timeout,
-        )
-        self.DeclareNumericParameter(
-            BasicVector_[self._T](_common.pack_parameters(self._slices, values))
         )
         # The last group of the sampled state: s_k, M hat'_k, the held
         # readings of i-1 and i+1 (6 per robot each) and their ages.
@@ -248,12 +246,6 @@ class _SyncControllerBase:
 
     def get_sync_error_output_port(self):
         return self._sync_error_port
-
-    def parameter_slices(self) -> dict:
-        """Where each parameter sits in the numeric parameter vector 0 of
-        this system's Context: {name: slice} (SYNC_PARAMETERS; K_r and
-        max_force one per robot, link_timeout inf for none)."""
-        return dict(self._slices)
 
     def _parameters(self, context):
         """Returns the law's gains (keyword arguments of law.control_terms),

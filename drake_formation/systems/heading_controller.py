@@ -2,7 +2,6 @@
 eq. 10) of one robot or, with a ``count``, a whole fleet."""
 
 import numpy as np
-from pydrake.systems.framework import BasicVector_
 
 from drake_formation.model import law
 from drake_formation.systems import _common, layout, sensors
@@ -19,7 +18,7 @@ HEADING_PARAMETERS = (
 )
 
 
-class _HeadingController:
+class _HeadingController(_common.Parameterized):
     """The heading controller (eq. 23) with its dead band, of one or n robots.
 
     .. pydrake_system::
@@ -88,17 +87,15 @@ class _HeadingController:
         self._count = n = count
         # One robot's law runs on floats, a fleet's on (n,) arrays.
         self._as = _common.ops(self._T, one_robot=n == 1)
-        self._slices = _common.parameter_slices(HEADING_PARAMETERS, n)
-        values = dict(
+        self._declare_parameters(
+            HEADING_PARAMETERS,
+            n,
             k_p=k_p,
             k_v=k_v,
             deadband=deadband,
             rotational_inertia=rotational_inertia,
             velocity_deadband=velocity_deadband,
             max_torque=max_torque,
-        )
-        self.DeclareNumericParameter(
-            BasicVector_[self._T](_common.pack_parameters(self._slices, values))
         )
         self._state_port = self.DeclareVectorInputPort("state", layout.STATE_SIZE * n)
         self._reference_port = self.DeclareVectorInputPort(
@@ -130,12 +127,6 @@ class _HeadingController:
                 lambda c, s: s.set_value(0, self._torque(c)),
             )
             self._torque_port = self.DeclareStateOutputPort("heading_torque", index)
-
-    def parameter_slices(self) -> dict:
-        """Where each parameter sits in the numeric parameter vector 0 of
-        this system's Context: {name: slice} (HEADING_PARAMETERS; the
-        inertia estimate and max_torque one per robot)."""
-        return dict(self._slices)
 
     def get_state_input_port(self):
         return self._state_port

@@ -129,14 +129,7 @@ class _FormationPlanner:
             n = self._count
             self.DeclareDiscreteState(np.concatenate([np.zeros(n), np.full(n, np.inf)]))
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._watch)
-        self._memo = self.DeclareCacheEntry(
-            "memo",
-            ValueProducer(
-                allocate=Value(object()).Clone,
-                calc=lambda context, value: value.set_value(_Memo()),
-            ),
-            {self.nothing_ticket()},
-        )
+        self._memo = _common.declare_memo(self, _Memo)
         self._fleet = self.DeclareCacheEntry(
             "fleet_reference",
             ValueProducer(

@@ -373,7 +373,7 @@ class _DifferentialDrivePlant(_Plant):
 WHEEL_PARAMETERS = (("wheel_radius", 1), ("half_wheel_base", 1), ("max_force", "n"))
 
 
-class _WheelTorqueMap:
+class _WheelTorqueMap(_common.Parameterized):
     """Wheel torques that realize a wanted force and heading torque (eqs. 47-48).
 
     .. pydrake_system::
@@ -410,14 +410,12 @@ class _WheelTorqueMap:
         max_force=np.inf,
     ):
         self._ops = _common.ops(self._T, one_robot=False)
-        self._slices = _common.parameter_slices(WHEEL_PARAMETERS, count)
-        values = dict(
+        self._declare_parameters(
+            WHEEL_PARAMETERS,
+            count,
             wheel_radius=wheel_radius,
             half_wheel_base=half_wheel_base,
             max_force=max_force,
-        )
-        self.DeclareNumericParameter(
-            BasicVector_[self._T](_common.pack_parameters(self._slices, values))
         )
         self._force_port = self.DeclareVectorInputPort("force", 2 * count)
         self._torque_port = self.DeclareVectorInputPort("heading_torque", count)
@@ -442,12 +440,6 @@ class _WheelTorqueMap:
 
     def get_state_input_port(self):
         return self._state_port
-
-    def parameter_slices(self) -> dict:
-        """Where each parameter sits in the numeric parameter vector 0 of
-        this system's Context: {name: slice} (WHEEL_PARAMETERS; max_force
-        one per robot, inf: none)."""
-        return dict(self._slices)
 
     def get_wheel_torques_output_port(self):
         return self._output_port

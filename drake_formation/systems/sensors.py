@@ -1,8 +1,6 @@
 """Measurement noise on what each robot reads of itself and its neighbours."""
 
 import numpy as np
-from pydrake.common.value import Value
-from pydrake.systems.framework import ValueProducer
 
 from drake_formation.systems import _common
 
@@ -75,14 +73,7 @@ class _MeasurementNoise:
             self._fleet_port = zeros(NOISE_SIZE * count, "fleet_noise")
             return
         # [block index, its draws]
-        self._memo = self.DeclareCacheEntry(
-            "memo",
-            ValueProducer(
-                allocate=Value(object()).Clone,
-                calc=lambda context, value: value.set_value([None, None]),
-            ),
-            {self.nothing_ticket()},
-        )
+        self._memo = _common.declare_memo(self, lambda: [None, None])
         self._ports = [
             self.DeclareVectorOutputPort(
                 f"noise_{i}",
