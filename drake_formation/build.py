@@ -14,6 +14,7 @@ from pydrake.systems.primitives import ConstantVectorSource, Multiplexer, Vector
 from drake_formation.model import law
 from drake_formation.model.events import links_down
 from drake_formation.model.formation import make_formation
+from drake_formation.scenario import GAIN_DRAWS, has_uncertainty
 from drake_formation.systems import layout
 from drake_formation.systems.controllers import FleetSyncController, SyncController
 from drake_formation.systems.heading_controller import HeadingController
@@ -26,6 +27,7 @@ from drake_formation.systems.plant import (
     WheelTorqueMap,
 )
 from drake_formation.systems.sensors import MeasurementNoise
+from drake_formation.systems.uncertainty import UncertaintySource
 
 # What each robot's ``telemetry`` output carries, in order, with sizes.
 TELEMETRY_FIELDS = (
@@ -112,7 +114,15 @@ ROBOT_INPUTS = (
 
 
 def _add_vehicle(
-    builder, sync, robots, ctrl, values: RobotValues, initial_state, count=1
+    builder,
+    sync,
+    robots,
+    ctrl,
+    values: RobotValues,
+    initial_state,
+    count=1,
+    drawn=False,
+    drawn_gains=False,
 ):
     """Adds the plant (true mass and inertia, starting at ``initial_state``,
     (count, 6)) and the heading controller (its inertia estimate) of one
@@ -133,6 +143,7 @@ def _add_vehicle(
             count=count,
             target=ctrl.heading_target,
             velocity_deadband=ctrl.heading_velocity_deadband,
+            drawn_gains=drawn_gains,
         ),
     )
     wheels = None
@@ -147,6 +158,7 @@ def _add_vehicle(
                 rotational_inertia=values.inertia,
                 no_slip=robots.no_slip,
                 initial_state=initial_state,
+                drawn=drawn,
                 **geometry,
             ),
         )
@@ -165,15 +177,19 @@ def _add_vehicle(
             plant.get_wheel_torques_input_port(),
         )
     else:
-        plant_type = PointMassPlant if count == 1 else FleetPointMassPlant
-        plant = builder.AddNamedSystem(
-            "plant",
-            plant_type(
-                mass=values.mass,
-                rotational_inertia=values.inertia,
-                initial_state=initial_state,
-            ),
+        # A drawn plant is the Python one: Drake's AffineSystem cannot take
+        # its mass from an input.
+        options = dict(
+            mass=values.mass,
+            rotational_inertia=values.inertia,
+            initial_state=initial_state,
         )
+        if count == 1 and not drawn:
+            plant = builder.AddNamedSystem("plant", PointMassPlant(**options))
+        else:
+            plant = builder.AddNamedSystem(
+                "plant", FleetPointMassPlant(**options, drawn=drawn)
+            )
         builder.Connect(sync.get_force_output_port(), plant.get_force_input_port())
         builder.Connect(
             heading.get_heading_torque_output_port(),
@@ -224,7 +240,15 @@ def _sync_options(controller, network, values: RobotValues, robots) -> dict:
 
 
 def make_robot(
-    i: int, *, robots, controller, network, values: RobotValues, initial_state
+    i: int,
+    *,
+    robots,
+    controller,
+    network,
+    values: RobotValues,
+    initial_state,
+    drawn: bool = False,
+    drawn_gains: bool = False,
 ) -> Diagram:
     """Returns robot i's Diagram ``robot_<i>``: plant and its two controllers.
 
@@ -234,9 +258,11 @@ def make_robot(
 
     Exported inputs: ``reference``, ``neighbor_reference_prev``,
     ``neighbor_reference_next``, ``neighbor_state_prev``,
-    ``neighbor_state_next``, ``measurement_noise`` and ``external_force``
-    (N, on the plant). Exported outputs: ``state`` and ``telemetry``
-    (state, commands, integral, mass estimate; see TELEMETRY_FIELDS).
+    ``neighbor_state_next``, ``measurement_noise``, with ``drawn`` the
+    plant's ``draws`` (systems.uncertainty), with ``drawn_gains`` the
+    controllers' ``gain_draws``, and ``external_force`` (N, on the plant).
+    Exported outputs: ``state`` and ``telemetry`` (state, commands,
+    integral, mass estimate; see TELEMETRY_FIELDS).
     """
     links = law.ring_links(robots.count, controller.topology)
     builder = DiagramBuilder()
@@ -246,10 +272,18 @@ def make_robot(
             link_next=links[i],
             link_prev=links[i - 1],
             **_sync_options(controller, network, values, robots=[i]),
+            drawn_gains=drawn_gains,
         ),
     )
     plant, heading, _ = _add_vehicle(
-        builder, sync, robots, controller, values, initial_state
+        builder,
+        sync,
+        robots,
+        controller,
+        values,
+        initial_state,
+        drawn=drawn,
+        drawn_gains=drawn_gains,
     )
     reference = builder.ExportInput(sync.get_reference_input_port(), "reference")
     builder.ConnectInput(reference, heading.get_reference_input_port())
@@ -269,6 +303,11 @@ def make_robot(
         sync.get_measurement_noise_input_port(), "measurement_noise"
     )
     builder.ConnectInput(noise, heading.get_measurement_noise_input_port())
+    if drawn:
+        builder.ExportInput(plant.get_draws_input_port(), "draws")
+    if drawn_gains:
+        gains = builder.ExportInput(sync.get_gain_draws_input_port(), "gain_draws")
+        builder.ConnectInput(gains, heading.get_gain_draws_input_port())
     builder.ExportInput(plant.get_external_force_input_port(), "external_force")
     builder.ExportOutput(plant.get_state_output_port(), "state")
 
@@ -303,7 +342,9 @@ class Formation:
     ``controllers`` holds the systems whose Context parameters are the law's
     knobs (sync and heading controllers, wheel torque maps), each with the
     robots it serves: [(system, [robot indices])]; see
-    :meth:`set_parameter`.
+    :meth:`set_parameter`. ``uncertainty`` is the UncertaintySource of a
+    scenario with an ``uncertainty`` section (None without one): see
+    :meth:`sample`.
     """
 
     planner: FormationPlanner
@@ -317,6 +358,28 @@ class Formation:
     telemetry_outputs: list
     delays: dict
     controllers: list
+    uncertainty: UncertaintySource | None
+
+    def sample(self, root_context) -> tuple:
+        """Returns (the generator seed, (n, 6) draws, {gain: value}) of the
+        sample that ``root_context`` holds: after ``SetRandomContext``, a
+        draw of the scenario's ``uncertainty`` section (the seed's sample is
+        the Monte Carlo study's ``scenario_of_seed``); in the default
+        Context (None, nominal draws, {}). Columns of the draws as layout's
+        DRAW_SIZE: mass and inertia scales, x, y (m) and heading (rad)
+        offsets, actuator gain; the gains are the drawn ones of
+        ``uncertainty.controller``."""
+        if self.uncertainty is None:
+            raise ValueError(
+                "the scenario has no uncertainty section: nothing is drawn"
+            )
+        seed, draws, gains = self.uncertainty.sample(root_context)
+        drawn = {
+            name: float(value)
+            for name, value in zip(GAIN_DRAWS, gains, strict=True)
+            if not np.isnan(value)
+        }
+        return seed, draws, drawn
 
     def set_parameter(self, root_context, name: str, value) -> None:
         """Sets Context parameter ``name`` of every controller that has it
@@ -399,9 +462,12 @@ class FormationDiagram(Formation):
     diagram: Diagram
 
 
-def _planner(formation, events, controller, *, count, log_period) -> FormationPlanner:
+def _planner(
+    formation, events, controller, *, count, log_period, drawn=False
+) -> FormationPlanner:
     """The planner of a scenario's ``formation``, ``planner`` (events) and
-    ``controller`` sections for ``count`` robots."""
+    ``controller`` sections for ``count`` robots (``drawn``: with a draws
+    input)."""
     sampled = controller.mode == "sampled"
     return FormationPlanner(
         formation=make_formation(formation, count),
@@ -411,6 +477,7 @@ def _planner(formation, events, controller, *, count, log_period) -> FormationPl
         detect_position_error=events.detect_position_error,
         detect_dwell=events.detect_dwell,
         period=controller.period if sampled else log_period,
+        drawn=drawn,
     )
 
 
@@ -453,7 +520,9 @@ def _delayed(builder, port, name, *, steps: int, period: float, initial, delays)
     return delay.get_output_port()
 
 
-def _sensors(measurement, *, count: int, period: float, seed: int) -> MeasurementNoise:
+def _sensors(
+    measurement, *, count: int, period: float, seed: int, drawn=False
+) -> MeasurementNoise:
     """The measurement noise of a scenario's ``measurement`` section."""
     return MeasurementNoise(
         count=count,
@@ -461,6 +530,7 @@ def _sensors(measurement, *, count: int, period: float, seed: int) -> Measuremen
         position_noise=measurement.position_noise,
         velocity_noise=measurement.velocity_noise,
         seed=seed,
+        drawn=drawn,
     )
 
 
@@ -477,11 +547,20 @@ def _add_logger(builder, port, period: float):
     return logger
 
 
+def _draws_gains(scenario) -> bool:
+    """Whether the scenario's uncertainty draws a controller gain."""
+    gains = scenario.uncertainty.controller
+    return any(getattr(gains, name) is not None for name in GAIN_DRAWS)
+
+
 def _add_shared(builder, scenario):
-    """Adds what both builds share, the planner and the sensors; returns
-    them, a function that delays a port as the network does (a delayed
-    signal starts as its value at t = 0) and the delays it adds, by kind."""
+    """Adds what both builds share, the planner, the sensors and, for a
+    scenario with an ``uncertainty`` section, the UncertaintySource
+    ``uncertainty`` (wired into both); returns them (the source or None), a
+    function that delays a port as the network does (a delayed signal
+    starts as its value at t = 0) and the delays it adds, by kind."""
     n, ctrl = scenario.robots.count, scenario.controller
+    drawn = has_uncertainty(scenario.uncertainty)
     planner = builder.AddNamedSystem(
         "planner",
         _planner(
@@ -490,14 +569,31 @@ def _add_shared(builder, scenario):
             ctrl,
             count=n,
             log_period=scenario.log_period,
+            drawn=drawn,
         ),
     )
     sensors = builder.AddNamedSystem(
         "sensors",
         _sensors(
-            scenario.measurement, count=n, period=ctrl.period, seed=scenario.random_seed
+            scenario.measurement,
+            count=n,
+            period=ctrl.period,
+            seed=scenario.random_seed,
+            drawn=drawn,
         ),
     )
+    uncertainty = None
+    if drawn:
+        uncertainty = builder.AddNamedSystem(
+            "uncertainty",
+            UncertaintySource(uncertainty=scenario.uncertainty, count=n),
+        )
+        builder.Connect(
+            uncertainty.get_fleet_draws_output_port(), planner.GetInputPort("draws")
+        )
+        seed = sensors.get_sample_seed_input_port()
+        if seed is not None:
+            builder.Connect(uncertainty.get_sample_seed_output_port(), seed)
 
     delays = {"state": [], "reference": []}
 
@@ -512,7 +608,7 @@ def _add_shared(builder, scenario):
             delays=delays[kind],
         )
 
-    return planner, sensors, delayed, delays
+    return planner, sensors, delayed, delays, uncertainty
 
 
 def build_diagram(scenario, *, log: bool = True, extend=None) -> FormationDiagram:
@@ -578,9 +674,11 @@ def add_formation(builder, scenario, *, log: bool = True) -> Formation:
         return _add_fleet(builder, scenario, log=log)
     n = scenario.robots.count
     values = RobotValues.of(scenario)
-    planner, sensors, delayed, delays = _add_shared(builder, scenario)
+    planner, sensors, delayed, delays, uncertainty = _add_shared(builder, scenario)
     references = planner.fleet_reference(0.0)
     x0 = initial_state(scenario, references)
+    drawn = uncertainty is not None
+    drawn_gains = drawn and _draws_gains(scenario)
     robots = [
         builder.AddSystem(
             make_robot(
@@ -590,10 +688,22 @@ def add_formation(builder, scenario, *, log: bool = True) -> Formation:
                 network=scenario.network,
                 values=values.row(i),
                 initial_state=x0[i],
+                drawn=drawn,
+                drawn_gains=drawn_gains,
             )
         )
         for i in range(n)
     ]
+    if drawn:
+        for i, robot in enumerate(robots):
+            builder.Connect(
+                uncertainty.get_draws_output_port(i), robot.GetInputPort("draws")
+            )
+            if drawn_gains:
+                builder.Connect(
+                    uncertainty.get_gain_draws_output_port(),
+                    robot.GetInputPort("gain_draws"),
+                )
     received = [
         delayed(robot.GetOutputPort("state"), f"delay_{i}", x0[i], "state")
         for i, robot in enumerate(robots)
@@ -653,6 +763,7 @@ def add_formation(builder, scenario, *, log: bool = True) -> Formation:
             for name in _CONTROLLERS
             if robot.HasSubsystemNamed(name)
         ],
+        uncertainty=uncertainty,
     )
 
 
@@ -660,20 +771,40 @@ def _add_fleet(builder, scenario, *, log: bool) -> Formation:
     n = scenario.robots.count
     ctrl, network = scenario.controller, scenario.network
     values = RobotValues.of(scenario)
-    planner, sensors, delayed, delays = _add_shared(builder, scenario)
+    planner, sensors, delayed, delays, uncertainty = _add_shared(builder, scenario)
     references = planner.fleet_reference(0.0)
     x0 = initial_state(scenario, references)
+    drawn_gains = uncertainty is not None and _draws_gains(scenario)
     sync = builder.AddNamedSystem(
         "sync_controller",
         FleetSyncController(
             count=n,
             link_next=law.ring_links(n, ctrl.topology),
             **_sync_options(ctrl, network, values, robots=range(n)),
+            drawn_gains=drawn_gains,
         ),
     )
     plant, heading, wheels = _add_vehicle(
-        builder, sync, scenario.robots, ctrl, values, x0, n
+        builder,
+        sync,
+        scenario.robots,
+        ctrl,
+        values,
+        x0,
+        n,
+        drawn=uncertainty is not None,
+        drawn_gains=drawn_gains,
     )
+    if uncertainty is not None:
+        builder.Connect(
+            uncertainty.get_fleet_draws_output_port(), plant.get_draws_input_port()
+        )
+    if drawn_gains:
+        for system in (sync, heading):
+            builder.Connect(
+                uncertainty.get_gain_draws_output_port(),
+                system.get_gain_draws_input_port(),
+            )
     builder.Connect(
         delayed(plant.get_state_output_port(), "delay", x0.ravel(), "state"),
         sync.get_neighbor_state_input_port(),
@@ -714,4 +845,5 @@ def _add_fleet(builder, scenario, *, log: bool) -> Formation:
             for system in (sync, heading, wheels)
             if system is not None
         ],
+        uncertainty=uncertainty,
     )

@@ -31,10 +31,12 @@ import numpy as np
 from drake_formation.analysis import metrics
 from drake_formation.io import atomic_write, write_text
 from drake_formation.scenario import (
-    ControllerUncertainty,
+    GAIN_DRAWS,
+    PER_ROBOT_DRAWS,
     Fault,
     ScenarioError,
     Uncertainty,
+    draw_uncertainty,
     load_scenario,
     scenario_to_yaml,
     validate,
@@ -51,13 +53,6 @@ METRICS = (
     "settling_time",
     "min_distance",
 )
-PER_ROBOT_DRAWS = (
-    "mass_scale",
-    "rotational_inertia_scale",
-    "initial_heading_offset_deg",
-    "actuator_gain",
-)
-GAIN_DRAWS = tuple(f.name for f in dataclasses.fields(ControllerUncertainty))
 
 
 class StudyError(ValueError):
@@ -70,48 +65,29 @@ def sample_seed(random_seed: int, index: int) -> int:
     return int(sequence.generate_state(1, dtype=np.uint32)[0])
 
 
-def _draw(distribution, generator) -> float:
-    if isinstance(distribution, int | float):
-        return float(distribution)
-    return float(distribution.Sample(generator))
-
-
 def sample_scenario(scenario, index: int):
-    """Returns (the concrete scenario of sample ``index``, what was drawn).
+    """Returns (the concrete scenario of sample ``index``, what was drawn):
+    :func:`scenario_of_seed` with the sample's seed (:func:`sample_seed`)."""
+    return scenario_of_seed(scenario, sample_seed(scenario.random_seed, index))
 
-    Draws, in this order and per robot where it applies: mass scale,
-    rotational inertia scale, initial x and y offsets, initial heading
-    offset, actuator gain; then each controller gain of
-    ``uncertainty.controller`` that is set. The controller keeps the nominal
-    mass and inertia (unless the scenario sets their estimates). The result
-    has no uncertainty left and takes the sample's seed as its
-    ``random_seed`` (so ``measurement`` noise differs between samples);
-    ScenarioError if a draw is invalid (e.g. a mass of zero).
+
+def scenario_of_seed(scenario, seed: int):
+    """Returns (the concrete scenario drawn from ``scenario.uncertainty`` by
+    a generator seeded with ``seed``, what was drawn).
+
+    Draws as :func:`drake_formation.scenario.draw_uncertainty` says. The
+    controller keeps the nominal mass and inertia (unless the scenario sets
+    their estimates). The result has no uncertainty left and takes ``seed``
+    as its ``random_seed`` (so ``measurement`` noise differs between
+    samples); ScenarioError if a draw is invalid (e.g. a mass of zero).
     """
     from pydrake.common import RandomGenerator
 
     from drake_formation.model.formation import make_formation
 
-    u = scenario.uncertainty
     n = scenario.robots.count
-    seed = sample_seed(scenario.random_seed, index)
-    generator = RandomGenerator(seed)
-
-    def per_robot(distribution, size=n):
-        return [_draw(distribution, generator) for _ in range(size)]
-
-    drawn = {
-        "mass_scale": per_robot(u.mass_scale),
-        "rotational_inertia_scale": per_robot(u.rotational_inertia_scale),
-        "initial_position_offset": per_robot(u.initial_position_offset, 2 * n),
-        "initial_heading_offset_deg": per_robot(u.initial_heading_offset_deg),
-        "actuator_gain": per_robot(u.actuator_gain),
-    }
-    gains = {}
-    for name in GAIN_DRAWS:
-        distribution = getattr(u.controller, name)
-        if distribution is not None:
-            gains[name] = _draw(distribution, generator)
+    drawn = draw_uncertainty(scenario.uncertainty, n, RandomGenerator(seed))
+    gains = drawn.pop("gains")
 
     out = dataclasses.replace(
         scenario,

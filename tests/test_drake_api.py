@@ -284,3 +284,154 @@ def test_an_unknown_parameter_is_refused(small_scenario):
     built = build_diagram(small_scenario())
     with pytest.raises(ValueError, match=r"unknown parameter 'beta_'; known: .*K_r"):
         built.set_parameter(built.diagram.CreateDefaultContext(), "beta_", 1.0)
+
+
+# A study scenario: what a random Context draws (the noise stream too).
+UNCERTAIN = """
+uncertain:
+  duration: 0.3
+  robots: {count: 4, mass: [1.0, 1.2, 1.4, 1.6]}
+  random_seed: 7
+  measurement: {position_noise: 0.001}
+  planner:
+    faults: [{robot: 1, time: 0.1, actuator_gain: 0.5}]
+  uncertainty:
+    mass_scale: !Uniform {min: 0.8, max: 1.2}
+    rotational_inertia_scale: !Uniform {min: 0.8, max: 1.2}
+    initial_position_offset: !Gaussian {mean: 0.0, stddev: 0.01}
+    initial_heading_offset_deg: !Uniform {min: -5, max: 5}
+    actuator_gain: !Uniform {min: 0.9, max: 1.0}
+    controller:
+      beta: !Uniform {min: 10, max: 20}
+      K_r: !Uniform {min: 100, max: 140}
+      k_p: !Uniform {min: 300, max: 500}
+"""
+
+
+def _run(built, scenario, context=None):
+    """Simulates ``built`` from ``context`` (default: its default Context)
+    over the scenario; returns its telemetry (T, n, TELEMETRY_SIZE)."""
+    simulator = Simulator(built.diagram, context)
+    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    simulator.AdvanceTo(scenario.duration)
+    return built.telemetry(built.logger.FindLog(simulator.get_context()).data().T)
+
+
+@pytest.mark.parametrize("build", ["per_robot", "fleet"])
+@pytest.mark.parametrize("drive", ["point_mass", "differential_drive"])
+def test_a_random_context_runs_the_monte_carlo_sample_of_its_seed(build, drive):
+    """SetRandomContext draws masses, inertias, initial offsets, actuator
+    gains and the noise stream: the run equals the study's scenario of the
+    same seed, and differs from the nominal run."""
+    from pydrake.common import RandomGenerator
+
+    from drake_formation.montecarlo import scenario_of_seed
+    from drake_formation.scenario import load_scenario
+
+    base = load_scenario(
+        data=UNCERTAIN, overrides=[f"build={build}", f"robots.drive={drive}"]
+    )
+    built = build_diagram(base)
+    context = built.diagram.CreateDefaultContext()
+    built.diagram.SetRandomContext(context, RandomGenerator(5))
+    seed, draws, gains = built.sample(context)
+    assert seed is not None
+    sampled, drawn = scenario_of_seed(base, seed)
+    np.testing.assert_array_equal(draws[:, layout.MASS_SCALE], drawn["mass_scale"])
+    np.testing.assert_array_equal(draws[:, layout.DRAWN_GAIN], drawn["actuator_gain"])
+    assert gains == {name: drawn[name] for name in ("beta", "K_r", "k_p")}
+    random = _run(built, base, context)
+    expected = _run(build_diagram(sampled), sampled)
+    np.testing.assert_allclose(random, expected, rtol=1e-12, atol=1e-12)
+    nominal = _run(build_diagram(base), base)
+    assert np.max(np.abs(random - nominal)) > 1e-3
+
+
+def test_set_random_context_gives_different_reproducible_samples():
+    from pydrake.common import RandomGenerator
+
+    from drake_formation.scenario import load_scenario
+
+    base = load_scenario(data=UNCERTAIN)
+    built = build_diagram(base)
+    default = built.diagram.CreateDefaultContext()
+    seed, draws, gains = built.sample(default)
+    assert seed is None and gains == {}
+    np.testing.assert_array_equal(draws, np.tile(layout.NOMINAL_DRAWS, (4, 1)))
+    samples = []
+    for generator_seed in (1, 2, 1):
+        context = built.diagram.CreateDefaultContext()
+        built.diagram.SetRandomContext(context, RandomGenerator(generator_seed))
+        samples.append(built.sample(context))
+    assert samples[0][0] == samples[2][0] != samples[1][0]
+    np.testing.assert_array_equal(samples[0][1], samples[2][1])
+    assert np.all(samples[0][1][:, layout.MASS_SCALE] != samples[1][1][:, 0])
+    # The default Context is still the plain simulation.
+    result = simulate(base)
+    telemetry = _run(built, base, default)
+    np.testing.assert_array_equal(telemetry[-1, :, layout.POSITION], result.q[-1])
+
+
+def test_monte_carlo_simulation_takes_the_diagram_as_it_is():
+    from pydrake.common import RandomGenerator
+    from pydrake.systems.analysis import MonteCarloSimulation
+
+    from drake_formation.scenario import load_scenario
+
+    base = load_scenario(data=UNCERTAIN)
+    built = build_diagram(base)
+
+    def make_simulator(generator):
+        simulator = Simulator(built.diagram)
+        ApplySimulatorConfig(base.simulator_config, simulator)
+        return simulator
+
+    def output(system, context):
+        return float(_states(built, context)[0, 0])
+
+    runs = [
+        [
+            r.output
+            for r in MonteCarloSimulation(
+                make_simulator=make_simulator,
+                output=output,
+                final_time=0.05,
+                num_samples=3,
+                generator=RandomGenerator(4),
+            )
+        ]
+        for _ in range(2)
+    ]
+    assert runs[0] == runs[1]
+    assert len(set(runs[0])) == 3
+
+
+def test_without_an_uncertainty_section_nothing_is_drawn(small_scenario):
+    from pydrake.common import RandomGenerator
+
+    built = build_diagram(small_scenario("duration=0.1"))
+    assert built.uncertainty is None
+    context = built.diagram.CreateDefaultContext()
+    built.diagram.SetRandomContext(context, RandomGenerator(3))
+    np.testing.assert_array_equal(
+        _states(built, context), _states(built, built.diagram.CreateDefaultContext())
+    )
+    with pytest.raises(ValueError, match="no uncertainty section"):
+        built.sample(context)
+
+
+def test_an_uncertain_diagram_converts_and_clones():
+    from pydrake.common import RandomGenerator
+
+    from drake_formation.scenario import load_scenario
+
+    built = build_diagram(load_scenario(data=UNCERTAIN, overrides=["build=fleet"]))
+    built.diagram.ToAutoDiffXd().CreateDefaultContext()
+    clone = built.diagram.Clone()
+    seeds = []
+    for diagram in (built.diagram, clone):
+        context = diagram.CreateDefaultContext()
+        diagram.SetRandomContext(context, RandomGenerator(9))
+        draws = diagram.GetSubsystemByName("uncertainty").GetSubsystemByName("draws")
+        seeds.append(draws.sample(draws.GetMyContextFromRoot(context))[0])
+    assert seeds[0] == seeds[1] is not None

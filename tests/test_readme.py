@@ -27,3 +27,9 @@ def test_the_python_examples_run_in_order(tmp_path, monkeypatch):
     k = int(np.argmin(np.abs(result.t - 0.1)))
     assert abs((windy[k] - result.q[k])[:, 0].mean() - 0.41e-3) < 0.01e-3
     np.testing.assert_array_equal(namespace["states"][:, :, 0:2], result.q)
+    # The random Contexts: four different samples of the study.
+    errors = namespace["errors"]
+    assert len(set(errors)) == 4 and all(0.0 < e < 1.0 for e in errors)
+    draws = namespace["draws"]
+    assert namespace["seed"] is not None
+    assert np.all((0.8 <= draws[:, 0]) & (draws[:, 0] <= 1.2))

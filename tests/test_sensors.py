@@ -51,8 +51,8 @@ def test_each_context_keeps_its_own_memo_of_the_draws():
     a = system.noise(0.37, first).copy()
     b = system.noise(late, second).copy()
     # Each Context holds the block it last drew; the other's draw left it.
-    assert system._memo.Eval(first)[0] == 0
-    assert system._memo.Eval(second)[0] == 3
+    assert system._memo.Eval(first)[1] == 0
+    assert system._memo.Eval(second)[1] == 3
     np.testing.assert_array_equal(system.noise(0.37, first), a)
     np.testing.assert_array_equal(system.noise(late, second), b)
     np.testing.assert_array_equal(a, system.noise(0.37))  # no memo: the same

@@ -4,6 +4,12 @@ checks (:mod:`.validate`). Every error is a :class:`ScenarioError` whose one
 line names the field's dotted path and the bad value."""
 
 from drake_formation.scenario._common import ScenarioError
+from drake_formation.scenario.draws import (
+    GAIN_DRAWS,
+    PER_ROBOT_DRAWS,
+    draw_uncertainty,
+    has_uncertainty,
+)
 from drake_formation.scenario.load import (
     list_bundled_scenarios,
     list_scenarios,
@@ -18,7 +24,11 @@ from drake_formation.scenario.validate import validate
 
 __all__ = [
     *_schema_names,
+    "GAIN_DRAWS",
+    "PER_ROBOT_DRAWS",
     "ScenarioError",
+    "draw_uncertainty",
+    "has_uncertainty",
     "list_bundled_scenarios",
     "list_scenarios",
     "load_scenario",

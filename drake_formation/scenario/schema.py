@@ -259,7 +259,9 @@ class Uncertainty:
     """What a Monte Carlo study draws for each sample (drake_formation.montecarlo).
 
     Per-robot quantities are drawn independently for every robot. A plain
-    simulation ignores this section.
+    simulation runs the nominal scenario; a random Context of its diagram
+    (``SetRandomContext``, drake_formation.systems.uncertainty) draws a
+    sample as the study does.
     """
 
     # True mass = robots.mass x this factor, per robot; the controller keeps

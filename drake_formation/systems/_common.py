@@ -41,16 +41,25 @@ def scalar_template(mixin):
     return template
 
 
+def declare_cache(system, name: str, calc, prerequisites):
+    """Declares and returns a cache entry ``name`` holding any Python object,
+    computed by ``calc(context, value)`` (``value.set_value(...)``) and
+    invalidated by the tickets ``prerequisites``."""
+    return system.DeclareCacheEntry(
+        name,
+        ValueProducer(allocate=Value(object()).Clone, calc=calc),
+        set(prerequisites),
+    )
+
+
 def declare_memo(system, make):
     """Declares and returns a cache entry that nothing invalidates, holding
     ``make()``: a memo of a pure function that lives in each Context (so
     that Contexts do not evict each other's) and is mutated in place."""
-    return system.DeclareCacheEntry(
+    return declare_cache(
+        system,
         "memo",
-        ValueProducer(
-            allocate=Value(object()).Clone,
-            calc=lambda context, value: value.set_value(make()),
-        ),
+        lambda context, value: value.set_value(make()),
         {system.nothing_ticket()},
     )
 
@@ -66,6 +75,37 @@ class Parameterized:
         self.DeclareNumericParameter(
             BasicVector_[self._T](pack_parameters(self._slices, values))
         )
+
+    def _declare_gain_draws(self) -> None:
+        """Declares the ``gain_draws`` input (one entry per GAIN_DRAWS of
+        drake_formation.scenario, from systems.uncertainty; NaN: not
+        drawn): a drawn gain replaces this system's parameter of its name.
+        Declare it after the system's other inputs."""
+        from drake_formation.scenario import GAIN_DRAWS
+
+        self._gain_draws_port = self.DeclareVectorInputPort(
+            "gain_draws", len(GAIN_DRAWS)
+        )
+        self._drawn_gains = [
+            (k, self._slices[name])
+            for k, name in enumerate(GAIN_DRAWS)
+            if name in self._slices
+        ]
+
+    def get_gain_draws_input_port(self):
+        return self._gain_draws_port
+
+    def _with_drawn_gains(self, context, p):
+        """Returns the parameter vector ``p`` with the drawn gains in it."""
+        port = getattr(self, "_gain_draws_port", None)
+        if port is None:
+            return p
+        drawn = as_float(port.Eval(context))
+        p = np.array(p, copy=True)
+        for k, part in self._drawn_gains:
+            if not np.isnan(drawn[k]):
+                p[part] = drawn[k]
+        return p
 
     def parameter_slices(self) -> dict:
         """Where each parameter sits in the numeric parameter vector 0 of

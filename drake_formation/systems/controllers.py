@@ -251,7 +251,8 @@ class _SyncControllerBase(_common.Parameterized):
         """Returns the law's gains (keyword arguments of law.control_terms),
         the force limits (fields; None where none is finite) and the link
         timeout (s, a float; read only where links drop) in ``context``."""
-        p, part, fields = self._as.parameters(context), self._slices, self._as.fields
+        p = self._with_drawn_gains(context, self._as.parameters(context))
+        part, fields = self._slices, self._as.fields
         beta, Lambda, K_eps, gamma = p[: part["K_r"].start].tolist()
         gains = dict(
             link_next=self._links[0],
@@ -404,6 +405,7 @@ class _SyncController(_SyncControllerBase):
         - neighbor_reference_prev
         - neighbor_reference_next
         - measurement_noise
+        - gain_draws (with drawn_gains)
         output_ports:
         - force
         - integral
@@ -433,6 +435,8 @@ class _SyncController(_SyncControllerBase):
             i-1 and 1 for i+1, times in s (sampled mode).
         link_timeout: longest hold of a dropped link's last reading, s;
             None: no limit.
+        drawn_gains: whether a ``gain_draws`` input (systems.uncertainty)
+            replaces the gains it draws.
 
     Every argument is keyword-only; ``options`` are those of
     :class:`_SyncControllerBase` (unknown names raise TypeError).
@@ -440,7 +444,9 @@ class _SyncController(_SyncControllerBase):
 
     _one_robot = True
 
-    def _declare(self, *, link_next: float, link_prev: float, **options):
+    def _declare(
+        self, *, link_next: float, link_prev: float, drawn_gains=False, **options
+    ):
         self._declare_base(
             count=1, link_next=[link_next], link_prev=[link_prev], **options
         )
@@ -462,6 +468,8 @@ class _SyncController(_SyncControllerBase):
         self._noise_port = self.DeclareVectorInputPort(
             "measurement_noise", sensors.NOISE_SIZE
         )
+        if drawn_gains:
+            self._declare_gain_draws()
 
     def get_state_input_port(self):
         return self._state_port
@@ -511,6 +519,7 @@ class _FleetSyncController(_SyncControllerBase):
         - reference
         - neighbor_reference
         - measurement_noise
+        - gain_draws (with drawn_gains)
         output_ports:
         - force
         - integral
@@ -533,7 +542,7 @@ class _FleetSyncController(_SyncControllerBase):
         Others: as for :class:`SyncController`.
     """
 
-    def _declare(self, *, count: int, link_next, **options):
+    def _declare(self, *, count: int, link_next, drawn_gains=False, **options):
         link_next = np.asarray(link_next, dtype=float)
         self._declare_base(
             count=count,
@@ -556,6 +565,8 @@ class _FleetSyncController(_SyncControllerBase):
         self._noise_port = self.DeclareVectorInputPort(
             "measurement_noise", sensors.NOISE_SIZE * count
         )
+        if drawn_gains:
+            self._declare_gain_draws()
 
     def get_state_input_port(self):
         return self._state_port

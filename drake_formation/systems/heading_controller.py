@@ -31,6 +31,7 @@ class _HeadingController(_common.Parameterized):
         - mass_estimate
         - reference_velocity
         - measurement_noise
+        - gain_draws (with drawn_gains)
         output_ports:
         - heading_torque
 
@@ -55,6 +56,8 @@ class _HeadingController(_common.Parameterized):
             robot; inf: none).
         count: how many robots (1 per robot; n for a fleet).
         target: "goal" or "velocity" (see above). velocity_deadband: m/s.
+        drawn_gains: whether a ``gain_draws`` input (systems.uncertainty)
+            replaces k_p and k_v where it draws them.
 
     Scalar types: double, AutoDiffXd, Expression (a symbolic Expression
     cannot be evaluated: the dead band and atan2's branch).
@@ -73,6 +76,7 @@ class _HeadingController(_common.Parameterized):
         max_torque=np.inf,
         target: str = "goal",
         velocity_deadband: float = 0.001,
+        drawn_gains: bool = False,
     ):
         _common.check_timing(mode, period)
         if target not in law.HEADING_TARGETS:
@@ -107,6 +111,8 @@ class _HeadingController(_common.Parameterized):
         self._noise_port = self.DeclareVectorInputPort(
             "measurement_noise", sensors.NOISE_SIZE * n
         )
+        if drawn_gains:
+            self._declare_gain_draws()
         if mode == "continuous":
             # Explicit prerequisites: Drake would otherwise probe the
             # feedthrough symbolically, which the dead band cannot take.
@@ -151,7 +157,7 @@ class _HeadingController(_common.Parameterized):
 
     def _torque(self, context):
         fields = self._as.fields
-        p = self._as.parameters(context)
+        p = self._with_drawn_gains(context, self._as.parameters(context))
         part = self._slices
         k_p, k_v, deadband = p[0:3].tolist()
         inertia = fields(p[part["rotational_inertia"]], 1)[0]

@@ -7,6 +7,11 @@ A robot's ``reference`` (20), from the planner: desired q^d, q^d', q^d''
 (m, m/s, m/s^2), coupling c, c', c'' (row-major 2x2 each), ``active`` (1, or 0
 once the robot is abandoned and virtual) and ``actuator_gain`` (the factor a
 fault puts on its force and heading torque; 0 once abandoned).
+
+A robot's ``draws`` (6), from the uncertainty source: what a random Context
+drew for it (1, 1, 0, 0, 0, 1 in the default Context): its true mass and
+rotational inertia as multiples of the scenario's, its initial x and y (m)
+and heading (rad) offsets, its actuator gain.
 """
 
 STATE_SIZE = 6
@@ -26,3 +31,10 @@ ACTIVE = 18
 ACTUATOR_GAIN = 19
 
 WRENCH_SIZE = 3  # applied force (2, N) and heading torque (1, N m)
+
+DRAW_SIZE = 6
+MASS_SCALE = 0
+INERTIA_SCALE = 1
+INITIAL_OFFSET = slice(2, 5)  # x, y (m), heading (rad)
+DRAWN_GAIN = 5
+NOMINAL_DRAWS = (1.0, 1.0, 0.0, 0.0, 0.0, 1.0)

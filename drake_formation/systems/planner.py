@@ -41,6 +41,9 @@ class _FormationPlanner:
     .. pydrake_system::
 
         name: FormationPlanner
+        input_ports:
+        - robot_states (with detection)
+        - draws (with drawn)
         output_ports:
         - reference_0
         - ...
@@ -53,6 +56,11 @@ class _FormationPlanner:
     abandonments. All robots are evaluated together once per time (a cache
     entry); each port slices its robot; ``fleet_reference`` is all of them,
     robot after robot (n x 20), for the fleet build.
+
+    With ``drawn``, a ``draws`` input (n x layout.DRAW_SIZE, from
+    systems.uncertainty) multiplies each robot's actuator gain by its drawn
+    one until its first scheduled fault (from then on the fault's gain
+    holds), as a fault at t = 0 would.
 
     With ``detect_position_error`` > 0 the planner also watches the robots
     (input ``robot_states``, n x 6): a periodic update every ``period`` h
@@ -79,6 +87,7 @@ class _FormationPlanner:
         detect_position_error: detection threshold, m; 0: no detection.
         detect_dwell: how long the error must stay above it, s.
         period: detection's update period, s (with detection).
+        drawn: whether the ``draws`` input changes the actuator gains.
 
     Scalar types: double, AutoDiffXd, Expression. The references are a
     function of time alone, computed in floats from the Context's time (a
@@ -96,6 +105,7 @@ class _FormationPlanner:
         detect_position_error: float = 0.0,
         detect_dwell: float = 0.0,
         period: float | None = None,
+        drawn: bool = False,
     ):
         self._period = sample_period
         size = formation.count * layout.REFERENCE_SIZE
@@ -129,6 +139,19 @@ class _FormationPlanner:
             n = self._count
             self.DeclareDiscreteState(np.concatenate([np.zeros(n), np.full(n, np.inf)]))
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._watch)
+        self._drawn = bool(drawn)
+        prerequisites = {self.time_ticket(), self.xd_ticket()}
+        if self._drawn:
+            self._draws_port = self.DeclareVectorInputPort(
+                "draws", layout.DRAW_SIZE * self._count
+            )
+            prerequisites.add(self._draws_port.ticket())
+            # A drawn actuator gain holds until the robot's first fault.
+            self._first_fault = np.full(self._count, np.inf)
+            for fault in self._faults:
+                self._first_fault[fault.robot] = min(
+                    self._first_fault[fault.robot], fault.time - TIME_SLACK
+                )
         self._memo = _common.declare_memo(self, _Memo)
         self._fleet = self.DeclareCacheEntry(
             "fleet_reference",
@@ -136,7 +159,7 @@ class _FormationPlanner:
                 allocate=Value(np.zeros((self._count, layout.REFERENCE_SIZE))).Clone,
                 calc=self._calc_fleet,
             ),
-            {self.time_ticket(), self.xd_ticket()},
+            prerequisites,
         )
         self._ports = [
             self.DeclareVectorOutputPort(
@@ -207,7 +230,17 @@ class _FormationPlanner:
         return recent
 
     def _calc_fleet(self, context, value):
-        reference = self.fleet_reference(_common.time(context), context)
+        t = _common.time(context)
+        reference = self.fleet_reference(t, context)
+        if self._drawn:
+            gain = _common.as_float(self._draws_port.Eval(context))[
+                layout.DRAWN_GAIN :: layout.DRAW_SIZE
+            ]
+            reference = reference.copy()
+            column = reference[:, layout.ACTUATOR_GAIN]
+            reference[:, layout.ACTUATOR_GAIN] = np.where(
+                t < self._first_fault, column * gain, column
+            )
         if self._detect:
             detected = np.isfinite(self.abandon_times(context))
             if np.any(detected):

@@ -19,7 +19,14 @@ from pydrake.systems.primitives import AffineSystem, Multiplexer
 
 from drake_formation.model import law
 from drake_formation.systems import _common
-from drake_formation.systems.layout import STATE_SIZE, WRENCH_SIZE
+from drake_formation.systems.layout import (
+    DRAW_SIZE,
+    INERTIA_SCALE,
+    INITIAL_OFFSET,
+    MASS_SCALE,
+    STATE_SIZE,
+    WRENCH_SIZE,
+)
 
 
 def _positive(name, value):
@@ -44,10 +51,16 @@ class _Plant:
 
     Numeric parameters: [masses (n), rotational inertias (n), geometry...].
     ``initial_state`` ((n, 6) or (n * 6,); zeros if None) is the default
-    Context's state. Scalar types: double, AutoDiffXd, Expression.
+    Context's state. With ``drawn``, a ``draws`` input (layout.DRAW_SIZE per
+    robot, from systems.uncertainty) scales the masses and inertias, and an
+    initialization event adds its offsets to the positions and headings when
+    a Simulator is initialized (so a random Context starts where it drew).
+    Scalar types: double, AutoDiffXd, Expression.
     """
 
-    def _declare_plant(self, mass, rotational_inertia, geometry=(), initial_state=None):
+    def _declare_plant(
+        self, mass, rotational_inertia, geometry=(), initial_state=None, drawn=False
+    ):
         mass = _positive("mass", mass)
         inertia = _positive("rotational_inertia", rotational_inertia)
         if mass.shape != inertia.shape:
@@ -56,6 +69,7 @@ class _Plant:
                 f"{mass.size} (one per mass)"
             )
         self._count = n = mass.size
+        self._drawn = bool(drawn)
         self._ops = _common.ops(self._T, one_robot=False)
         vector = BasicVector_[self._T]
         self.DeclareNumericParameter(
@@ -83,10 +97,39 @@ class _Plant:
         return self._count
 
     def _declare_external_force(self):
-        # After the subclass's own inputs, so that it is the last input.
+        # After the subclass's own inputs (and the draws), so that it is the
+        # last input.
+        if self._drawn:
+            self._draws_port = self.DeclareVectorInputPort(
+                "draws", DRAW_SIZE * self._count
+            )
+            self.DeclareInitializationUnrestrictedUpdateEvent(self._offset_start)
         self._external_port = self.DeclareVectorInputPort(
             "external_force", 2 * self._count
         )
+
+    def get_draws_input_port(self):
+        return self._draws_port
+
+    def _draws(self, context):
+        return _common.as_float(self._draws_port.Eval(context)).reshape(-1, DRAW_SIZE)
+
+    def _parameters(self, context):
+        """The numeric parameters, with the drawn masses and inertias."""
+        p = self._ops.parameters(context)
+        if not self._drawn:
+            return p
+        n, draws = self._count, self._draws(context)
+        p = np.array(p, copy=True)
+        p[0:n] = p[0:n] * draws[:, MASS_SCALE]
+        p[n : 2 * n] = p[n : 2 * n] * draws[:, INERTIA_SCALE]
+        return p
+
+    def _offset_start(self, context, state):
+        x = context.get_continuous_state_vector().CopyToVector()
+        x = x.reshape(self._count, STATE_SIZE)
+        x[:, 0:3] = x[:, 0:3] + self._draws(context)[:, INITIAL_OFFSET]
+        state.get_mutable_continuous_state().SetFromVector(x.ravel())
 
     def get_external_force_input_port(self):
         return self._external_port
@@ -112,7 +155,7 @@ class _Plant:
 
     def _calc_wrench(self, context, output):
         x = context.get_continuous_state_vector().CopyToVector()
-        p = self._ops.parameters(context)
+        p = self._parameters(context)
         output.SetFromVector(
             self._wrench(context, x.reshape(-1, STATE_SIZE), p).ravel()
         )
@@ -120,7 +163,7 @@ class _Plant:
     def DoCalcTimeDerivatives(self, context, derivatives):
         n = self._count
         x = context.get_continuous_state_vector().CopyToVector().reshape(n, STATE_SIZE)
-        p = self._ops.parameters(context)
+        p = self._parameters(context)
         wrench = self._wrench(context, x, p)
         xdot = np.empty((n, STATE_SIZE), dtype=self._ops.dtype)
         xdot[:, 0:3] = x[:, 3:6]
@@ -246,6 +289,7 @@ class _FleetPointMassPlant(_Plant):
         input_ports:
         - force
         - heading_torque
+        - draws (with drawn)
         - external_force
         output_ports:
         - state
@@ -259,10 +303,14 @@ class _FleetPointMassPlant(_Plant):
         mass: m_i, kg; one number, or one per robot.
         rotational_inertia: I_i, kg m^2, shaped like ``mass``.
         initial_state: the default Context's state, (n, 6); zeros if None.
+        drawn: whether a ``draws`` input (before ``external_force``) changes
+            masses, inertias and the start (see :class:`_Plant`).
     """
 
-    def _declare(self, *, mass, rotational_inertia, initial_state=None):
-        self._declare_plant(mass, rotational_inertia, initial_state=initial_state)
+    def _declare(self, *, mass, rotational_inertia, initial_state=None, drawn=False):
+        self._declare_plant(
+            mass, rotational_inertia, initial_state=initial_state, drawn=drawn
+        )
         self._force_port = self.DeclareVectorInputPort("force", 2 * self.count)
         self._torque_port = self.DeclareVectorInputPort("heading_torque", self.count)
         self._declare_external_force()
@@ -299,6 +347,7 @@ class _DifferentialDrivePlant(_Plant):
         name: DifferentialDrivePlant
         input_ports:
         - wheel_torques
+        - draws (with drawn)
         - external_force
         output_ports:
         - state
@@ -322,6 +371,7 @@ class _DifferentialDrivePlant(_Plant):
         wheel_radius: r, m. half_wheel_base: R, m (shared by all robots).
         no_slip: whether the wheels hold the robot against sliding sideways.
         initial_state: the default Context's state, (n, 6); zeros if None.
+        drawn: as for :class:`FleetPointMassPlant`.
     """
 
     def _declare(
@@ -333,6 +383,7 @@ class _DifferentialDrivePlant(_Plant):
         half_wheel_base: float,
         no_slip: bool = False,
         initial_state=None,
+        drawn: bool = False,
     ):
         _positive("wheel_radius", wheel_radius)
         _positive("half_wheel_base", half_wheel_base)
@@ -341,6 +392,7 @@ class _DifferentialDrivePlant(_Plant):
             rotational_inertia,
             (wheel_radius, half_wheel_base),
             initial_state=initial_state,
+            drawn=drawn,
         )
         self._no_slip = bool(no_slip)
         self._wheel_port = self.DeclareVectorInputPort("wheel_torques", 2 * self.count)

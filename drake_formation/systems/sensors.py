@@ -18,6 +18,8 @@ class _MeasurementNoise:
     .. pydrake_system::
 
         name: MeasurementNoise
+        input_ports:
+        - sample_seed (with drawn)
         output_ports:
         - noise_0
         - ...
@@ -32,13 +34,15 @@ class _MeasurementNoise:
     (a cache entry that nothing invalidates), so every Context and both
     builds see the same numbers and Contexts do not evict each other's.
     With both deviations 0 the outputs are constant zeros (no state; each
-    computed once per Context).
+    computed once per Context). With ``drawn``, a ``sample_seed`` input
+    (from systems.uncertainty) replaces ``seed`` where it is >= 0.
 
     Args:
         count: n robots. period: h, s.
         position_noise: standard deviation on each position coordinate, m.
         velocity_noise: standard deviation on each velocity coordinate, m/s.
         seed: a non-negative integer.
+        drawn: whether the ``sample_seed`` input can replace ``seed``.
 
     Scalar types: double, AutoDiffXd, Expression; the draws are the same
     numbers in every type (constants: a derivative does not see them).
@@ -52,6 +56,7 @@ class _MeasurementNoise:
         position_noise: float,
         velocity_noise: float,
         seed: int,
+        drawn: bool = False,
     ):
         self._count, self._period, self._seed = count, period, int(seed)
         scale = np.array([position_noise] * 2 + [velocity_noise] * 2)
@@ -72,8 +77,13 @@ class _MeasurementNoise:
             self._ports = [zeros(NOISE_SIZE, f"noise_{i}") for i in range(count)]
             self._fleet_port = zeros(NOISE_SIZE * count, "fleet_noise")
             return
-        # [block index, its draws]
-        self._memo = _common.declare_memo(self, lambda: [None, None])
+        # [seed, block index, its draws]
+        self._memo = _common.declare_memo(self, lambda: [None, None, None])
+        prerequisites = {self.time_ticket()}
+        self._seed_port = None
+        if drawn:
+            self._seed_port = self.DeclareVectorInputPort("sample_seed", 1)
+            prerequisites.add(self._seed_port.ticket())
         self._ports = [
             self.DeclareVectorOutputPort(
                 f"noise_{i}",
@@ -81,7 +91,7 @@ class _MeasurementNoise:
                 lambda context, output, i=i: output.SetFromVector(
                     self.noise(_common.time(context), context)[i]
                 ),
-                prerequisites_of_calc={self.time_ticket()},
+                prerequisites_of_calc=prerequisites,
             )
             for i in range(count)
         ]
@@ -91,7 +101,7 @@ class _MeasurementNoise:
             lambda context, output: output.SetFromVector(
                 self.noise(_common.time(context), context).ravel()
             ),
-            prerequisites_of_calc={self.time_ticket()},
+            prerequisites_of_calc=prerequisites,
         )
 
     def get_noise_output_port(self, robot: int):
@@ -99,6 +109,10 @@ class _MeasurementNoise:
 
     def get_fleet_noise_output_port(self):
         return self._fleet_port
+
+    def get_sample_seed_input_port(self):
+        """The ``sample_seed`` input, or None (not ``drawn``, or silent)."""
+        return getattr(self, "_seed_port", None)
 
     def noise(self, t: float, context=None) -> np.ndarray:
         """Returns (n, 12): every robot's reading noise at the sample of t,
@@ -109,14 +123,18 @@ class _MeasurementNoise:
             return np.zeros((self._count, NOISE_SIZE))
         k = int(np.floor(t / self._period + 1e-9))
         block, offset = divmod(k, NOISE_BLOCK)
-        memo = [None, None] if context is None else self._memo.Eval(context)
-        if memo[0] != block:
-            rng = np.random.default_rng([self._seed, block])
+        seed = self._seed
+        if context is not None and self._seed_port is not None:
+            drawn = _common.as_float(self._seed_port.Eval(context))[0]
+            seed = int(drawn) if drawn >= 0 else seed
+        memo = [None] * 3 if context is None else self._memo.Eval(context)
+        if memo[0] != seed or memo[1] != block:
+            rng = np.random.default_rng([seed, block])
             draws = rng.standard_normal((NOISE_BLOCK, self._count, NOISE_SIZE))
             draws *= self._scale
             draws.flags.writeable = False
-            memo[:] = block, draws
-        return memo[1][offset]
+            memo[:] = seed, block, draws
+        return memo[2][offset]
 
 
 MeasurementNoise_ = _common.scalar_template(_MeasurementNoise)
