@@ -259,8 +259,8 @@ def make_robot(
     Exported inputs: ``reference``, ``neighbor_reference_prev``,
     ``neighbor_reference_next``, ``neighbor_state_prev``,
     ``neighbor_state_next``, ``measurement_noise``, with ``drawn`` the
-    plant's ``draws`` (systems.uncertainty), with ``drawn_gains`` the
-    controllers' ``gain_draws``, and ``external_force`` (N, on the plant).
+    plant's ``draws`` (systems.uncertainty; with ``drawn_gains`` the
+    controllers' too), and ``external_force`` (N, on the plant).
     Exported outputs: ``state`` and ``telemetry`` (state, commands,
     integral, mass estimate; see TELEMETRY_FIELDS).
     """
@@ -304,10 +304,10 @@ def make_robot(
     )
     builder.ConnectInput(noise, heading.get_measurement_noise_input_port())
     if drawn:
-        builder.ExportInput(plant.get_draws_input_port(), "draws")
-    if drawn_gains:
-        gains = builder.ExportInput(sync.get_gain_draws_input_port(), "gain_draws")
-        builder.ConnectInput(gains, heading.get_gain_draws_input_port())
+        draws = builder.ExportInput(plant.get_draws_input_port(), "draws")
+        if drawn_gains:
+            for system in (sync, heading):
+                builder.ConnectInput(draws, system.get_draws_input_port())
     builder.ExportInput(plant.get_external_force_input_port(), "external_force")
     builder.ExportOutput(plant.get_state_output_port(), "state")
 
@@ -365,27 +365,30 @@ class Formation:
         sample that ``root_context`` holds: after ``SetRandomContext``, a
         draw of the scenario's ``uncertainty`` section (the seed's sample is
         the Monte Carlo study's ``scenario_of_seed``); in the default
-        Context (None, nominal draws, {}). Columns of the draws as layout's
-        DRAW_SIZE: mass and inertia scales, x, y (m) and heading (rad)
-        offsets, actuator gain; the gains are the drawn ones of
-        ``uncertainty.controller``."""
+        Context (None, nominal draws, {}). The draws' columns are the first
+        six of layout's DRAW_SIZE: mass and inertia scales, x, y (m) and
+        heading (deg) offsets, actuator gain; the gains are the drawn ones
+        of ``uncertainty.controller``."""
         if self.uncertainty is None:
             raise ValueError(
                 "the scenario has no uncertainty section: nothing is drawn"
             )
-        seed, draws, gains = self.uncertainty.sample(root_context)
+        seeds, draws = self.uncertainty.sample(root_context)
+        gains = draws[0, layout.DRAWN_GAINS]
         drawn = {
             name: float(value)
             for name, value in zip(GAIN_DRAWS, gains, strict=True)
             if not np.isnan(value)
         }
-        return seed, draws, drawn
+        return seeds[0], draws[:, : layout.DRAWN_GAINS.start], drawn
 
     def set_parameter(self, root_context, name: str, value) -> None:
         """Sets Context parameter ``name`` of every controller that has it
         (``SYNC_PARAMETERS`` of controllers.py, ``HEADING_PARAMETERS``,
         ``WHEEL_PARAMETERS``) to ``value`` (a number, or one per robot) in
-        ``root_context``; raises ValueError for an unknown name."""
+        ``root_context``; raises ValueError for an unknown name. In a random
+        Context a gain that the uncertainty draws is the drawn one, whatever
+        its parameter holds."""
         found = False
         for system, robots in self.controllers:
             slices = system.parameter_slices()
@@ -506,17 +509,25 @@ def initial_state(scenario, references) -> np.ndarray:
     return _at_rest(q0, scenario.initial_headings_rad())
 
 
-def _delayed(builder, port, name, *, steps: int, period: float, initial, delays):
+def _delayed(
+    builder, port, name, *, steps: int, period: float, initial, delays, draws=None
+):
     """Returns ``port``, or a NetworkDelay of it by ``steps`` control periods
     of ``period`` s (the neighbour measurements' transport delay) whose
-    buffer starts full of ``initial``, appended to the list ``delays``."""
+    buffer starts full of ``initial`` (moved by the initial offsets of the
+    ``draws`` output port, if given), appended to the list ``delays``."""
     if steps == 0:
         return port
     delay = builder.AddNamedSystem(
-        name, NetworkDelay(period=period, steps=steps, initial=initial)
+        name,
+        NetworkDelay(
+            period=period, steps=steps, initial=initial, drawn=draws is not None
+        ),
     )
     delays.append(delay)
     builder.Connect(port, delay.get_input_port())
+    if draws is not None:
+        builder.Connect(draws, delay.get_draws_input_port())
     return delay.get_output_port()
 
 
@@ -597,7 +608,7 @@ def _add_shared(builder, scenario):
 
     delays = {"state": [], "reference": []}
 
-    def delayed(port, name, initial, kind):
+    def delayed(port, name, initial, kind, draws=None):
         return _delayed(
             builder,
             port,
@@ -606,6 +617,7 @@ def _add_shared(builder, scenario):
             period=ctrl.period,
             initial=initial,
             delays=delays[kind],
+            draws=draws,
         )
 
     return planner, sensors, delayed, delays, uncertainty
@@ -699,13 +711,14 @@ def add_formation(builder, scenario, *, log: bool = True) -> Formation:
             builder.Connect(
                 uncertainty.get_draws_output_port(i), robot.GetInputPort("draws")
             )
-            if drawn_gains:
-                builder.Connect(
-                    uncertainty.get_gain_draws_output_port(),
-                    robot.GetInputPort("gain_draws"),
-                )
     received = [
-        delayed(robot.GetOutputPort("state"), f"delay_{i}", x0[i], "state")
+        delayed(
+            robot.GetOutputPort("state"),
+            f"delay_{i}",
+            x0[i],
+            "state",
+            uncertainty.get_draws_output_port(i) if drawn else None,
+        )
         for i, robot in enumerate(robots)
     ]
     # What robot j's neighbours know of it: its state and reference, late.
@@ -796,17 +809,20 @@ def _add_fleet(builder, scenario, *, log: bool) -> Formation:
         drawn_gains=drawn_gains,
     )
     if uncertainty is not None:
-        builder.Connect(
-            uncertainty.get_fleet_draws_output_port(), plant.get_draws_input_port()
-        )
-    if drawn_gains:
-        for system in (sync, heading):
+        consumers = (plant, sync, heading) if drawn_gains else (plant,)
+        for system in consumers:
             builder.Connect(
-                uncertainty.get_gain_draws_output_port(),
-                system.get_gain_draws_input_port(),
+                uncertainty.get_fleet_draws_output_port(),
+                system.get_draws_input_port(),
             )
     builder.Connect(
-        delayed(plant.get_state_output_port(), "delay", x0.ravel(), "state"),
+        delayed(
+            plant.get_state_output_port(),
+            "delay",
+            x0.ravel(),
+            "state",
+            None if uncertainty is None else uncertainty.get_fleet_draws_output_port(),
+        ),
         sync.get_neighbor_state_input_port(),
     )
     if scenario.planner.detect_position_error > 0:

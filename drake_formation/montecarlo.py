@@ -129,10 +129,14 @@ def scenario_of_seed(scenario, seed: int):
         np.degrees(scenario.initial_headings_rad())
         + drawn["initial_heading_offset_deg"]
     ).tolist()
+    # A drawn actuator gain is a fault at t = 0, which a scheduled fault of
+    # the robot at t = 0 overrides.
+    faulted = {f.robot for f in scenario.planner.faults if f.time <= 0.0}
     if any(g != 1.0 for g in drawn["actuator_gain"]):
         out.planner.faults = [
             Fault(robot=i, time=0.0, actuator_gain=g)
             for i, g in enumerate(drawn["actuator_gain"])
+            if i not in faulted
         ] + list(scenario.planner.faults)
     drawn.update(gains)
     validate(out)

@@ -317,9 +317,26 @@ def _run(built, scenario, context=None):
     return built.telemetry(built.logger.FindLog(simulator.get_context()).data().T)
 
 
-@pytest.mark.parametrize("build", ["per_robot", "fleet"])
-@pytest.mark.parametrize("drive", ["point_mass", "differential_drive"])
-def test_a_random_context_runs_the_monte_carlo_sample_of_its_seed(build, drive):
+RANDOM_CASES = [
+    pytest.param(build, drive, [], id=f"{build}-{drive}")
+    for build in ("per_robot", "fleet")
+    for drive in ("point_mass", "differential_drive")
+] + [
+    pytest.param(build, "point_mass", extra, id=f"{build}-{tag}")
+    for build in ("per_robot", "fleet")
+    for tag, extra in (
+        ("delay", ["network.delay_steps=2"]),
+        ("continuous", ["controller.mode=continuous", "measurement.position_noise=0"]),
+        (
+            "fault-at-0",
+            ["planner.faults=[{robot: 2, time: 0.0, actuator_gain: 0.7}]"],
+        ),
+    )
+]
+
+
+@pytest.mark.parametrize("build, drive, extra", RANDOM_CASES)
+def test_a_random_context_runs_the_monte_carlo_sample_of_its_seed(build, drive, extra):
     """SetRandomContext draws masses, inertias, initial offsets, actuator
     gains and the noise stream: the run equals the study's scenario of the
     same seed, and differs from the nominal run."""
@@ -329,7 +346,13 @@ def test_a_random_context_runs_the_monte_carlo_sample_of_its_seed(build, drive):
     from drake_formation.scenario import load_scenario
 
     base = load_scenario(
-        data=UNCERTAIN, overrides=[f"build={build}", f"robots.drive={drive}"]
+        data=UNCERTAIN,
+        overrides=[
+            f"build={build}",
+            f"robots.drive={drive}",
+            "robots.initial_heading_deg=[30, 17.3, -45, 100]",
+            *extra,
+        ],
     )
     built = build_diagram(base)
     context = built.diagram.CreateDefaultContext()
@@ -342,7 +365,7 @@ def test_a_random_context_runs_the_monte_carlo_sample_of_its_seed(build, drive):
     assert gains == {name: drawn[name] for name in ("beta", "K_r", "k_p")}
     random = _run(built, base, context)
     expected = _run(build_diagram(sampled), sampled)
-    np.testing.assert_allclose(random, expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(random, expected)
     nominal = _run(build_diagram(base), base)
     assert np.max(np.abs(random - nominal)) > 1e-3
 
@@ -357,7 +380,7 @@ def test_set_random_context_gives_different_reproducible_samples():
     default = built.diagram.CreateDefaultContext()
     seed, draws, gains = built.sample(default)
     assert seed is None and gains == {}
-    np.testing.assert_array_equal(draws, np.tile(layout.NOMINAL_DRAWS, (4, 1)))
+    np.testing.assert_array_equal(draws, np.tile(layout.NOMINAL_DRAWS[:6], (4, 1)))
     samples = []
     for generator_seed in (1, 2, 1):
         context = built.diagram.CreateDefaultContext()

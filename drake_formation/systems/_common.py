@@ -76,35 +76,36 @@ class Parameterized:
             BasicVector_[self._T](pack_parameters(self._slices, values))
         )
 
-    def _declare_gain_draws(self) -> None:
-        """Declares the ``gain_draws`` input (one entry per GAIN_DRAWS of
-        drake_formation.scenario, from systems.uncertainty; NaN: not
-        drawn): a drawn gain replaces this system's parameter of its name.
-        Declare it after the system's other inputs."""
+    def _declare_draws(self, count: int) -> None:
+        """Declares the ``draws`` input (layout.DRAW_SIZE per robot, from
+        systems.uncertainty): a drawn controller gain (not NaN) replaces
+        this system's parameter of its name. Declare it after the system's
+        other inputs."""
         from drake_formation.scenario import GAIN_DRAWS
 
-        self._gain_draws_port = self.DeclareVectorInputPort(
-            "gain_draws", len(GAIN_DRAWS)
+        self._draws_port = self.DeclareVectorInputPort(
+            "draws", layout.DRAW_SIZE * count
         )
         self._drawn_gains = [
-            (k, self._slices[name])
+            (layout.DRAWN_GAINS.start + k, self._slices[name])
             for k, name in enumerate(GAIN_DRAWS)
             if name in self._slices
         ]
 
-    def get_gain_draws_input_port(self):
-        return self._gain_draws_port
+    def get_draws_input_port(self):
+        """The ``draws`` input, or None (no drawn gains)."""
+        return getattr(self, "_draws_port", None)
 
     def _with_drawn_gains(self, context, p):
         """Returns the parameter vector ``p`` with the drawn gains in it."""
-        port = getattr(self, "_gain_draws_port", None)
+        port = getattr(self, "_draws_port", None)
         if port is None:
             return p
-        drawn = as_float(port.Eval(context))
+        draws = as_float(port.Eval(context)).reshape(-1, layout.DRAW_SIZE)
         p = np.array(p, copy=True)
-        for k, part in self._drawn_gains:
-            if not np.isnan(drawn[k]):
-                p[part] = drawn[k]
+        for column, part in self._drawn_gains:
+            value = draws[:, column]
+            p[part] = np.where(np.isnan(value), p[part], value)
         return p
 
     def parameter_slices(self) -> dict:
@@ -159,6 +160,23 @@ def _value(x) -> float:
     if hasattr(x, "value"):  # AutoDiffXd
         return float(x.value())
     return float(x.Evaluate())  # a constant symbolic Expression
+
+
+_DEGREES, _RADIANS = 180.0 / math.pi, math.pi / 180.0
+
+
+def drawn_start(x, draws):
+    """Returns the states ``x`` (n, 6) moved by the initial offsets of
+    ``draws`` (n, layout.DRAW_SIZE): x and y plus the offsets (m), the
+    heading in degrees plus its offset (deg), back in radians. The same
+    arithmetic as a scenario whose start has the offsets in it (NumPy's
+    degrees and radians are these products), so both start alike to the
+    last bit."""
+    x = np.array(x, copy=True)
+    offset = draws[:, layout.INITIAL_OFFSET]
+    x[:, layout.POSITION] = x[:, layout.POSITION] + offset[:, 0:2]
+    x[:, layout.HEADING] = (x[:, layout.HEADING] * _DEGREES + offset[:, 2]) * _RADIANS
+    return x
 
 
 def time(context) -> float:

@@ -20,10 +20,10 @@ from drake_formation.systems import _common, layout, sensors
 # The sync controllers' numeric parameter vector, field by field: (name,
 # size in robots or 1). See _SyncControllerBase.parameter_slices.
 SYNC_PARAMETERS = (
-    ("beta", 1),
-    ("Lambda", 1),
-    ("K_eps", 1),
-    ("adaptation_gain", 1),
+    ("beta", "n"),
+    ("Lambda", "n"),
+    ("K_eps", "n"),
+    ("adaptation_gain", "n"),
     ("K_r", "n"),
     ("max_force", "n"),
     ("link_timeout", 1),
@@ -253,15 +253,13 @@ class _SyncControllerBase(_common.Parameterized):
         timeout (s, a float; read only where links drop) in ``context``."""
         p = self._with_drawn_gains(context, self._as.parameters(context))
         part, fields = self._slices, self._as.fields
-        beta, Lambda, K_eps, gamma = p[: part["K_r"].start].tolist()
         gains = dict(
             link_next=self._links[0],
             link_prev=self._links[1],
-            beta=beta,
-            Lambda=Lambda,
-            K_eps=K_eps,
-            K_r=fields(p[part["K_r"]], 1)[0],
-            adaptation_gain=gamma,
+            **{
+                name: fields(p[part[name]], 1)[0]
+                for name in ("beta", "Lambda", "K_eps", "K_r", "adaptation_gain")
+            },
         )
         limit = p[part["max_force"]]
         limit = fields(limit, 1)[0] if self._as.any_finite(limit) else None
@@ -405,7 +403,7 @@ class _SyncController(_SyncControllerBase):
         - neighbor_reference_prev
         - neighbor_reference_next
         - measurement_noise
-        - gain_draws (with drawn_gains)
+        - draws (with drawn_gains)
         output_ports:
         - force
         - integral
@@ -435,7 +433,7 @@ class _SyncController(_SyncControllerBase):
             i-1 and 1 for i+1, times in s (sampled mode).
         link_timeout: longest hold of a dropped link's last reading, s;
             None: no limit.
-        drawn_gains: whether a ``gain_draws`` input (systems.uncertainty)
+        drawn_gains: whether a ``draws`` input (systems.uncertainty)
             replaces the gains it draws.
 
     Every argument is keyword-only; ``options`` are those of
@@ -469,7 +467,7 @@ class _SyncController(_SyncControllerBase):
             "measurement_noise", sensors.NOISE_SIZE
         )
         if drawn_gains:
-            self._declare_gain_draws()
+            self._declare_draws(self._count)
 
     def get_state_input_port(self):
         return self._state_port
@@ -519,7 +517,7 @@ class _FleetSyncController(_SyncControllerBase):
         - reference
         - neighbor_reference
         - measurement_noise
-        - gain_draws (with drawn_gains)
+        - draws (with drawn_gains)
         output_ports:
         - force
         - integral
@@ -566,7 +564,7 @@ class _FleetSyncController(_SyncControllerBase):
             "measurement_noise", sensors.NOISE_SIZE * count
         )
         if drawn_gains:
-            self._declare_gain_draws()
+            self._declare_draws(self._count)
 
     def get_state_input_port(self):
         return self._state_port

@@ -9,8 +9,8 @@ from drake_formation.systems import _common, layout, sensors
 # The heading controller's numeric parameter vector, field by field (see
 # HeadingController.parameter_slices).
 HEADING_PARAMETERS = (
-    ("k_p", 1),
-    ("k_v", 1),
+    ("k_p", "n"),
+    ("k_v", "n"),
     ("deadband", 1),
     ("rotational_inertia", "n"),
     ("velocity_deadband", 1),
@@ -31,7 +31,7 @@ class _HeadingController(_common.Parameterized):
         - mass_estimate
         - reference_velocity
         - measurement_noise
-        - gain_draws (with drawn_gains)
+        - draws (with drawn_gains)
         output_ports:
         - heading_torque
 
@@ -56,7 +56,7 @@ class _HeadingController(_common.Parameterized):
             robot; inf: none).
         count: how many robots (1 per robot; n for a fleet).
         target: "goal" or "velocity" (see above). velocity_deadband: m/s.
-        drawn_gains: whether a ``gain_draws`` input (systems.uncertainty)
+        drawn_gains: whether a ``draws`` input (systems.uncertainty)
             replaces k_p and k_v where it draws them.
 
     Scalar types: double, AutoDiffXd, Expression (a symbolic Expression
@@ -112,7 +112,7 @@ class _HeadingController(_common.Parameterized):
             "measurement_noise", sensors.NOISE_SIZE * n
         )
         if drawn_gains:
-            self._declare_gain_draws()
+            self._declare_draws(n)
         if mode == "continuous":
             # Explicit prerequisites: Drake would otherwise probe the
             # feedthrough symbolically, which the dead band cannot take.
@@ -159,8 +159,10 @@ class _HeadingController(_common.Parameterized):
         fields = self._as.fields
         p = self._with_drawn_gains(context, self._as.parameters(context))
         part = self._slices
-        k_p, k_v, deadband = p[0:3].tolist()
-        inertia = fields(p[part["rotational_inertia"]], 1)[0]
+        k_p, k_v, inertia = (
+            fields(p[part[name]], 1)[0] for name in ("k_p", "k_v", "rotational_inertia")
+        )
+        deadband = p[part["deadband"]].tolist()[0]
         noise = fields(self._noise_port.Eval(context), sensors.NOISE_SIZE)
         x = _common.read(
             fields(self._state_port.Eval(context), layout.STATE_SIZE),

@@ -8,10 +8,13 @@ A robot's ``reference`` (20), from the planner: desired q^d, q^d', q^d''
 once the robot is abandoned and virtual) and ``actuator_gain`` (the factor a
 fault puts on its force and heading torque; 0 once abandoned).
 
-A robot's ``draws`` (6), from the uncertainty source: what a random Context
-drew for it (1, 1, 0, 0, 0, 1 in the default Context): its true mass and
-rotational inertia as multiples of the scenario's, its initial x and y (m)
-and heading (rad) offsets, its actuator gain.
+A robot's ``draws`` (13), from the uncertainty source: what a random Context
+drew for it: its true mass and rotational inertia as multiples of the
+scenario's, its initial x and y (m) and heading (deg) offsets, its actuator
+gain, then its controller gains beta, Lambda, K_eps, K_r, k_p, k_v,
+adaptation_gain (the GAIN_DRAWS of drake_formation.scenario; NaN: not
+drawn, the Context parameter holds). The default Context holds
+NOMINAL_DRAWS.
 """
 
 STATE_SIZE = 6
@@ -32,9 +35,10 @@ ACTUATOR_GAIN = 19
 
 WRENCH_SIZE = 3  # applied force (2, N) and heading torque (1, N m)
 
-DRAW_SIZE = 6
+DRAW_SIZE = 13
 MASS_SCALE = 0
 INERTIA_SCALE = 1
-INITIAL_OFFSET = slice(2, 5)  # x, y (m), heading (rad)
+INITIAL_OFFSET = slice(2, 5)  # x, y (m), heading (deg)
 DRAWN_GAIN = 5
-NOMINAL_DRAWS = (1.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+DRAWN_GAINS = slice(6, 13)
+NOMINAL_DRAWS = (1.0, 1.0, 0.0, 0.0, 0.0, 1.0) + (float("nan"),) * 7

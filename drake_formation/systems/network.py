@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from drake_formation.systems import _common
+from drake_formation.systems import _common, layout
 
 
 class _NetworkDelay:
@@ -13,6 +13,7 @@ class _NetworkDelay:
         name: NetworkDelay
         input_ports:
         - u
+        - draws (with drawn)
         output_ports:
         - delayed_u
 
@@ -28,15 +29,19 @@ class _NetworkDelay:
 
     The buffer is ``steps`` discrete-state groups, oldest first;
     ``delayed_u`` is the first group's state port (no Python per read).
+    With ``drawn`` (a delay of robot states), a ``draws`` input
+    (systems.uncertainty) moves every buffered state by its initial
+    offsets when a Simulator initializes, as the plants move.
     Scalar types: double, AutoDiffXd, Expression.
 
     Args:
         period: h, s.
         steps: the delay in control periods, >= 1.
         initial: the buffer's initial samples, (size,).
+        drawn: whether a ``draws`` input moves the buffered states.
     """
 
-    def _declare(self, *, period: float, steps: int, initial):
+    def _declare(self, *, period: float, steps: int, initial, drawn: bool = False):
         if not steps >= 1:
             raise ValueError(f"network.delay_steps must be >= 1 here, got {steps!r}")
         initial = np.asarray(initial, dtype=float)
@@ -46,6 +51,26 @@ class _NetworkDelay:
         groups = [self.DeclareDiscreteState(initial) for _ in range(self._steps)]
         self._output_port = self.DeclareStateOutputPort("delayed_u", groups[0])
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self._draws_port = None
+        if drawn:
+            robots = initial.size // layout.STATE_SIZE
+            self._draws_port = self.DeclareVectorInputPort(
+                "draws", layout.DRAW_SIZE * robots
+            )
+            self.DeclareInitializationUnrestrictedUpdateEvent(self._offset_start)
+
+    def get_draws_input_port(self):
+        """The ``draws`` input, or None (not ``drawn``)."""
+        return self._draws_port
+
+    def _offset_start(self, context, state):
+        draws = _common.as_float(self._draws_port.Eval(context))
+        draws = draws.reshape(-1, layout.DRAW_SIZE)
+        buffer, group = context.get_discrete_state(), self._ops.group
+        values = state.get_mutable_discrete_state()
+        for k in range(self._steps):
+            x = np.asarray(group(buffer, k)).reshape(-1, layout.STATE_SIZE)
+            values.set_value(k, _common.drawn_start(x, draws).ravel())
 
     @property
     def steps(self) -> int:

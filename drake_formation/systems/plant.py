@@ -22,7 +22,6 @@ from drake_formation.systems import _common
 from drake_formation.systems.layout import (
     DRAW_SIZE,
     INERTIA_SCALE,
-    INITIAL_OFFSET,
     MASS_SCALE,
     STATE_SIZE,
     WRENCH_SIZE,
@@ -103,32 +102,44 @@ class _Plant:
             self._draws_port = self.DeclareVectorInputPort(
                 "draws", DRAW_SIZE * self._count
             )
+            # Each Initialize adds the offsets to the state it finds.
             self.DeclareInitializationUnrestrictedUpdateEvent(self._offset_start)
+            self._physical = _common.declare_cache(
+                self,
+                "physical_parameters",
+                self._calc_physical,
+                {self._draws_port.ticket(), self.all_parameters_ticket()},
+            )
         self._external_port = self.DeclareVectorInputPort(
             "external_force", 2 * self._count
         )
 
     def get_draws_input_port(self):
-        return self._draws_port
+        """The ``draws`` input, or None (not ``drawn``)."""
+        return getattr(self, "_draws_port", None)
 
     def _draws(self, context):
         return _common.as_float(self._draws_port.Eval(context)).reshape(-1, DRAW_SIZE)
 
     def _parameters(self, context):
         """The numeric parameters, with the drawn masses and inertias."""
-        p = self._ops.parameters(context)
         if not self._drawn:
-            return p
+            return self._ops.parameters(context)
+        return self._physical.Eval(context)
+
+    def _calc_physical(self, context, value):
         n, draws = self._count, self._draws(context)
-        p = np.array(p, copy=True)
+        p = np.array(self._ops.parameters(context), copy=True)
         p[0:n] = p[0:n] * draws[:, MASS_SCALE]
         p[n : 2 * n] = p[n : 2 * n] * draws[:, INERTIA_SCALE]
-        return p
+        p.flags.writeable = False
+        value.set_value(p)
 
     def _offset_start(self, context, state):
         x = context.get_continuous_state_vector().CopyToVector()
-        x = x.reshape(self._count, STATE_SIZE)
-        x[:, 0:3] = x[:, 0:3] + self._draws(context)[:, INITIAL_OFFSET]
+        x = _common.drawn_start(
+            x.reshape(self._count, STATE_SIZE), self._draws(context)
+        )
         state.get_mutable_continuous_state().SetFromVector(x.ravel())
 
     def get_external_force_input_port(self):
