@@ -343,8 +343,9 @@ class Formation:
     knobs (sync and heading controllers, wheel torque maps), each with the
     robots it serves: [(system, [robot indices])]; see
     :meth:`set_parameter`. ``uncertainty`` is the UncertaintySource of a
-    scenario with an ``uncertainty`` section (None without one): see
-    :meth:`sample`.
+    scenario with an ``uncertainty`` section or of a batch (None without
+    either): see :meth:`sample`. ``copies`` is the batch's B (1: no batch;
+    ``count`` is then B n robots, copy after copy).
     """
 
     planner: FormationPlanner
@@ -359,6 +360,7 @@ class Formation:
     delays: dict
     controllers: list
     uncertainty: UncertaintySource | None
+    copies: int
 
     def sample(self, root_context) -> tuple:
         """Returns (the generator seed, (n, 6) draws, {gain: value}) of the
@@ -466,7 +468,7 @@ class FormationDiagram(Formation):
 
 
 def _planner(
-    formation, events, controller, *, count, log_period, drawn=False
+    formation, events, controller, *, count, log_period, drawn=False, copies=1
 ) -> FormationPlanner:
     """The planner of a scenario's ``formation``, ``planner`` (events) and
     ``controller`` sections for ``count`` robots (``drawn``: with a draws
@@ -481,6 +483,7 @@ def _planner(
         detect_dwell=events.detect_dwell,
         period=controller.period if sampled else log_period,
         drawn=drawn,
+        copies=copies,
     )
 
 
@@ -532,7 +535,7 @@ def _delayed(
 
 
 def _sensors(
-    measurement, *, count: int, period: float, seed: int, drawn=False
+    measurement, *, count: int, period: float, seed: int, drawn=False, copies=1
 ) -> MeasurementNoise:
     """The measurement noise of a scenario's ``measurement`` section."""
     return MeasurementNoise(
@@ -542,6 +545,7 @@ def _sensors(
         velocity_noise=measurement.velocity_noise,
         seed=seed,
         drawn=drawn,
+        copies=copies,
     )
 
 
@@ -564,14 +568,15 @@ def _draws_gains(scenario) -> bool:
     return any(getattr(gains, name) is not None for name in GAIN_DRAWS)
 
 
-def _add_shared(builder, scenario):
+def _add_shared(builder, scenario, copies=1):
     """Adds what both builds share, the planner, the sensors and, for a
-    scenario with an ``uncertainty`` section, the UncertaintySource
-    ``uncertainty`` (wired into both); returns them (the source or None), a
-    function that delays a port as the network does (a delayed signal
-    starts as its value at t = 0) and the delays it adds, by kind."""
+    scenario with an ``uncertainty`` section or a batch of ``copies`` > 1,
+    the UncertaintySource ``uncertainty`` (wired into both); returns them
+    (the source or None), a function that delays a port as the network does
+    (a delayed signal starts as its value at t = 0) and the delays it adds,
+    by kind."""
     n, ctrl = scenario.robots.count, scenario.controller
-    drawn = has_uncertainty(scenario.uncertainty)
+    drawn = has_uncertainty(scenario.uncertainty) or copies > 1
     planner = builder.AddNamedSystem(
         "planner",
         _planner(
@@ -581,6 +586,7 @@ def _add_shared(builder, scenario):
             count=n,
             log_period=scenario.log_period,
             drawn=drawn,
+            copies=copies,
         ),
     )
     sensors = builder.AddNamedSystem(
@@ -591,13 +597,14 @@ def _add_shared(builder, scenario):
             period=ctrl.period,
             seed=scenario.random_seed,
             drawn=drawn,
+            copies=copies,
         ),
     )
     uncertainty = None
     if drawn:
         uncertainty = builder.AddNamedSystem(
             "uncertainty",
-            UncertaintySource(uncertainty=scenario.uncertainty, count=n),
+            UncertaintySource(uncertainty=scenario.uncertainty, count=n, copies=copies),
         )
         builder.Connect(
             uncertainty.get_fleet_draws_output_port(), planner.GetInputPort("draws")
@@ -623,7 +630,9 @@ def _add_shared(builder, scenario):
     return planner, sensors, delayed, delays, uncertainty
 
 
-def build_diagram(scenario, *, log: bool = True, extend=None) -> FormationDiagram:
+def build_diagram(
+    scenario, *, log: bool = True, extend=None, copies: int = 1
+) -> FormationDiagram:
     """Builds the closed loop of a scenario as one Diagram ``formation``:
     :func:`add_formation`, then ``extend(builder, formation)`` if given
     (systems of one's own: a view such as
@@ -639,7 +648,7 @@ def build_diagram(scenario, *, log: bool = True, extend=None) -> FormationDiagra
     scenario.simulator_config, simulator)`` runs what :func:`simulate` runs.
     """
     builder = DiagramBuilder()
-    formation = add_formation(builder, scenario, log=log)
+    formation = add_formation(builder, scenario, log=log, copies=copies)
     if extend is not None:
         extend(builder, formation)
     free = [
@@ -667,7 +676,7 @@ def build_diagram(scenario, *, log: bool = True, extend=None) -> FormationDiagra
     )
 
 
-def add_formation(builder, scenario, *, log: bool = True) -> Formation:
+def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Formation:
     """Adds the closed loop of a scenario to ``builder`` and returns its
     systems and ports (:class:`Formation`); connect its external force
     inputs before building.
@@ -681,9 +690,17 @@ def add_formation(builder, scenario, *, log: bool = True) -> Formation:
     ``telemetry`` into a ``logger`` publishing every :func:`logger_period`.
     The systems' names (``planner``, ``sensors``, ``robot_<i>``, ``logger``,
     ...) must be free in ``builder``.
+
+    ``copies`` > 1 (the fleet build, sampled mode; the Monte Carlo batch)
+    puts B copies of the robots side by side in the fleet's systems, each
+    its own ring with its own draws (``Formation.uncertainty``; set their
+    samples with ``set_sample_seeds``): vectors hold copy after copy, and
+    ``count`` is B n.
     """
+    if copies != 1:
+        _check_batch(scenario, copies)
     if scenario.build == "fleet":
-        return _add_fleet(builder, scenario, log=log)
+        return _add_fleet(builder, scenario, log=log, copies=copies)
     n = scenario.robots.count
     values = RobotValues.of(scenario)
     planner, sensors, delayed, delays, uncertainty = _add_shared(builder, scenario)
@@ -777,23 +794,60 @@ def add_formation(builder, scenario, *, log: bool = True) -> Formation:
             if robot.HasSubsystemNamed(name)
         ],
         uncertainty=uncertainty,
+        copies=1,
     )
 
 
-def _add_fleet(builder, scenario, *, log: bool) -> Formation:
+def _check_batch(scenario, copies) -> None:
+    """Raises ValueError (one line) if ``scenario`` cannot run as a batch
+    of ``copies``."""
+    if not (isinstance(copies, int) and copies >= 1):
+        raise ValueError(f"copies must be an integer >= 1, got {copies!r}")
+    for ok, what in (
+        (scenario.build == "fleet", f"build={scenario.build}"),
+        (scenario.controller.mode == "sampled", "controller.mode=continuous"),
+        (
+            scenario.planner.detect_position_error == 0.0,
+            "planner.detect_position_error",
+        ),
+    ):
+        if not ok:
+            raise ValueError(f"a batch of copies cannot run with {what}")
+
+
+def _tile_values(values: RobotValues, copies: int) -> RobotValues:
+    return RobotValues(
+        **{
+            field.name: np.tile(getattr(values, field.name), copies)
+            for field in dataclasses.fields(values)
+        }
+    )
+
+
+def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
     n = scenario.robots.count
+    count = n * copies
     ctrl, network = scenario.controller, scenario.network
-    values = RobotValues.of(scenario)
-    planner, sensors, delayed, delays, uncertainty = _add_shared(builder, scenario)
-    references = planner.fleet_reference(0.0)
-    x0 = initial_state(scenario, references)
+    values = _tile_values(RobotValues.of(scenario), copies)
+    planner, sensors, delayed, delays, uncertainty = _add_shared(
+        builder, scenario, copies
+    )
+    references = np.tile(planner.fleet_reference(0.0), (copies, 1))
+    x0 = np.tile(initial_state(scenario, planner.fleet_reference(0.0)), (copies, 1))
     drawn_gains = uncertainty is not None and _draws_gains(scenario)
+    options = _sync_options(ctrl, network, values, robots=range(n))
+    options["links_down"] = [
+        (row + b * n, side, start, end)
+        for b in range(copies)
+        for row, side, start, end in options["links_down"]
+    ]
     sync = builder.AddNamedSystem(
         "sync_controller",
         FleetSyncController(
-            count=n,
-            link_next=law.ring_links(n, ctrl.topology),
-            **_sync_options(ctrl, network, values, robots=range(n)),
+            count=count,
+            link_next=np.tile(law.ring_links(n, ctrl.topology), copies),
+            block=n if copies > 1 else None,
+            **options,
             drawn_gains=drawn_gains,
         ),
     )
@@ -804,7 +858,7 @@ def _add_fleet(builder, scenario, *, log: bool) -> Formation:
         ctrl,
         values,
         x0,
-        n,
+        count,
         drawn=uncertainty is not None,
         drawn_gains=drawn_gains,
     )
@@ -851,15 +905,16 @@ def _add_fleet(builder, scenario, *, log: bool) -> Formation:
         plants=[plant],
         logger=logger,
         build="fleet",
-        count=n,
+        count=count,
         state_outputs=[plant.get_state_output_port()],
         external_force_inputs=[plant.get_external_force_input_port()],
         telemetry_outputs=[telemetry],
         delays=delays,
         controllers=[
-            (system, list(range(n)))
+            (system, list(range(count)))
             for system in (sync, heading, wheels)
             if system is not None
         ],
         uncertainty=uncertainty,
+        copies=copies,
     )

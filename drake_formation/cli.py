@@ -10,6 +10,7 @@ Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
 """
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -19,7 +20,12 @@ from drake_formation.analysis import metrics
 from drake_formation.io import write_bytes, write_text
 from drake_formation.model.formation import FormationError
 from drake_formation.montecarlo import StudyError
-from drake_formation.scenario import ScenarioError, load_scenarios, select_scenarios
+from drake_formation.scenario import (
+    ScenarioError,
+    load_scenario,
+    load_scenarios,
+    select_scenarios,
+)
 
 PROG = "drake-formation"
 EXIT_BAD_INPUT = 2
@@ -244,6 +250,14 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run in this process, without Dask (for debugging)",
     )
+    mc.add_argument(
+        "--batch",
+        type=int,
+        metavar="B",
+        help="samples of a variant simulated side by side in one Simulator "
+        "(default: chosen from the sample count, the workers and the memory, "
+        "and printed; 1: one sample per Simulator)",
+    )
     mc.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
@@ -462,19 +476,59 @@ def _montecarlo(args) -> int:
         build=args.build,
         band=args.band,
     )
+    if args.batch is not None and args.batch < 1:
+        raise InputError(f"--batch must be >= 1, got {args.batch}")
     folder = _output_folder(args.output_dir, "--output-dir")
+    workers = 1 if args.serial else args.workers or os.cpu_count() or 1
+    batch = args.batch
+    total = study.samples * len(study.variants)
+    problem = montecarlo.batch_problem(
+        load_scenario(data=study.scenario, overrides=[f"build={study.build}"])
+    )
+    if batch is None:
+        batch = montecarlo.choose_batch(study, total, workers)
+        note = (
+            f"{PROG}: --batch {batch}"
+            + (f" ({problem} cannot be batched)" if problem else "")
+            + f": {batch} sample(s) per Simulator, for {total} runs on "
+            f"{'the scheduler' if args.scheduler else f'{workers} worker(s)'}"
+        )
+    elif batch > 1 and problem:
+        note = (
+            f"{PROG}: --batch {batch}: {problem} cannot be batched; running "
+            "one sample per Simulator"
+        )
+        batch = 1
+    else:
+        note = ""
+
+    def started():
+        if note:
+            print(note, file=sys.stderr)
+
     bar = _StudyProgress(enabled=not args.quiet)
+    start = time.perf_counter()
+    written = 0
     try:
         if args.serial:
-            montecarlo.run_serial(study, folder, resume=args.resume, on_row=bar)
+            written = montecarlo.run_serial(
+                study,
+                folder,
+                resume=args.resume,
+                on_row=bar,
+                batch=batch,
+                on_start=started,
+            )
         else:
-            montecarlo.run_study(
+            written = montecarlo.run_study(
                 study,
                 folder,
                 resume=args.resume,
                 workers=args.workers,
                 scheduler=args.scheduler,
                 on_row=bar,
+                batch=batch,
+                on_start=started,
             )
     except KeyboardInterrupt:
         bar.close()
@@ -485,7 +539,17 @@ def _montecarlo(args) -> int:
         )
         return EXIT_INTERRUPTED
     bar.close()
-    _, markdown = montecarlo.write_summary(folder)
+    wall = time.perf_counter() - start
+    _, markdown = montecarlo.write_summary(
+        folder,
+        run={
+            "rows": written,
+            "wall_time_s": wall,
+            "samples_per_second": written / wall if wall > 0 else math.nan,
+            "batch": batch,
+            "workers": "scheduler" if args.scheduler else workers,
+        },
+    )
     print(markdown)
     print(f"wrote {os.path.join(folder, 'summary.md')}, summary.json, plots/")
     return 0

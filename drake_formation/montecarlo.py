@@ -16,6 +16,7 @@ Layout of a study folder::
 
 import contextlib
 import dataclasses
+import itertools
 import json
 import logging
 import math
@@ -169,6 +170,58 @@ class Study:
                         "band": self.band,
                     }
 
+    def batches(self, size: int, skip=frozenset()):
+        """Yields the pending jobs in lists of up to ``size``, each of one
+        variant (a batch shares one scenario), the variants' batches in
+        turn (so that what finishes first is paired)."""
+        pending = list(self.jobs(skip))
+        chunks = []
+        for variant in self.variants:
+            mine = [job for job in pending if job["variant"] == variant]
+            chunks.append([mine[k : k + size] for k in range(0, len(mine), size)])
+        for group in itertools.zip_longest(*chunks):
+            yield from (chunk for chunk in group if chunk)
+
+
+def _new_row(job: dict) -> dict:
+    return {
+        "variant": job["variant"],
+        "sample": int(job["index"]),
+        "seed": -1,
+        "status": "ok",
+        "error": "",
+    }
+
+
+def _base_scenario(job: dict):
+    return load_scenario(
+        data=job["scenario"], overrides=[*job["overrides"], f"build={job['build']}"]
+    )
+
+
+def _drawn(row: dict, base, index: int):
+    """Draws sample ``index`` of ``base`` into ``row``; returns its scenario."""
+    row["seed"] = sample_seed(base.random_seed, index)
+    scenario, drawn = scenario_of_seed(base, row["seed"])
+    row.update({f"drawn_{k}": v for k, v in drawn.items() if k != "seed"})
+    return scenario
+
+
+def _measured(row: dict, result, band: float) -> None:
+    if len(result.t):
+        row.update(metrics.sample_metrics(result, band))
+    if not result.complete:
+        row["status"] = "diverged"
+        row["error"] = result.stop_reason
+        row["converged"] = False
+
+
+def _failed(row: dict, error: Exception) -> None:
+    row["status"] = "failed"
+    row["error"] = " ".join(f"{type(error).__name__}: {error}".split())[:500]
+    if not isinstance(error, ScenarioError | ValueError):
+        row["error"] += " | " + traceback.format_exc(limit=1).splitlines()[-1]
+
 
 def run_sample(job: dict) -> dict:
     """Runs one sample in this process and returns its result row.
@@ -180,34 +233,71 @@ def run_sample(job: dict) -> dict:
     from drake_formation.run import simulate
 
     start = time.perf_counter()
-    row = {
-        "variant": job["variant"],
-        "sample": int(job["index"]),
-        "seed": -1,
-        "status": "ok",
-        "error": "",
-    }
+    row = _new_row(job)
     try:
-        base = load_scenario(
-            data=job["scenario"], overrides=[*job["overrides"], f"build={job['build']}"]
-        )
-        row["seed"] = sample_seed(base.random_seed, job["index"])
-        scenario, drawn = sample_scenario(base, job["index"])
-        row.update({f"drawn_{k}": v for k, v in drawn.items() if k != "seed"})
-        result = simulate(scenario)
-        if len(result.t):
-            row.update(metrics.sample_metrics(result, job["band"]))
-        if not result.complete:
-            row["status"] = "diverged"
-            row["error"] = result.stop_reason
-            row["converged"] = False
+        base = _base_scenario(job)
+        _measured(row, simulate(_drawn(row, base, job["index"])), job["band"])
     except Exception as error:  # recorded, the study goes on
-        row["status"] = "failed"
-        row["error"] = " ".join(f"{type(error).__name__}: {error}".split())[:500]
-        if not isinstance(error, ScenarioError | ValueError):
-            row["error"] += " | " + traceback.format_exc(limit=1).splitlines()[-1]
+        _failed(row, error)
     row["wall_time"] = time.perf_counter() - start
     return row
+
+
+def batch_problem(scenario) -> str:
+    """Returns why ``scenario``'s samples cannot run side by side in one
+    Simulator ("" if they can): the batch needs the fleet build and
+    sampled mode, and no fault detection."""
+    if scenario.build != "fleet":
+        return f"--build {scenario.build}"
+    if scenario.controller.mode != "sampled":
+        return "controller.mode=continuous (error control would share one step size)"
+    if scenario.planner.detect_position_error > 0.0:
+        return "planner.detect_position_error"
+    return ""
+
+
+def run_batch(jobs: list) -> list:
+    """Runs samples of one variant side by side in one Drake Simulator
+    (:func:`drake_formation.run.simulate_batch`) and returns their rows, in
+    order; each row equals its :func:`run_sample` row (sampled mode: the
+    copies share no signal). A sample whose draw is invalid gets its failed
+    row and stays out of the batch; a batch of one, a scenario that cannot
+    be batched (:func:`batch_problem`) or a batch that raises runs sample
+    by sample. ``wall_time`` is the batch's wall time shared equally.
+    Never raises for a failing sample.
+    """
+    from drake_formation.run import simulate_batch
+
+    if len(jobs) == 1:
+        return [run_sample(jobs[0])]
+    start = time.perf_counter()
+    try:
+        base = _base_scenario(jobs[0])
+    except Exception:  # every sample reports the error itself
+        return [run_sample(job) for job in jobs]
+    if batch_problem(base):
+        return [run_sample(job) for job in jobs]
+    rows, ready = [], []
+    for job in jobs:
+        row = _new_row(job)
+        try:
+            ready.append((row, _drawn(row, base, job["index"])))
+        except Exception as error:
+            _failed(row, error)
+        rows.append(row)
+    if ready:
+        try:
+            results = simulate_batch(
+                base, [row["seed"] for row, _ in ready], [s for _, s in ready]
+            )
+        except Exception:
+            return [run_sample(job) for job in jobs]
+        for (row, _), result in zip(ready, results, strict=True):
+            _measured(row, result, jobs[0]["band"])
+    share = (time.perf_counter() - start) / len(jobs)
+    for row in rows:
+        row["wall_time"] = share
+    return rows
 
 
 def _schema(n: int):
@@ -386,6 +476,33 @@ def _client(Client, LocalCluster, workers, scheduler):
         yield client
 
 
+# The largest batch chosen by default, and the memory a batch's log may
+# take (a fraction of the machine's, per worker).
+MAX_BATCH = 64
+MEMORY_FRACTION = 0.25
+
+
+def choose_batch(study: Study, pending: int, workers: int) -> int:
+    """Returns the default batch size: the pending samples of a variant
+    spread over ``workers`` (so that every worker has a batch), at most
+    MAX_BATCH, and at most what keeps one batch's telemetry log within
+    MEMORY_FRACTION of this machine's memory per worker; 1 when the
+    scenario cannot be batched (:func:`batch_problem`)."""
+    from drake_formation.build import TELEMETRY_SIZE, logger_period
+
+    scenario = load_scenario(data=study.scenario, overrides=[f"build={study.build}"])
+    if batch_problem(scenario):
+        return 1
+    per_variant = math.ceil(pending / max(1, len(study.variants)))
+    size = max(1, min(MAX_BATCH, math.ceil(per_variant / max(1, workers))))
+    period = logger_period(scenario.controller, scenario.log_period)
+    # The log, and the copy of it that each sample's Result is cut from.
+    per_sample = 2 * 8 * TELEMETRY_SIZE * scenario.robots.count
+    per_sample *= scenario.duration / period + 2
+    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return max(1, min(size, int(MEMORY_FRACTION * memory / workers // per_sample)))
+
+
 def run_study(
     study: Study,
     folder: str,
@@ -394,59 +511,76 @@ def run_study(
     workers: int | None = None,
     scheduler: str | None = None,
     on_row: typing.Callable[[dict, int, int], None] | None = None,
+    batch: int = 1,
+    on_start: typing.Callable[[], None] | None = None,
 ) -> int:
-    """Runs every pending sample of ``study`` on Dask, appending rows to
-    ``folder``/results as they finish. Returns the number of rows written.
+    """Runs every pending sample of ``study`` on Dask, ``batch`` samples of
+    a variant side by side per task (:func:`run_batch`), appending rows to
+    ``folder``/results as batches finish. Returns the number of rows
+    written.
 
-    ``on_row(row, done, total)`` is called after each row is saved. A
-    KeyboardInterrupt cancels what is pending; what finished is kept.
+    ``on_row(row, done, total)`` is called after each row is saved,
+    ``on_start()`` once the cluster is up. A KeyboardInterrupt cancels what
+    is pending; what finished is kept.
     """
     from dask.distributed import as_completed
 
     done = _prepare(study, folder, resume)
-    jobs = list(study.jobs(skip=done))
+    batches = list(study.batches(batch, skip=done))
     total = study.samples * len(study.variants)
     schema = _schema(load_scenario(data=study.scenario).robots.count)
     results = os.path.join(folder, "results")
     written = 0
-    if not jobs:
+    if not batches:
         return 0
     with dask_client(workers=workers, scheduler=scheduler) as client:
-        futures = [client.submit(run_sample, job, pure=False) for job in jobs]
-        keys = {f.key: job for f, job in zip(futures, jobs, strict=True)}
+        if on_start is not None:
+            on_start()
+        futures = [client.submit(run_batch, jobs, pure=False) for jobs in batches]
+        keys = {f.key: jobs for f, jobs in zip(futures, batches, strict=True)}
         try:
             for future in as_completed(futures):
                 try:
-                    row = future.result()
+                    rows = future.result()
                 except Exception as error:  # e.g. a worker died
-                    job = keys[future.key]
-                    row = {
-                        "variant": job["variant"],
-                        "sample": job["index"],
-                        "status": "failed",
-                        "error": f"{type(error).__name__}: {error}"[:500],
-                    }
-                _write_row(results, row, schema)
-                written += 1
-                if on_row is not None:
-                    on_row(row, len(done) + written, total)
+                    rows = []
+                    for job in keys[future.key]:
+                        row = _new_row(job)
+                        row["status"] = "failed"
+                        row["error"] = f"{type(error).__name__}: {error}"[:500]
+                        rows.append(row)
+                for row in rows:
+                    _write_row(results, row, schema)
+                    written += 1
+                    if on_row is not None:
+                        on_row(row, len(done) + written, total)
         finally:
             client.cancel(futures)
     return written
 
 
-def run_serial(study: Study, folder: str, *, resume: bool = False, on_row=None) -> int:
+def run_serial(
+    study: Study,
+    folder: str,
+    *,
+    resume: bool = False,
+    on_row=None,
+    batch: int = 1,
+    on_start=None,
+) -> int:
     """Runs the study in this process (no Dask); same rows as run_study."""
     done = _prepare(study, folder, resume)
+    if on_start is not None:
+        on_start()
     schema = _schema(load_scenario(data=study.scenario).robots.count)
     total = study.samples * len(study.variants)
     written = 0
-    for job in study.jobs(skip=done):
-        row = run_sample(job)
-        _write_row(os.path.join(folder, "results"), row, schema)
-        written += 1
-        if on_row is not None:
-            on_row(row, len(done) + written, total)
+    for jobs in study.batches(batch, skip=done):
+        for row in run_batch(jobs):
+            _write_row(os.path.join(folder, "results"), row, schema)
+            written += 1
+            if on_row is not None:
+                on_row(row, len(done) + written, total)
     return written
 
 
@@ -505,6 +639,14 @@ def summarize(frame) -> dict:
 def summary_markdown(summary: dict) -> str:
     """Returns the summary as Markdown tables."""
     lines = []
+    run = summary.get("run")
+    if run:
+        lines += [
+            f"{run['rows']} runs in {run['wall_time_s']:.1f} s "
+            f"({run['samples_per_second']:.3g} per second), batch {run['batch']}, "
+            f"workers: {run['workers']}",
+            "",
+        ]
     for variant, data in summary["variants"].items():
         lines += [
             f"### {variant}",
@@ -540,14 +682,18 @@ def summary_markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def write_summary(folder: str) -> tuple[dict, str]:
+def write_summary(folder: str, run: dict | None = None) -> tuple[dict, str]:
     """Reads the study's rows, writes summary.json, summary.md and
     plots/*.png (histograms and box plots per metric), and returns the
-    summary and its Markdown."""
+    summary and its Markdown. ``run`` (rows written, wall time in s,
+    samples per second, batch size, workers), if given, is recorded under
+    "run"."""
     from matplotlib.figure import Figure  # no pyplot: the caller's backend stays
 
     frame = read_results(folder)
     summary = summarize(frame)
+    if run is not None:
+        summary["run"] = dict(run)
     markdown = summary_markdown(summary)
     write_text(os.path.join(folder, "summary.json"), json.dumps(summary, indent=2))
     write_text(os.path.join(folder, "summary.md"), markdown)

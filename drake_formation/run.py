@@ -179,10 +179,65 @@ def simulate(
     if not (math.isfinite(realtime_rate) and realtime_rate >= 0.0):
         raise ValueError(f"realtime_rate must be >= 0, got {realtime_rate!r}")
     built = build_diagram(scenario, extend=extend)
-    simulator = Simulator(built.diagram)
+    # The default Context is the scenario's start (build_diagram).
+    context = built.diagram.CreateDefaultContext()
+    t, data, reasons, detected = _run(
+        scenario, built, context, progress=progress, realtime_rate=realtime_rate
+    )
+    return _result(scenario, t, data[0], reasons[0], detected)
+
+
+def simulate_batch(
+    scenario,
+    seeds,
+    samples,
+    *,
+    progress: typing.Callable[[float], None] | None = None,
+) -> list:
+    """Simulates B samples of ``scenario`` side by side in one Drake
+    Simulator (the fleet build with B copies of the robots; see
+    ``build_diagram(..., copies=B)``) and returns their Results.
+
+    ``seeds`` are the samples' generator seeds (``montecarlo.sample_seed``)
+    and ``samples`` their concrete scenarios (``montecarlo.scenario_of_seed``
+    of each seed), from which each Result is analyzed. Each Result equals
+    ``simulate(sample)``: the copies share no signal, and a copy that runs
+    away stops being watched at the step ``simulate`` would have stopped it
+    (its Result then ends there, with ``complete`` False), while the others
+    run on unchanged. ``progress`` as for :func:`simulate`.
+    """
+    seeds, samples = list(seeds), list(samples)
+    if len(seeds) != len(samples) or not seeds:
+        raise ValueError(
+            f"simulate_batch takes as many samples as seeds, got {len(samples)} "
+            f"samples and {len(seeds)} seeds"
+        )
+    check_scenario(scenario)
+    built = build_diagram(scenario, copies=len(seeds))
+    context = built.diagram.CreateDefaultContext()
+    built.uncertainty.set_sample_seeds(context, seeds)
+    t, data, reasons, _ = _run(scenario, built, context, progress=progress)
+    return [
+        _result(sample, t, part, reason, None)
+        for sample, part, reason in zip(samples, data, reasons, strict=True)
+    ]
+
+
+def _result(scenario, t, data, stop_reason, detected) -> Result:
+    result = analyze(scenario, t[: len(data)], data, detected=detected)
+    result.complete = not stop_reason
+    result.stop_reason = stop_reason
+    return result
+
+
+def _run(scenario, built, context, *, progress=None, realtime_rate=0.0):
+    """Simulates ``built`` (a FormationDiagram of ``scenario``, B copies)
+    from its root ``context`` over the scenario; returns (the log times,
+    per copy its logged telemetry (T_b, n, TELEMETRY_SIZE), per copy its
+    stop reason ("" if complete), the planner's abandon times)."""
+    simulator = Simulator(built.diagram, context)
     ApplySimulatorConfig(scenario.simulator_config, simulator)
     simulator.set_target_realtime_rate(realtime_rate)
-    # The default Context is the scenario's start (build_diagram).
     context = simulator.get_mutable_context()
     watch = _Watch(built, context, scenario.runaway_position_error)
     simulator.set_monitor(watch)
@@ -210,34 +265,45 @@ def simulate(
             except RuntimeError as error:
                 # E.g. error control asking for a step below the minimum: a
                 # stiff run, reported like a runaway.
-                watch.stop_reason = (
+                watch.fail(
                     f"t = {context.get_time():.6g} s: the integrator failed: "
                     + " ".join(str(error).split())[:300]
                 )
-            if watch.stop_reason:
+            if watch.done:
                 break
             if progress is not None:
                 progress(float(min(t, scenario.duration)))
     detected = built.planner.abandon_times(built.planner.GetMyContextFromRoot(context))
     t = _log_times(scenario.duration, scenario.log_period)
-    data = _logged_telemetry(
-        built,
-        built.logger.FindLog(context),
-        t,
-        h,
-        sampled,
-        stopped=bool(watch.stop_reason),
-    )
-    t = t[: len(data)]
-    result = analyze(scenario, t, data, detected=detected)
-    result.complete = not watch.stop_reason
-    result.stop_reason = watch.stop_reason
-    return result
+    log = built.logger.FindLog(context)
+    n = built.count // built.copies
+    # The copies that ran to the end are read together, the others alone.
+    complete = None
+    if None in watch.stop_times:
+        complete = _logged_telemetry(built, log, t, h, sampled)
+    data = [
+        complete[:, b * n : (b + 1) * n]
+        if stopped_at is None
+        else _logged_telemetry(
+            built,
+            log,
+            t,
+            h,
+            sampled,
+            stopped_at=stopped_at,
+            robots=slice(b * n, (b + 1) * n),
+        )
+        for b, stopped_at in enumerate(watch.stop_times)
+    ]
+    return t, data, watch.stop_reasons, detected
 
 
-def _logged_telemetry(built, log, t, h, sampled, *, stopped) -> np.ndarray:
-    """Returns (T', n, TELEMETRY_SIZE): the logged telemetry at the log
-    times ``t`` (T' = T, or fewer when a ``stopped`` run ended early).
+def _logged_telemetry(
+    built, log, t, h, sampled, *, stopped_at=None, robots=slice(None)
+) -> np.ndarray:
+    """Returns (T', n, TELEMETRY_SIZE): the logged telemetry of ``robots``
+    at the log times ``t`` (T' = T, or fewer for robots whose run stopped
+    early at ``stopped_at``, s: what a run stopped then would have logged).
 
     In sampled mode the held fields at t_k are those of the sample after
     t_k (see ``simulate``). Copied a block of times at a time, so that
@@ -246,26 +312,31 @@ def _logged_telemetry(built, log, t, h, sampled, *, stopped) -> np.ndarray:
     # The log keeps one sample after another: rows of this view are samples.
     samples = log.data().T
     times = np.array(log.sample_times())
+    if stopped_at is not None:
+        times = times[times <= stopped_at + 1e-9 * h]
     if sampled:
         times = times[:-1]
-    if stopped:
+    if stopped_at is not None:
         t = t[t <= times[-1] + 1e-9 * h] if len(times) else t[:0]
     rows = np.searchsorted(times, t - 1e-9 * h)
-    out = np.empty((len(rows), built.count, TELEMETRY_SIZE))
+    count = len(range(built.count)[robots])
+    out = np.empty((len(rows), count, TELEMETRY_SIZE))
     step = max(1, BLOCK // built.count)
     for name, _ in TELEMETRY_FIELDS:
         after = int(sampled and name in HELD_FIELDS)
         for start in range(0, len(rows), step):
             block = rows[start : start + step] + after
             out[start : start + len(block), :, TELEMETRY_SLICES[name]] = (
-                built.telemetry_field(samples, name, block)
+                built.telemetry_field(samples, name, block)[:, robots]
             )
     return out
 
 
 class _Watch:
-    """The simulator's monitor: stops the run on a non-finite state or a
-    runaway, and says why in ``stop_reason``."""
+    """The simulator's monitor: stops watching a copy of the robots (the
+    run, for one copy) on a non-finite state or a runaway, and says why and
+    when in ``stop_reasons`` and ``stop_times`` (one per copy; "" and None
+    while it runs). The run stops once every copy has stopped."""
 
     QUANTITIES = ("x", "y", "theta", "x'", "y'", "theta'")
 
@@ -273,34 +344,59 @@ class _Watch:
         self._built, self._bound = built, bound
         self._contexts = [p.GetMyContextFromRoot(root_context) for p in built.plants]
         self._planner_context = built.planner.GetMyContextFromRoot(root_context)
-        self.stop_reason = ""
+        self._copies = built.copies
+        self.stop_reasons = [""] * self._copies
+        self.stop_times = [None] * self._copies
+
+    @property
+    def done(self) -> bool:
+        return all(self.stop_reasons)
+
+    def fail(self, reason: str) -> None:
+        """Stops every copy still running, for ``reason``."""
+        t = self._contexts[0].get_time()
+        for b in range(self._copies):
+            if not self.stop_reasons[b]:
+                self.stop_reasons[b], self.stop_times[b] = reason, t
 
     def __call__(self, root_context):
         t = root_context.get_time()
         x = np.concatenate(
             [c.get_continuous_state_vector().CopyToVector() for c in self._contexts]
-        ).reshape(-1, layout.STATE_SIZE)
+        ).reshape(self._copies, -1, layout.STATE_SIZE)
+        q_desired = self._built.planner.fleet_reference(t, self._planner_context)[
+            :, layout.Q_DESIRED
+        ]
+        # All copies at once; one by one only where something is wrong.
+        finite = np.isfinite(x).all(axis=(1, 2))
+        error = np.linalg.norm(q_desired - x[:, :, layout.POSITION], axis=2)
+        wrong = ~finite | (error.max(axis=1, initial=0.0) > self._bound)
+        for b in np.flatnonzero(wrong):
+            if not self.stop_reasons[b]:
+                self.stop_reasons[b] = self._check(t, x[b], q_desired)
+                self.stop_times[b] = t
+        if self.done:
+            return EventStatus.ReachedTermination(
+                self._built.diagram, self.stop_reasons[0]
+            )
+        return EventStatus.Succeeded()
+
+    def _check(self, t, x, q_desired) -> str:
         bad = ~np.isfinite(x)
         if np.any(bad):
             robot, k = np.argwhere(bad)[0]
-            self.stop_reason = (
+            return (
                 f"t = {t:.6g} s: robot {robot}'s {self.QUANTITIES[k]} is {x[robot, k]}"
             )
-        else:
-            q_desired = self._built.planner.fleet_reference(t, self._planner_context)[
-                :, layout.Q_DESIRED
-            ]
-            error = np.linalg.norm(q_desired - x[:, layout.POSITION], axis=1)
-            robot = int(np.argmax(error))
-            if error[robot] > self._bound:
-                self.stop_reason = (
-                    f"t = {t:.6g} s: robot {robot}'s position error is "
-                    f"{error[robot]:.6g} m, beyond runaway_position_error = "
-                    f"{self._bound:g} m"
-                )
-        if self.stop_reason:
-            return EventStatus.ReachedTermination(self._built.diagram, self.stop_reason)
-        return EventStatus.Succeeded()
+        error = np.linalg.norm(q_desired - x[:, layout.POSITION], axis=1)
+        robot = int(np.argmax(error))
+        if error[robot] > self._bound:
+            return (
+                f"t = {t:.6g} s: robot {robot}'s position error is "
+                f"{error[robot]:.6g} m, beyond runaway_position_error = "
+                f"{self._bound:g} m"
+            )
+        return ""
 
 
 def analyze(scenario, t, telemetry, detected=None) -> Result:

@@ -342,7 +342,8 @@ def test_montecarlo_output_is_a_deprecated_output_dir(capsys, tmp_path):
     code, out, err = _run(
         capsys,
         *["montecarlo", "paper_sync", *SMALL, "--set", "duration=0.05"],
-        *["--samples", "1", "--serial", "--quiet", "--output", str(study)],
+        *["--samples", "1", "--serial", "--quiet", "--batch", "1"],
+        *["--output", str(study)],
     )
     assert code == 0, err
     assert err == (

@@ -158,7 +158,7 @@ def test_a_real_dask_scheduler_gives_the_same_rows(tmp_path):
         assert len(client.scheduler_info()["workers"]) == 2
         client.close()
         study = mc.make_study(_scenario(), samples=3)
-        mc.run_study(study, str(tmp_path / "remote"), scheduler=address)
+        mc.run_study(study, str(tmp_path / "remote"), scheduler=address, batch=2)
         mc.run_serial(study, str(tmp_path / "serial"))
         pd.testing.assert_frame_equal(
             _rows(tmp_path / "remote")[COMPARED], _rows(tmp_path / "serial")[COMPARED]
@@ -188,6 +188,8 @@ def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
         str(folder),
         "--workers",
         "1",
+        "--batch",
+        "3",
         "--quiet",
     ]
     process = subprocess.Popen(
@@ -301,6 +303,18 @@ def test_bad_study_input_is_one_line(tmp_path, capsys):
             ],
             "--scheduler",
         ),
+        (
+            [
+                "paper_sync",
+                "--samples",
+                "2",
+                "--output-dir",
+                str(tmp_path / "d"),
+                "--batch",
+                "0",
+            ],
+            "--batch must be >= 1, got 0",
+        ),
     ]:
         code = cli.main(["montecarlo", *argv])
         err = capsys.readouterr().err
@@ -324,3 +338,49 @@ def test_diverged_samples_and_extra_variants(tmp_path):
     assert summary["variants"]["baseline"]["diverged"] == 0
     with pytest.raises(mc.StudyError, match="used twice"):
         mc.make_study(_scenario(), samples=1, variants={"baseline": []})
+
+
+def _numbers(folder):
+    rows = _rows(folder)
+    return rows[COMPARED + [c for c in rows.columns if c.startswith("drawn_")]]
+
+
+def test_a_batched_study_gives_the_rows_of_one_sample_per_simulator(tmp_path):
+    """6 paired samples, 4 side by side: every row as --batch 1 gives it."""
+    study = mc.make_study(_scenario(), samples=6, compare=["controller.K_eps=0"])
+    assert [len(jobs) for jobs in study.batches(4)] == [4, 4, 2, 2]
+    assert [jobs[0]["variant"] for jobs in study.batches(4)] == [
+        "baseline",
+        "controller.K_eps=0",
+    ] * 2
+    mc.run_serial(study, str(tmp_path / "batched"), batch=4)
+    mc.run_serial(study, str(tmp_path / "single"), batch=1)
+    batched, single = _numbers(tmp_path / "batched"), _numbers(tmp_path / "single")
+    assert len(batched) == 12 and (batched["status"] == "ok").all()
+    pd.testing.assert_frame_equal(batched, single, check_exact=False, rtol=1e-9)
+
+
+def test_a_diverging_sample_leaves_the_rest_of_its_batch_unchanged(tmp_path):
+    # A robot of a hundredth of its mass makes the 5-ms loop unstable.
+    text = STUDY.replace(
+        "mass_scale: !Uniform {min: 0.8, max: 1.2}",
+        "mass_scale: !UniformDiscrete {values: [1.0, 1.0, 0.003]}",
+    )
+    study = mc.make_study(_scenario(text), samples=6)
+    mc.run_serial(study, str(tmp_path / "batched"), batch=6)
+    mc.run_serial(study, str(tmp_path / "single"), batch=1)
+    batched, single = _numbers(tmp_path / "batched"), _numbers(tmp_path / "single")
+    assert set(batched["status"]) == {"ok", "diverged"}
+    pd.testing.assert_frame_equal(batched, single, check_exact=False, rtol=1e-9)
+
+
+def test_a_scenario_that_cannot_be_batched_runs_sample_by_sample(tmp_path):
+    scenario = _scenario()
+    study = mc.make_study(scenario, samples=2, build="per_robot")
+    assert mc.batch_problem(
+        load_scenario(data=study.scenario, overrides=["build=per_robot"])
+    )
+    assert mc.choose_batch(study, 2, 1) == 1
+    rows = mc.run_batch(list(study.jobs()))
+    assert [row["status"] for row in rows] == ["ok", "ok"]
+    assert mc.choose_batch(mc.make_study(scenario, samples=40), 40, 2) == 20

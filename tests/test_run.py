@@ -389,7 +389,7 @@ def test_a_non_finite_state_stops_the_run(small_scenario, build):
     state.SetFromVector(vector)
     status = watch(context)
     assert status.severity() == status.Severity.kReachedTermination
-    assert "robot 2's x' is nan" in watch.stop_reason
+    assert "robot 2's x' is nan" in watch.stop_reasons[0]
 
 
 def test_actuator_saturation_limits_force_and_torque(small_scenario):

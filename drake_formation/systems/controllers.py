@@ -537,15 +537,22 @@ class _FleetSyncController(_SyncControllerBase):
         link_next: (n,) 1 where robot i is linked to i+1 (``law.ring_links``).
         K_r, initial_mass_estimate, max_force: one number or one per robot.
         links_down: (robot, side, start, end) per dropped link.
+        block: robots per ring (the Monte Carlo batch: copies of a ring of
+            ``block`` robots side by side, linked within each); None: one
+            ring of all ``count``.
         Others: as for :class:`SyncController`.
     """
 
-    def _declare(self, *, count: int, link_next, drawn_gains=False, **options):
+    def _declare(
+        self, *, count: int, link_next, drawn_gains=False, block=None, **options
+    ):
         link_next = np.asarray(link_next, dtype=float)
+        self._block = block
+        rings = link_next.reshape(-1, block or count)
         self._declare_base(
             count=count,
             link_next=link_next,
-            link_prev=np.roll(link_next, 1),
+            link_prev=np.roll(rings, 1, axis=1).ravel(),
             **options,
         )
         self._state_port = self.DeclareVectorInputPort(
@@ -589,7 +596,11 @@ class _FleetSyncController(_SyncControllerBase):
         ref = fields(self._reference_port.Eval(context), reference)
         heard = fields(self._neighbor_reference_port.Eval(context), reference)
         noise = fields(self._noise_port.Eval(context), sensors.NOISE_SIZE)
-        shift, read = _common.shift, _common.read
+        read, block = _common.read, self._block
+
+        def shift(fields, k):
+            return _common.shift(fields, k, block)
+
         return (
             ref,
             read(x, noise, sensors.SELF.start),

@@ -88,6 +88,9 @@ class _FormationPlanner:
         detect_dwell: how long the error must stay above it, s.
         period: detection's update period, s (with detection).
         drawn: whether the ``draws`` input changes the actuator gains.
+        copies: B copies of the robots side by side (the Monte Carlo batch):
+            ``fleet_reference`` and ``draws`` hold B n robots, copy after
+            copy (no detection then).
 
     Scalar types: double, AutoDiffXd, Expression. The references are a
     function of time alone, computed in floats from the Context's time (a
@@ -106,7 +109,14 @@ class _FormationPlanner:
         detect_dwell: float = 0.0,
         period: float | None = None,
         drawn: bool = False,
+        copies: int = 1,
     ):
+        if copies > 1 and detect_position_error > 0.0:
+            raise ValueError(
+                "planner.detect_position_error cannot be batched: run its "
+                "samples one by one (--batch 1)"
+            )
+        self._copies = int(copies)
         self._period = sample_period
         size = formation.count * layout.REFERENCE_SIZE
         self._block = int(np.clip(REFERENCE_MEMO_SIZE // size, 1, REFERENCE_BLOCK))
@@ -143,20 +153,21 @@ class _FormationPlanner:
         prerequisites = {self.time_ticket(), self.xd_ticket()}
         if self._drawn:
             self._draws_port = self.DeclareVectorInputPort(
-                "draws", layout.DRAW_SIZE * self._count
+                "draws", layout.DRAW_SIZE * self._count * self._copies
             )
             prerequisites.add(self._draws_port.ticket())
             # A drawn actuator gain holds until the robot's first fault.
-            self._first_fault = np.full(self._count, np.inf)
+            first = np.full(self._count, np.inf)
             for fault in self._faults:
-                self._first_fault[fault.robot] = min(
-                    self._first_fault[fault.robot], fault.time - TIME_SLACK
-                )
+                first[fault.robot] = min(first[fault.robot], fault.time - TIME_SLACK)
+            self._first_fault = np.tile(first, self._copies)
         self._memo = _common.declare_memo(self, _Memo)
         self._fleet = self.DeclareCacheEntry(
             "fleet_reference",
             ValueProducer(
-                allocate=Value(np.zeros((self._count, layout.REFERENCE_SIZE))).Clone,
+                allocate=Value(
+                    np.zeros((self._count * self._copies, layout.REFERENCE_SIZE))
+                ).Clone,
                 calc=self._calc_fleet,
             ),
             prerequisites,
@@ -175,7 +186,7 @@ class _FormationPlanner:
 
         self._fleet_port = self.DeclareVectorOutputPort(
             "fleet_reference",
-            layout.REFERENCE_SIZE * self._count,
+            layout.REFERENCE_SIZE * self._count * self._copies,
             lambda context, output: output.SetFromVector(
                 self._fleet.Eval(context).ravel()
             ),
@@ -232,6 +243,8 @@ class _FormationPlanner:
     def _calc_fleet(self, context, value):
         t = _common.time(context)
         reference = self.fleet_reference(t, context)
+        if self._copies > 1:
+            reference = np.tile(reference, (self._copies, 1))
         if self._drawn:
             gain = _common.as_float(self._draws_port.Eval(context))[
                 layout.DRAWN_GAIN :: layout.DRAW_SIZE

@@ -43,6 +43,9 @@ class _MeasurementNoise:
         velocity_noise: standard deviation on each velocity coordinate, m/s.
         seed: a non-negative integer.
         drawn: whether the ``sample_seed`` input can replace ``seed``.
+        copies: B copies of the robots side by side (the Monte Carlo batch),
+            each with its own stream (``sample_seed`` holds B seeds);
+            ``fleet_noise`` holds B n robots, copy after copy.
 
     Scalar types: double, AutoDiffXd, Expression; the draws are the same
     numbers in every type (constants: a derivative does not see them).
@@ -57,8 +60,10 @@ class _MeasurementNoise:
         velocity_noise: float,
         seed: int,
         drawn: bool = False,
+        copies: int = 1,
     ):
         self._count, self._period, self._seed = count, period, int(seed)
+        self._copies = int(copies)
         scale = np.array([position_noise] * 2 + [velocity_noise] * 2)
         self._scale = np.tile(scale, 3)
         self._silent = not np.any(self._scale > 0)
@@ -75,14 +80,14 @@ class _MeasurementNoise:
                 )
 
             self._ports = [zeros(NOISE_SIZE, f"noise_{i}") for i in range(count)]
-            self._fleet_port = zeros(NOISE_SIZE * count, "fleet_noise")
+            self._fleet_port = zeros(NOISE_SIZE * count * copies, "fleet_noise")
             return
         # [seed, block index, its draws]
         self._memo = _common.declare_memo(self, lambda: [None, None, None])
         prerequisites = {self.time_ticket()}
         self._seed_port = None
         if drawn:
-            self._seed_port = self.DeclareVectorInputPort("sample_seed", 1)
+            self._seed_port = self.DeclareVectorInputPort("sample_seed", copies)
             prerequisites.add(self._seed_port.ticket())
         self._ports = [
             self.DeclareVectorOutputPort(
@@ -97,7 +102,7 @@ class _MeasurementNoise:
         ]
         self._fleet_port = self.DeclareVectorOutputPort(
             "fleet_noise",
-            NOISE_SIZE * count,
+            NOISE_SIZE * count * copies,
             lambda context, output: output.SetFromVector(
                 self.noise(_common.time(context), context).ravel()
             ),
@@ -115,25 +120,33 @@ class _MeasurementNoise:
         return getattr(self, "_seed_port", None)
 
     def noise(self, t: float, context=None) -> np.ndarray:
-        """Returns (n, 12): every robot's reading noise at the sample of t,
-        through the memo of ``context`` (this system's Context) if given;
-        without one, every call draws the whole NOISE_BLOCK of samples that
-        holds t (the stream is drawn a block at a time)."""
+        """Returns (B n, 12): every robot's reading noise at the sample of
+        t, copy after copy, through the memo of ``context`` (this system's
+        Context) if given; without one, every call draws the whole
+        NOISE_BLOCK of samples that holds t (the stream is drawn a block at
+        a time)."""
         if self._silent:
-            return np.zeros((self._count, NOISE_SIZE))
+            return np.zeros((self._count * self._copies, NOISE_SIZE))
         k = int(np.floor(t / self._period + 1e-9))
         block, offset = divmod(k, NOISE_BLOCK)
-        seed = self._seed
+        seeds = (self._seed,) * self._copies
         if context is not None and self._seed_port is not None:
-            drawn = _common.as_float(self._seed_port.Eval(context))[0]
-            seed = int(drawn) if drawn >= 0 else seed
+            drawn = _common.as_float(self._seed_port.Eval(context))
+            seeds = tuple(int(s) if s >= 0 else self._seed for s in drawn)
         memo = [None] * 3 if context is None else self._memo.Eval(context)
-        if memo[0] != seed or memo[1] != block:
-            rng = np.random.default_rng([seed, block])
-            draws = rng.standard_normal((NOISE_BLOCK, self._count, NOISE_SIZE))
+        if memo[0] != seeds or memo[1] != block:
+            draws = np.concatenate(
+                [
+                    np.random.default_rng([seed, block]).standard_normal(
+                        (NOISE_BLOCK, self._count, NOISE_SIZE)
+                    )
+                    for seed in seeds
+                ],
+                axis=1,
+            )
             draws *= self._scale
             draws.flags.writeable = False
-            memo[:] = seed, block, draws
+            memo[:] = seeds, block, draws
         return memo[2][offset]
 
 
