@@ -22,6 +22,7 @@ from drake_formation.model.formation import FormationError
 from drake_formation.montecarlo import StudyError
 from drake_formation.scenario import (
     ScenarioError,
+    has_uncertainty,
     load_scenario,
     load_scenarios,
     select_scenarios,
@@ -258,6 +259,12 @@ def _parser() -> argparse.ArgumentParser:
         "(default: chosen from the sample count, the workers and the memory, "
         "and printed; 1: one sample per Simulator)",
     )
+    mc.add_argument(
+        "--allow-identical",
+        action="store_true",
+        help="run even if the scenario draws nothing (no uncertainty section, "
+        "no measurement noise), so that every sample is the same run",
+    )
     mc.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
@@ -478,6 +485,19 @@ def _montecarlo(args) -> int:
     )
     if args.batch is not None and args.batch < 1:
         raise InputError(f"--batch must be >= 1, got {args.batch}")
+    noise = scenario.measurement.position_noise or scenario.measurement.velocity_noise
+    if (
+        args.samples > 1
+        and not args.allow_identical
+        and not noise
+        and not has_uncertainty(scenario.uncertainty)
+    ):
+        raise InputError(
+            "the scenario has no uncertainty section and no measurement noise, so "
+            "every sample would be the same run; set uncertainty.* (e.g. --set "
+            '"uncertainty.mass_scale=!Uniform {min: 0.8, max: 1.2}") or pass '
+            "--allow-identical"
+        )
     folder = _output_folder(args.output_dir, "--output-dir")
     workers = 1 if args.serial else args.workers or os.cpu_count() or 1
     batch = args.batch
@@ -552,6 +572,14 @@ def _montecarlo(args) -> int:
     )
     print(markdown)
     print(f"wrote {os.path.join(folder, 'summary.md')}, summary.json, plots/")
+    frame = montecarlo.read_results(folder)
+    if len(frame) and (frame["status"] == "failed").all():
+        print(
+            f"{PROG}: error: every sample failed; their errors are in the rows "
+            f"(pandas.read_parquet({os.path.join(folder, 'results')!r})['error'])",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

@@ -288,7 +288,10 @@ def run_batch(jobs: list) -> list:
     if ready:
         try:
             results = simulate_batch(
-                base, [row["seed"] for row, _ in ready], [s for _, s in ready]
+                base,
+                [row["seed"] for row, _ in ready],
+                [s for _, s in ready],
+                record_scenarios=False,
             )
         except Exception:
             return [run_sample(job) for job in jobs]
@@ -461,14 +464,22 @@ def _client(Client, LocalCluster, workers, scheduler):
     # ignored SIGINT, so that only this process stops and shuts them down.
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    import dask
+
     try:
-        cluster = LocalCluster(
-            n_workers=workers or os.cpu_count() or 1,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.CRITICAL,
-        )
+        # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which
+        # also fixes glibc's mmap threshold, so every array over 128 kB is
+        # mapped and unmapped anew: a batch ran 2x slower (measured).
+        with dask.config.set(
+            {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+        ):
+            cluster = LocalCluster(
+                n_workers=workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.CRITICAL,
+            )
     finally:
         if main:
             signal.signal(signal.SIGINT, previous)
@@ -485,9 +496,10 @@ MEMORY_FRACTION = 0.25
 def choose_batch(study: Study, pending: int, workers: int) -> int:
     """Returns the default batch size: the pending samples of a variant
     spread over ``workers`` (so that every worker has a batch), at most
-    MAX_BATCH, and at most what keeps one batch's telemetry log within
-    MEMORY_FRACTION of this machine's memory per worker; 1 when the
-    scenario cannot be batched (:func:`batch_problem`)."""
+    MAX_BATCH, in batches of nearly equal size, and at most what keeps one
+    batch's telemetry log within MEMORY_FRACTION of this machine's memory
+    per worker; 1 when the scenario cannot be batched
+    (:func:`batch_problem`)."""
     from drake_formation.build import TELEMETRY_SIZE, logger_period
 
     scenario = load_scenario(data=study.scenario, overrides=[f"build={study.build}"])
@@ -495,6 +507,7 @@ def choose_batch(study: Study, pending: int, workers: int) -> int:
         return 1
     per_variant = math.ceil(pending / max(1, len(study.variants)))
     size = max(1, min(MAX_BATCH, math.ceil(per_variant / max(1, workers))))
+    size = math.ceil(per_variant / math.ceil(per_variant / size))
     period = logger_period(scenario.controller, scenario.log_period)
     # The log, and the copy of it that each sample's Result is cut from.
     per_sample = 2 * 8 * TELEMETRY_SIZE * scenario.robots.count

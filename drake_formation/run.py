@@ -193,6 +193,7 @@ def simulate_batch(
     samples,
     *,
     progress: typing.Callable[[float], None] | None = None,
+    record_scenarios: bool = True,
 ) -> list:
     """Simulates B samples of ``scenario`` side by side in one Drake
     Simulator (the fleet build with B copies of the robots; see
@@ -204,7 +205,9 @@ def simulate_batch(
     ``simulate(sample)``: the copies share no signal, and a copy that runs
     away stops being watched at the step ``simulate`` would have stopped it
     (its Result then ends there, with ``complete`` False), while the others
-    run on unchanged. ``progress`` as for :func:`simulate`.
+    run on unchanged. ``progress`` as for :func:`simulate`. Without
+    ``record_scenarios`` the Results' ``scenario`` text is left empty (it
+    takes a fifth of a study's time to write).
     """
     seeds, samples = list(seeds), list(samples)
     if len(seeds) != len(samples) or not seeds:
@@ -218,13 +221,13 @@ def simulate_batch(
     built.uncertainty.set_sample_seeds(context, seeds)
     t, data, reasons, _ = _run(scenario, built, context, progress=progress)
     return [
-        _result(sample, t, part, reason, None)
+        _result(sample, t, part, reason, None, record=record_scenarios)
         for sample, part, reason in zip(samples, data, reasons, strict=True)
     ]
 
 
-def _result(scenario, t, data, stop_reason, detected) -> Result:
-    result = analyze(scenario, t[: len(data)], data, detected=detected)
+def _result(scenario, t, data, stop_reason, detected, record=True) -> Result:
+    result = analyze(scenario, t[: len(data)], data, detected=detected, record=record)
     result.complete = not stop_reason
     result.stop_reason = stop_reason
     return result
@@ -399,7 +402,7 @@ class _Watch:
         return ""
 
 
-def analyze(scenario, t, telemetry, detected=None) -> Result:
+def analyze(scenario, t, telemetry, detected=None, record=True) -> Result:
     """Builds a Result from logged telemetry (T, n, TELEMETRY_SIZE).
 
     Desired trajectories and the planner's status are pure functions of time
@@ -408,7 +411,8 @@ def analyze(scenario, t, telemetry, detected=None) -> Result:
     what the controllers computed from their readings (commands, reference
     velocity, their sync errors) is read from the telemetry. ``detected``
     (n,) holds when the planner's detection abandoned each robot (inf:
-    never). Every quantity at a time depends only on that time's row, so
+    never); without ``record`` the Result's ``scenario`` text is empty.
+    Every quantity at a time depends only on that time's row, so
     the rows are computed a block at a time (a large fleet's intermediate
     arrays stay small).
     """
@@ -452,7 +456,7 @@ def analyze(scenario, t, telemetry, detected=None) -> Result:
         mass_estimate=mass_estimate,
         mass=computed.mass,
         abandon_time=abandon_time,
-        scenario=scenario_to_yaml(scenario),
+        scenario=scenario_to_yaml(scenario) if record else "",
         **out,
     )
 

@@ -98,7 +98,8 @@ def test_bundled_scenarios_with_the_same_structure_share_their_files(
 ):
     files, shared = bundled_files
     # Gains and schedules do not show in a diagram: only the 20-robot point
-    # masses and the 3-robot differential drives differ in structure.
+    # masses, the same with drawn masses and the 3-robot differential drives
+    # differ in structure.
     assert shared == {
         "paper_nonsync": "paper_sync",
         "paper_malfunction": "paper_sync",
@@ -107,7 +108,7 @@ def test_bundled_scenarios_with_the_same_structure_share_their_files(
     }
     assert sorted(f.stem for f in files) == sorted(
         f"{name}{suffix}"
-        for name in ("paper_sync", "paper_triangle")
+        for name in ("paper_sync", "paper_study", "paper_triangle")
         for suffix in ("", "_robot", "_full", "_fleet")
     )
 

@@ -272,16 +272,16 @@ def test_bad_study_input_is_one_line(tmp_path, capsys):
 
     for argv, message in [
         (
-            ["paper_sync", "--samples", "0", "--output-dir", str(tmp_path / "a")],
+            ["paper_study", "--samples", "0", "--output-dir", str(tmp_path / "a")],
             "--samples must be >= 1",
         ),
         (
-            ["paper_sync", "--samples", "2", "--output-dir", "/no/such/dir/x"],
+            ["paper_study", "--samples", "2", "--output-dir", "/no/such/dir/x"],
             "/no/such/dir",
         ),
         (
             [
-                "paper_sync",
+                "paper_study",
                 "--samples",
                 "2",
                 "--output-dir",
@@ -293,7 +293,7 @@ def test_bad_study_input_is_one_line(tmp_path, capsys):
         ),
         (
             [
-                "paper_sync",
+                "paper_study",
                 "--samples",
                 "2",
                 "--output-dir",
@@ -305,7 +305,7 @@ def test_bad_study_input_is_one_line(tmp_path, capsys):
         ),
         (
             [
-                "paper_sync",
+                "paper_study",
                 "--samples",
                 "2",
                 "--output-dir",
@@ -384,3 +384,45 @@ def test_a_scenario_that_cannot_be_batched_runs_sample_by_sample(tmp_path):
     rows = mc.run_batch(list(study.jobs()))
     assert [row["status"] for row in rows] == ["ok", "ok"]
     assert mc.choose_batch(mc.make_study(scenario, samples=40), 40, 2) == 20
+
+
+def test_a_study_that_draws_nothing_needs_allow_identical(tmp_path, capsys):
+    from drake_formation import cli
+
+    argv = [
+        "montecarlo",
+        "paper_sync",
+        "--set",
+        "duration=0.02",
+        "--set",
+        "robots.count=4",
+        "--set",
+        "robots.mass=1.0",
+    ]
+    argv += ["--samples", "2", "--serial", "--quiet", "--batch", "1"]
+    code = cli.main([*argv, "--output-dir", str(tmp_path / "a")])
+    err = capsys.readouterr().err
+    assert code == 2 and "every sample would be the same run" in err
+    assert len(err.strip().splitlines()) == 1
+    code = cli.main([*argv, "--output-dir", str(tmp_path / "b"), "--allow-identical"])
+    capsys.readouterr()
+    assert code == 0
+    rows = _rows(tmp_path / "b")
+    assert rows["max_position_error"].nunique() == 1
+
+
+def test_a_study_in_which_every_sample_failed_exits_1(tmp_path, capsys):
+    from drake_formation import cli
+
+    study = tmp_path / "zero.yaml"
+    study.write_text(
+        STUDY.replace(
+            "!Uniform {min: 0.8, max: 1.2}", "!UniformDiscrete {values: [0.0]}"
+        )
+    )
+    out = str(tmp_path / "out")
+    code = cli.main(
+        ["montecarlo", str(study), "--samples", "2", "--serial", "--output-dir", out]
+    )
+    err = capsys.readouterr().err
+    assert code == 1 and "every sample failed" in err

@@ -76,6 +76,26 @@ paper_nonsync:
     beta: 0.0                     # paper: the non-synchronous baseline
     K_eps: 0.0                    # paper: the non-synchronous baseline
 
+# A Monte Carlo study of paper_sync (drake-formation montecarlo paper_study;
+# notebook 05): the paper has none, so every value is our choice. Each
+# robot's true mass is its nominal one times a factor from 0.8 to 1.2 (the
+# controller keeps the nominal masses), and every position and velocity a
+# controller reads carries Gaussian noise of 10 um and 0.1 mm/s. A plain
+# simulation runs the nominal paper_sync with that noise; a study draws the
+# masses and the noise stream per sample.
+paper_study:
+  <<: *paper
+  description: "paper_sync with drawn masses (x 0.8 to 1.2) and measurement noise, for Monte Carlo studies"
+  controller:
+    <<: *paper_controller
+    beta: 15.0                    # paper
+    K_eps: 10.0                   # paper
+  measurement:
+    position_noise: 1.0e-5        # m
+    velocity_noise: 1.0e-4        # m/s
+  uncertainty:
+    mass_scale: !Uniform {min: 0.8, max: 1.2}
+
 # Remark 3 and Fig. 7: paper_sync in which robot 18 (index 17) "was found to
 # lag much behind its desired trajectory soon after the task started" and is
 # abandoned at 0.75 s; from then on the others treat it as a virtual robot
