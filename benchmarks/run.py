@@ -58,6 +58,8 @@ ROW_PREFIX = "BENCHMARK_ROW "
 # What the issue "Fast runs" asks, and the settings it asks it at.
 FULL = dict(duration=10.0, continuous_duration=0.01, sync_duration=1.0)
 QUICK = dict(
+    mc_samples=[4],
+    mc_single_samples=2,
     sizes=[20, 40],
     duration=0.2,
     continuous_duration=0.001,
@@ -313,10 +315,46 @@ def _row_derivative(spec):
     )
 
 
+def _row_montecarlo(spec):
+    """A study of the bundled paper_study through the command line, timed
+    from outside (wall) and inside (its summary's run record)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="benchmark-study-") as folder:
+        command = [
+            sys.executable,
+            "-m",
+            "drake_formation.cli",
+            "montecarlo",
+            "paper_study",
+            "--samples",
+            str(spec["samples"]),
+            "--compare",
+            "controller.beta=0",
+            "controller.K_eps=0",
+            "--output-dir",
+            os.path.join(folder, "study"),
+            "--workers",
+            str(spec["workers"]),
+            "--quiet",
+            *(["--batch", str(spec["batch"])] if spec.get("batch") else []),
+        ]
+        start = time.perf_counter()
+        done = subprocess.run(command, capture_output=True, text=True, check=False)
+        wall = time.perf_counter() - start
+        if done.returncode != 0:
+            raise RuntimeError(done.stderr.strip().splitlines()[-1][:300])
+        with open(os.path.join(folder, "study", "summary.json")) as f:
+            run = json.load(f)["run"]
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return dict(wall=wall, complete=True, run=run, children_rss_mib=children)
+
+
 ROW_KINDS = {
     "simulate": _row_simulate,
     "numpy": _row_numpy,
     "derivative": _row_derivative,
+    "montecarlo": _row_montecarlo,
 }
 
 
@@ -415,6 +453,23 @@ def plan(args):
                     build=build,
                     final=True,
                 )
+    if "montecarlo" in args.sections:
+        for samples in args.mc_samples:
+            add(
+                ("montecarlo", samples),
+                f"paper_study {samples} paired samples, default batch",
+                kind="montecarlo",
+                samples=samples,
+                workers=2,
+            )
+        add(
+            ("montecarlo", "single"),
+            f"paper_study {args.mc_single_samples} paired samples, --batch 1",
+            kind="montecarlo",
+            samples=args.mc_single_samples,
+            workers=2,
+            batch=1,
+        )
     if "continuous" in args.sections:
         rk3 = continuous_overrides("runge_kutta3", 1e-9, args.continuous_duration)
         for build in ("fleet", "per_robot"):
@@ -867,7 +922,58 @@ class Tables:
                 "cache hides the cost.",
                 "\n".join(self.continuous()),
             ]
+        if "montecarlo" in a.sections:
+            sections += [
+                "## Monte Carlo",
+                "`drake-formation montecarlo paper_study --samples N --compare "
+                "controller.beta=0 controller.K_eps=0 --workers 2` (N paired "
+                "samples: 2 N runs of 10 s): wall time from outside (start, "
+                "cluster, study, summary), the study's own time and rate "
+                "(summary.json), the batch it chose, and the largest resident "
+                "memory of its processes (Dask workers included). Target of "
+                'the issue "Monte Carlo at scale": 200 paired samples in <= '
+                "20 s; 10,000 in <= 15 min (`--mc-samples 10000`). Batched "
+                "rows equal `--batch 1` rows: tests/test_montecarlo.py.",
+                "\n".join(self.montecarlo()),
+            ]
         return "\n\n".join(sections) + "\n"
+
+    def montecarlo(self):
+        header = [
+            "run",
+            "runs",
+            "batch",
+            "wall time (s)",
+            "in the study (s)",
+            "runs per second",
+            "target",
+            "met",
+            "peak RSS (MiB)",
+        ]
+        lines = _table_head(header)
+        targets = {200: 20.0, 10000: 900.0}
+        for row in self.rows:
+            if row.key[0] != "montecarlo":
+                continue
+            r, cells = row.result, [row.label]
+            failure = _failure(r) if r is not None else "not run"
+            if failure:
+                lines.append(_table_line(header, cells, failure))
+                continue
+            run = r["run"]
+            target = targets.get(row.key[1])
+            cells += [
+                run["rows"],
+                run["batch"],
+                f"{r['wall']:.1f}",
+                f"{run['wall_time_s']:.1f}",
+                f"{run['samples_per_second']:.2f}",
+                "" if target is None else f"<= {target:g} s",
+                "" if target is None else ("yes" if r["wall"] <= target else "**no**"),
+                f"{r['children_rss_mib']:.0f}",
+            ]
+            lines.append(_table_line(header, cells))
+        return lines
 
     def _imported(self):
         values = [
@@ -927,8 +1033,8 @@ def parse(argv):
     parser.add_argument(
         "--sections",
         nargs="+",
-        choices=("sampled", "continuous"),
-        default=["sampled", "continuous"],
+        choices=("sampled", "continuous", "montecarlo"),
+        default=["sampled", "continuous", "montecarlo"],
     )
     parser.add_argument(
         "--sizes",
@@ -960,6 +1066,18 @@ def parse(argv):
         type=int,
         help="derivative evaluations timed; default 2000",
     )
+    parser.add_argument(
+        "--mc-samples",
+        type=int,
+        nargs="+",
+        help="paired samples of the batched Monte Carlo rows (each a baseline "
+        "and a variant); default 200 (10000: the issue's large study, ~30 min)",
+    )
+    parser.add_argument(
+        "--mc-single-samples",
+        type=int,
+        help="paired samples of the --batch 1 row; default 20",
+    )
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument(
         "--row-timeout",
@@ -979,6 +1097,8 @@ def parse(argv):
     args = parser.parse_args(argv)
     defaults = dict(
         sizes=[20, 100, 1000, 10000],
+        mc_samples=[200],
+        mc_single_samples=20,
         **FULL,
         evaluations=2000,
         row_timeout=1800.0,

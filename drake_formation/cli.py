@@ -499,9 +499,22 @@ def _montecarlo(args) -> int:
             "--allow-identical"
         )
     folder = _output_folder(args.output_dir, "--output-dir")
-    workers = 1 if args.serial else args.workers or os.cpu_count() or 1
-    batch = args.batch
     total = study.samples * len(study.variants)
+    serial = args.serial
+    if not (serial or args.workers or args.scheduler):
+        batch = args.batch or montecarlo.choose_batch(study, total, 1)
+        estimate = montecarlo.serial_estimate(study, total, batch)
+        if estimate < montecarlo.SERIAL_BREAK_EVEN:
+            serial = True
+            print(
+                f"{PROG}: running in this process: {total} runs of about "
+                f"{estimate:.1f} s in all are below the break-even of a local "
+                f"cluster (~{montecarlo.SERIAL_BREAK_EVEN:g} s); --workers K "
+                "forces one",
+                file=sys.stderr,
+            )
+    workers = 1 if serial else args.workers or os.cpu_count() or 1
+    batch = args.batch
     problem = montecarlo.batch_problem(
         load_scenario(data=study.scenario, overrides=[f"build={study.build}"])
     )
@@ -530,7 +543,7 @@ def _montecarlo(args) -> int:
     start = time.perf_counter()
     written = 0
     try:
-        if args.serial:
+        if serial:
             written = montecarlo.run_serial(
                 study,
                 folder,

@@ -516,6 +516,27 @@ def choose_batch(study: Study, pending: int, workers: int) -> int:
     return max(1, min(size, int(MEMORY_FRACTION * memory / workers // per_sample)))
 
 
+# Seconds per robot per control step of a run (paper_study, 20 robots, on
+# the 2-core machine of the README: batches of 50 and one sample per
+# Simulator), and the serial compute time below which a study runs faster
+# in this process than on a 2-worker local cluster, which takes about 3 s to
+# start and import in its workers (measured: 100 runs of 4 s, 6.4 s of
+# compute, ran in 9.6 s serially and 9.0 s on the cluster).
+COST_PER_ROBOT_STEP = {"batched": 4e-6, "single": 40e-6}
+SERIAL_BREAK_EVEN = 6.0  # s
+
+
+def serial_estimate(study: Study, pending: int, batch: int) -> float:
+    """Returns the estimated compute time (s) of ``pending`` runs of
+    ``study`` in this process, in batches of ``batch``."""
+    from drake_formation.build import logger_period
+
+    scenario = load_scenario(data=study.scenario, overrides=[f"build={study.build}"])
+    steps = scenario.duration / logger_period(scenario.controller, scenario.log_period)
+    cost = COST_PER_ROBOT_STEP["batched" if batch > 1 else "single"]
+    return pending * scenario.robots.count * steps * cost
+
+
 def run_study(
     study: Study,
     folder: str,
