@@ -1,9 +1,14 @@
 """The README's Python examples run as written."""
 
+import json
 import re
+import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 
@@ -33,3 +38,31 @@ def test_the_python_examples_run_in_order(tmp_path, monkeypatch):
     draws = namespace["draws"]
     assert namespace["seed"] is not None
     assert np.all((0.8 <= draws[:, 0]) & (draws[:, 0] <= 1.2))
+
+
+@pytest.mark.slow
+def test_the_monte_carlo_example_runs_as_written(tmp_path):
+    """The first command of "Monte Carlo studies": 200 paired samples of
+    paper_study (about 40 s on 2 cores)."""
+    text = README.read_text(encoding="utf-8")
+    section = text[text.index("## Monte Carlo studies") :]
+    block = re.search(r"```bash\n(.*?)```", section, re.S).group(1)
+    first = block.replace("\\\n", " ").splitlines()[0]
+    argv = shlex.split(first)
+    assert argv[0] == ".venv/bin/drake-formation" and argv[1] == "montecarlo"
+    done = subprocess.run(
+        [sys.executable, "-m", "drake_formation.cli", *argv[1:]],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((tmp_path / "study" / "summary.json").read_text())
+    assert summary["run"]["rows"] == 400
+    assert set(summary["variants"]) == {
+        "baseline",
+        "controller.beta=0 controller.K_eps=0",
+    }
+    assert all(v["failed"] == 0 for v in summary["variants"].values())
