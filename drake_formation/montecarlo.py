@@ -256,6 +256,30 @@ def batch_problem(scenario) -> str:
     return ""
 
 
+# The diagrams this process built for batches, by (scenario, overrides,
+# build, copies): each batch of a shape runs from a new Context of the same
+# diagram. Building costs time, and a built diagram is not freed here: 90 MB
+# per 600-robot diagram stayed after gc.collect() (measured; likely
+# pybind11 keep-alive references between the systems and their ports, a
+# cycle through C++ that the collector cannot see).
+_DIAGRAMS: dict = {}
+_MAX_DIAGRAMS = 4
+
+
+def _batch_diagram(jobs: list, base):
+    from drake_formation.build import build_diagram
+    from drake_formation.run import check_scenario
+
+    job = jobs[0]
+    key = (job["scenario"], tuple(job["overrides"]), job["build"], len(jobs))
+    if key not in _DIAGRAMS:
+        if len(_DIAGRAMS) >= _MAX_DIAGRAMS:
+            _DIAGRAMS.pop(next(iter(_DIAGRAMS)))
+        check_scenario(base)
+        _DIAGRAMS[key] = build_diagram(base, copies=len(jobs))
+    return _DIAGRAMS[key]
+
+
 def run_batch(jobs: list) -> list:
     """Runs samples of one variant side by side in one Drake Simulator
     (:func:`drake_formation.run.simulate_batch`) and returns their rows, in
@@ -287,11 +311,15 @@ def run_batch(jobs: list) -> list:
         rows.append(row)
     if ready:
         try:
+            built = None
+            if len(ready) == len(jobs):
+                built = _batch_diagram(jobs, base)
             results = simulate_batch(
                 base,
                 [row["seed"] for row, _ in ready],
                 [s for _, s in ready],
                 record_scenarios=False,
+                built=built,
             )
         except Exception:
             return [run_sample(job) for job in jobs]

@@ -194,6 +194,7 @@ def simulate_batch(
     *,
     progress: typing.Callable[[float], None] | None = None,
     record_scenarios: bool = True,
+    built=None,
 ) -> list:
     """Simulates B samples of ``scenario`` side by side in one Drake
     Simulator (the fleet build with B copies of the robots; see
@@ -207,7 +208,9 @@ def simulate_batch(
     (its Result then ends there, with ``complete`` False), while the others
     run on unchanged. ``progress`` as for :func:`simulate`. Without
     ``record_scenarios`` the Results' ``scenario`` text is left empty (it
-    takes a fifth of a study's time to write).
+    takes a fifth of a study's time to write). ``built``, if given, is the
+    ``build_diagram(scenario, copies=B)`` to run (checked already): one
+    diagram serves many batches, each from a new Context.
     """
     seeds, samples = list(seeds), list(samples)
     if len(seeds) != len(samples) or not seeds:
@@ -215,8 +218,16 @@ def simulate_batch(
             f"simulate_batch takes as many samples as seeds, got {len(samples)} "
             f"samples and {len(seeds)} seeds"
         )
-    check_scenario(scenario)
-    built = build_diagram(scenario, copies=len(seeds))
+    if built is None:
+        check_scenario(scenario)
+        built = build_diagram(scenario, copies=len(seeds))
+    if built.uncertainty is None or built.copies != len(seeds):
+        raise ValueError(
+            f"simulate_batch: the diagram holds {built.copies} copies and "
+            f"{'no' if built.uncertainty is None else 'an'} uncertainty source, "
+            f"for {len(seeds)} seeds (one sample without an uncertainty "
+            "section: use simulate)"
+        )
     context = built.diagram.CreateDefaultContext()
     built.uncertainty.set_sample_seeds(context, seeds)
     t, data, reasons, _ = _run(scenario, built, context, progress=progress)
@@ -276,6 +287,10 @@ def _run(scenario, built, context, *, progress=None, realtime_rate=0.0):
                 break
             if progress is not None:
                 progress(float(min(t, scenario.duration)))
+    # The monitor holds the Contexts, which hold the Simulator, which holds
+    # the monitor: a cycle through C++ that Python's collector cannot see
+    # (every run leaked its diagram and log: ~3 MB per 2-s sample).
+    simulator.clear_monitor()
     detected = built.planner.abandon_times(built.planner.GetMyContextFromRoot(context))
     t = _log_times(scenario.duration, scenario.log_period)
     log = built.logger.FindLog(context)
