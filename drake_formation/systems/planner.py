@@ -244,12 +244,13 @@ class _FormationPlanner:
         t = _common.time(context)
         reference = self.fleet_reference(t, context)
         if self._copies > 1:
-            reference = np.tile(reference, (self._copies, 1))
+            reference = np.tile(reference, (self._copies, 1))  # a new array
+        elif self._drawn:
+            reference = reference.copy()  # the memo's is read-only
         if self._drawn:
             gain = _common.as_float(self._draws_port.Eval(context))[
                 layout.DRAWN_GAIN :: layout.DRAW_SIZE
             ]
-            reference = reference.copy()
             column = reference[:, layout.ACTUATOR_GAIN]
             reference[:, layout.ACTUATOR_GAIN] = np.where(
                 t < self._first_fault, column * gain, column
