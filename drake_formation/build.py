@@ -9,7 +9,7 @@ import dataclasses
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, Multiplexer, VectorLogSink
+from pydrake.systems.primitives import AffineSystem, Multiplexer, VectorLogSink
 
 from drake_formation.model import law
 from drake_formation.model.events import links_down
@@ -630,6 +630,22 @@ def _add_shared(builder, scenario, copies=1):
     return planner, sensors, delayed, delays, uncertainty
 
 
+def _zeros(size: int):
+    """A C++ source of ``size`` zeros whose output does not depend on time:
+    a stateless AffineSystem (y = y0). A ConstantVectorSource's output
+    would (SingleOutputVectorSource's default prerequisites), and with it
+    every cache downstream, such as the plant's accelerations that hold
+    over a control step, at every integrator stage."""
+    return AffineSystem(
+        A=np.zeros((0, 0)),
+        B=np.zeros((0, 0)),
+        f0=np.zeros(0),
+        C=np.zeros((size, 0)),
+        D=np.zeros((size, 0)),
+        y0=np.zeros(size),
+    )
+
+
 def build_diagram(
     scenario, *, log: bool = True, extend=None, copies: int = 1
 ) -> FormationDiagram:
@@ -657,9 +673,7 @@ def build_diagram(
         if not builder.IsConnectedOrExported(port)
     ]
     if free:
-        zero = builder.AddNamedSystem(
-            NO_EXTERNAL_FORCE, ConstantVectorSource(np.zeros(free[0].size()))
-        )
+        zero = builder.AddNamedSystem(NO_EXTERNAL_FORCE, _zeros(free[0].size()))
         for port in free:
             builder.Connect(zero.get_output_port(), port)
     for kind, ports in (

@@ -207,12 +207,11 @@ def _drawn(row: dict, base, index: int):
     return scenario
 
 
-def _measured(row: dict, result, band: float) -> None:
-    if len(result.t):
-        row.update(metrics.sample_metrics(result, band))
-    if not result.complete:
+def _measured(row: dict, figures: dict, stop_reason: str) -> None:
+    row.update(figures)
+    if stop_reason:
         row["status"] = "diverged"
-        row["error"] = result.stop_reason
+        row["error"] = stop_reason
         row["converged"] = False
 
 
@@ -236,7 +235,9 @@ def run_sample(job: dict) -> dict:
     row = _new_row(job)
     try:
         base = _base_scenario(job)
-        _measured(row, simulate(_drawn(row, base, job["index"])), job["band"])
+        result = simulate(_drawn(row, base, job["index"]))
+        figures = metrics.sample_metrics(result, job["band"]) if len(result.t) else {}
+        _measured(row, figures, result.stop_reason)
     except Exception as error:  # recorded, the study goes on
         _failed(row, error)
     row["wall_time"] = time.perf_counter() - start
@@ -290,7 +291,7 @@ def run_batch(jobs: list) -> list:
     by sample. ``wall_time`` is the batch's wall time shared equally.
     Never raises for a failing sample.
     """
-    from drake_formation.run import simulate_batch
+    from drake_formation.run import simulate_batch_metrics
 
     if len(jobs) == 1:
         return [run_sample(jobs[0])]
@@ -314,17 +315,17 @@ def run_batch(jobs: list) -> list:
             built = None
             if len(ready) == len(jobs):
                 built = _batch_diagram(jobs, base)
-            results = simulate_batch(
+            measured = simulate_batch_metrics(
                 base,
                 [row["seed"] for row, _ in ready],
                 [s for _, s in ready],
-                record_scenarios=False,
+                jobs[0]["band"],
                 built=built,
             )
         except Exception:
             return [run_sample(job) for job in jobs]
-        for (row, _), result in zip(ready, results, strict=True):
-            _measured(row, result, jobs[0]["band"])
+        for (row, _), (figures, stop_reason) in zip(ready, measured, strict=True):
+            _measured(row, figures, stop_reason)
     share = (time.perf_counter() - start) / len(jobs)
     for row in rows:
         row["wall_time"] = share

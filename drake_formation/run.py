@@ -8,6 +8,7 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import EventStatus
 
+from drake_formation.analysis import metrics
 from drake_formation.build import (
     HELD_FIELDS,
     TELEMETRY_FIELDS,
@@ -212,7 +213,41 @@ def simulate_batch(
     ``build_diagram(scenario, copies=B)`` to run (checked already): one
     diagram serves many batches, each from a new Context.
     """
-    seeds, samples = list(seeds), list(samples)
+    samples = list(samples)
+    t, data, reasons = _run_batch(scenario, seeds, samples, built, progress)
+    return [
+        _result(sample, t, part, reason, None, record=record_scenarios)
+        for sample, part, reason in zip(samples, data, reasons, strict=True)
+    ]
+
+
+def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None):
+    """Simulates as :func:`simulate_batch` and returns, per sample, (its
+    ``metrics.sample_metrics`` with settling ``band``, m; its stop reason,
+    "" if complete), without building the Results: the samples that ran to
+    the end are measured together from their logged positions (the same
+    figures to the last bit but for summation order), the others from their
+    Results (``{}`` for one that logged nothing)."""
+    samples = list(samples)
+    t, data, reasons = _run_batch(
+        scenario, seeds, samples, built, None, read=_positions_or_telemetry
+    )
+    complete = [b for b, reason in enumerate(reasons) if not reason]
+    figures = [{} for _ in samples]
+    if complete:
+        q = data[0].reshape(len(t), len(samples), -1, 2)[:, complete]
+        measured = _batch_metrics(scenario, [samples[b] for b in complete], t, q, band)
+        for b, row in zip(complete, measured, strict=True):
+            figures[b] = row
+    for b, reason in enumerate(reasons):
+        if reason and len(data[1 + b]):
+            result = _result(samples[b], t, data[1 + b], reason, None, record=False)
+            figures[b] = metrics.sample_metrics(result, band)
+    return list(zip(figures, reasons, strict=True))
+
+
+def _run_batch(scenario, seeds, samples, built, progress, read=None):
+    seeds = list(seeds)
     if len(seeds) != len(samples) or not seeds:
         raise ValueError(
             f"simulate_batch takes as many samples as seeds, got {len(samples)} "
@@ -230,11 +265,37 @@ def simulate_batch(
         )
     context = built.diagram.CreateDefaultContext()
     built.uncertainty.set_sample_seeds(context, seeds)
-    t, data, reasons, _ = _run(scenario, built, context, progress=progress)
-    return [
-        _result(sample, t, part, reason, None, record=record_scenarios)
-        for sample, part, reason in zip(samples, data, reasons, strict=True)
-    ]
+    t, data, reasons, _ = _run(
+        scenario, built, context, progress=progress, read=read or _copies_telemetry
+    )
+    return t, data, reasons
+
+
+def _batch_metrics(scenario, samples, t, q, band) -> list[dict]:
+    """``metrics.batch_metrics`` of complete samples (all of one formation,
+    faults and abandonments apart from drawn actuator gains) from their
+    logged positions q (T, B, n, 2), as analyze and sample_metrics would
+    compute them one by one."""
+    n = scenario.robots.count
+    q = q.swapaxes(0, 1)
+    reference = make_formation(scenario.formation, n).reference(t)
+    active = np.stack(
+        [fleet_status(t, n, s.planner.faults, s.planner.abandon)[0] for s in samples]
+    )
+    e = reference.q_desired - q
+    eps = law.fleet_sync_errors(
+        e=e,
+        c=reference.c,
+        active=active,
+        link_next=law.ring_links(n, scenario.controller.topology),
+    )
+    margin = law.theorem1_margin(
+        reference.c,
+        reference.c_dot,
+        np.stack([s.masses() for s in samples])[:, None],
+        np.stack([s.K_r_values() for s in samples])[:, None],
+    )
+    return metrics.batch_metrics(t, q, e, eps, active, margin.min(axis=(1, 2)), band)
 
 
 def _result(scenario, t, data, stop_reason, detected, record=True) -> Result:
@@ -244,11 +305,13 @@ def _result(scenario, t, data, stop_reason, detected, record=True) -> Result:
     return result
 
 
-def _run(scenario, built, context, *, progress=None, realtime_rate=0.0):
+def _run(scenario, built, context, *, progress=None, realtime_rate=0.0, read=None):
     """Simulates ``built`` (a FormationDiagram of ``scenario``, B copies)
     from its root ``context`` over the scenario; returns (the log times,
-    per copy its logged telemetry (T_b, n, TELEMETRY_SIZE), per copy its
-    stop reason ("" if complete), the planner's abandon times)."""
+    what ``read`` takes from the log (default: per copy its logged
+    telemetry (T_b, n, TELEMETRY_SIZE), see :func:`_copies_telemetry`),
+    per copy its stop reason ("" if complete), the planner's abandon
+    times)."""
     simulator = Simulator(built.diagram, context)
     ApplySimulatorConfig(scenario.simulator_config, simulator)
     simulator.set_target_realtime_rate(realtime_rate)
@@ -294,12 +357,19 @@ def _run(scenario, built, context, *, progress=None, realtime_rate=0.0):
     detected = built.planner.abandon_times(built.planner.GetMyContextFromRoot(context))
     t = _log_times(scenario.duration, scenario.log_period)
     log = built.logger.FindLog(context)
+    data = (read or _copies_telemetry)(built, log, t, h, sampled, watch.stop_times)
+    return t, data, watch.stop_reasons, detected
+
+
+def _copies_telemetry(built, log, t, h, sampled, stop_times) -> list:
+    """Per copy its logged telemetry (T_b, n, TELEMETRY_SIZE) (see
+    :func:`_logged_telemetry`; T_b < T for a copy stopped early)."""
     n = built.count // built.copies
     # The copies that ran to the end are read together, the others alone.
     complete = None
-    if None in watch.stop_times:
+    if None in stop_times:
         complete = _logged_telemetry(built, log, t, h, sampled)
-    data = [
+    return [
         complete[:, b * n : (b + 1) * n]
         if stopped_at is None
         else _logged_telemetry(
@@ -311,9 +381,45 @@ def _run(scenario, built, context, *, progress=None, realtime_rate=0.0):
             stopped_at=stopped_at,
             robots=slice(b * n, (b + 1) * n),
         )
-        for b, stopped_at in enumerate(watch.stop_times)
+        for b, stopped_at in enumerate(stop_times)
     ]
-    return t, data, watch.stop_reasons, detected
+
+
+def _positions_or_telemetry(built, log, t, h, sampled, stop_times) -> list:
+    """[every copy's logged positions (T, B n, 2), then per copy its logged
+    telemetry if it stopped early (else None)]: what batch metrics read."""
+    n = built.count // built.copies
+    samples, rows = _log_rows(log, t, h, sampled)
+    state = built.telemetry_field(samples, "state", rows)
+    return [state[..., layout.POSITION]] + [
+        None
+        if stopped_at is None
+        else _logged_telemetry(
+            built,
+            log,
+            t,
+            h,
+            sampled,
+            stopped_at=stopped_at,
+            robots=slice(b * n, (b + 1) * n),
+        )
+        for b, stopped_at in enumerate(stop_times)
+    ]
+
+
+def _log_rows(log, t, h, sampled, stopped_at=None):
+    """(the log's samples as rows, the row logged at each of the times t
+    (only those up to ``stopped_at``, s, if given))."""
+    # The log keeps one sample after another: rows of this view are samples.
+    samples = log.data().T
+    times = np.array(log.sample_times())
+    if stopped_at is not None:
+        times = times[times <= stopped_at + 1e-9 * h]
+    if sampled:
+        times = times[:-1]
+    if stopped_at is not None:
+        t = t[t <= times[-1] + 1e-9 * h] if len(times) else t[:0]
+    return samples, np.searchsorted(times, t - 1e-9 * h)
 
 
 def _logged_telemetry(
@@ -327,16 +433,7 @@ def _logged_telemetry(
     t_k (see ``simulate``). Copied a block of times at a time, so that
     a large fleet's log is not copied whole.
     """
-    # The log keeps one sample after another: rows of this view are samples.
-    samples = log.data().T
-    times = np.array(log.sample_times())
-    if stopped_at is not None:
-        times = times[times <= stopped_at + 1e-9 * h]
-    if sampled:
-        times = times[:-1]
-    if stopped_at is not None:
-        t = t[t <= times[-1] + 1e-9 * h] if len(times) else t[:0]
-    rows = np.searchsorted(times, t - 1e-9 * h)
+    samples, rows = _log_rows(log, t, h, sampled, stopped_at)
     count = len(range(built.count)[robots])
     out = np.empty((len(rows), count, TELEMETRY_SIZE))
     step = max(1, BLOCK // built.count)

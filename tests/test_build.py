@@ -383,3 +383,31 @@ def test_differential_drive_diagram_simulates(mode):
             robot.GetMyContextFromRoot(context)
         )
         np.testing.assert_allclose(telemetry[: layout.STATE_SIZE], x, atol=0.0)
+
+
+def test_fleet_plant_accelerations_hold_over_an_integration_step():
+    # A point mass's accelerations depend on its inputs only, which change
+    # at the control updates: the integrator's stages (new times, new
+    # states) must reuse them. The zero external force used to depend on
+    # time (a ConstantVectorSource), which recomputed them at every stage.
+    built = build_diagram(load_scenario(name="paper_study"), copies=2)
+    context = built.diagram.CreateDefaultContext()
+    zero = built.diagram.GetSubsystemByName("no_external_force")
+    zero_context = zero.GetMyContextFromRoot(context)
+    zero.get_output_port().Eval(zero_context)
+    plant = built.plants[0]
+    plant_context = plant.GetMyContextFromRoot(context)
+    entry = plant._input_accelerations
+    before = np.array(entry.Eval(plant_context), copy=True)
+    context.SetTime(0.0025)
+    x = plant_context.get_continuous_state_vector().CopyToVector()
+    plant_context.SetContinuousState(x + 1e-3)
+    assert not zero.get_output_port().cache_entry().is_out_of_date(zero_context)
+    assert not entry.is_out_of_date(plant_context)
+    # A new force invalidates them.
+    controller = built.diagram.GetSubsystemByName("sync_controller")
+    controller_context = controller.GetMyMutableContextFromRoot(context)
+    state = controller_context.get_mutable_discrete_state(0)
+    state.SetFromVector(np.ones(state.size()))
+    assert entry.is_out_of_date(plant_context)
+    assert not np.array_equal(entry.Eval(plant_context), before)

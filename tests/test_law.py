@@ -78,6 +78,16 @@ def test_fleet_velocity_terms_are_those_of_the_whole_law_bit_for_bit(topology):
     np.testing.assert_array_equal(eps, terms.sync_error)
     np.testing.assert_array_equal(velocity, terms.velocity)
     np.testing.assert_array_equal(rho, terms.rho)
+    # What a Monte Carlo batch computes, for samples stacked in front.
+    e = r.q_desired - q
+    stacked = law.fleet_sync_errors(
+        e=np.stack([e, 2 * e]),
+        c=r.c,
+        active=np.stack([active, active]),
+        link_next=law.ring_links(N, topology),
+    )
+    np.testing.assert_array_equal(stacked[0], terms.sync_error)
+    np.testing.assert_array_equal(stacked[1], 2 * stacked[0])  # each its own
 
 
 def test_inverse_of_2x2_stack():

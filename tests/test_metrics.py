@@ -76,3 +76,34 @@ def test_scenario_of_and_format_summary_in_metres():
     text = metrics.format_summary(metrics.summary(result))
     # eps_i is in metres for both couplings, like e_i.
     assert "position error (m)" in text and "sync error (m)" in text
+
+
+def test_batch_metrics_are_each_samples_own():
+    # Samples of different lengths of error and activity, measured together
+    # and one by one (sample_metrics), give the same figures.
+    rng = np.random.default_rng(4)
+    t = np.linspace(0.0, 2.0, 41)
+    q = rng.normal(size=(3, len(t), 4, 2))
+    errors = rng.normal(size=(3, len(t), 4, 2)) * np.exp(-3 * t)[None, :, None, None]
+    sync = 0.5 * errors
+    active = np.ones((3, len(t), 4))
+    active[1, 20:, 2] = 0.0  # abandoned halfway
+    margin = np.array([1.0, -2.0, 3.0])
+    together = metrics.batch_metrics(t, q, errors, sync, active, margin, band=0.05)
+    for b in range(3):
+
+        class One:
+            pass
+
+        one = One()
+        one.t, one.q, one.position_error, one.sync_error = t, q[b], errors[b], sync[b]
+        one.active = active[b]
+        one.theorem1_margin = np.full((len(t), 4), margin[b])
+        alone = metrics.sample_metrics(one, band=0.05)
+        assert alone.keys() == together[b].keys()
+        for name, value in alone.items():
+            assert together[b][name] == pytest.approx(value, rel=1e-12, nan_ok=True)
+        assert alone["min_distance"] == metrics.min_distance(q[b], active[b])
+        assert alone["max_position_error"] == metrics.peak(errors[b], active[b])
+    assert together[1]["theorem1_margin"] == -2.0
+    assert len({row["min_distance"] for row in together}) == 3

@@ -492,7 +492,13 @@ def mutations(draw, raw):
         elif kind == "scale":
             # A nearby value, most often still valid: exercises the runs.
             old = parent[key]
-            if isinstance(old, int | float) and not isinstance(old, bool):
+            # (Not an int beyond the float range, such as 10**400 from
+            # WRONG_TYPES: Python cannot multiply it by a float.)
+            if (
+                isinstance(old, int | float)
+                and not isinstance(old, bool)
+                and abs(old) < 1e300
+            ):
                 parent[key] = old * draw(st.sampled_from((0.5, 0.9, 1.1, 2.0)))
             steps.append(f"{path} = {parent[key]!r:.60}")
         else:

@@ -94,21 +94,32 @@ def min_distance(q, active=None) -> float:
     """Returns the smallest distance (m) between any two (active) robots
     over all times; q is (T, n, 2)."""
     q = np.asarray(q)
-    n = q.shape[1]
+    return float(
+        _min_distances(q[None], None if active is None else np.asarray(active)[None])[0]
+    )
+
+
+def _min_distances(q, active) -> np.ndarray:
+    """(B,) smallest distances (m) of B samples' robots q (B, T, n, 2)
+    (active: (B, T, n) or None)."""
+    n = q.shape[2]
     if n < 2:
-        return float("inf")
+        return np.full(q.shape[0], np.inf)
     i, j = np.triu_indices(n, k=1)
-    best = np.inf
-    # Chunks of times keep the (T, pairs) array small for large fleets.
-    step = max(1, 2_000_000 // len(i))
-    for start in range(0, q.shape[0], step):
-        block = q[start : start + step]
-        d = np.linalg.norm(block[:, i] - block[:, j], axis=-1)
+    best = np.full(q.shape[0], np.inf)
+    # Chunks of times keep the (B, T, pairs) array small; the square root
+    # of the smallest square is the smallest distance, to the last bit.
+    step = max(1, 2_000_000 // (len(i) * q.shape[0]))
+    for start in range(0, q.shape[1], step):
+        block = q[:, start : start + step]
+        dx = block[:, :, i, 0] - block[:, :, j, 0]
+        dy = block[:, :, i, 1] - block[:, :, j, 1]
+        d2 = dx * dx + dy * dy
         if active is not None:
-            a = np.asarray(active)[start : start + step] > 0
-            d = np.where(a[:, i] & a[:, j], d, np.inf)
-        best = min(best, float(np.min(d)))
-    return best
+            a = active[:, start : start + step] > 0
+            d2 = np.where(a[:, :, i] & a[:, :, j], d2, np.inf)
+        best = np.minimum(best, d2.min(axis=(1, 2), initial=np.inf))
+    return np.sqrt(best)
 
 
 def sample_metrics(result, band: float) -> dict:
@@ -116,13 +127,55 @@ def sample_metrics(result, band: float) -> dict:
     and sync errors, the settling time of the position error within
     ``band`` (m; nan if it never settles), the minimum distance between
     robots (m), and whether it converged (final errors within ``band``)."""
-    figures = summary(result)
-    figures.pop("duration")
-    figures["settling_time"] = settling_time(
-        result.t, result.position_error, band, result.active
-    )
-    figures["min_distance"] = min_distance(result.q, result.active)
-    figures["converged"] = bool(
-        figures["final_position_error"] <= band and figures["final_sync_error"] <= band
+    (figures,) = batch_metrics(
+        result.t,
+        result.q[None],
+        result.position_error[None],
+        result.sync_error[None],
+        result.active[None],
+        [np.min(result.theorem1_margin)],
+        band,
     )
     return figures
+
+
+def batch_metrics(
+    t, q, position_error, sync_error, active, theorem1_margin, band: float
+) -> list[dict]:
+    """Returns :func:`sample_metrics` of B samples logged at the same times
+    t (T,), s: positions q, position errors q_d - q and sync errors eps
+    (eq. 7), each (B, T, n, 2) in m; active (B, T, n) (1: active); the
+    smallest Theorem 1 margin of each, (B,) in N s/m. Abandoned robots are
+    left out from their abandonment on, as in :func:`summary`."""
+    t = np.asarray(t)
+    on = np.asarray(active) > 0
+    weight = on.astype(float)
+    count = np.maximum(np.sum(weight, axis=(1, 2)), 1.0)
+    columns = {}
+    for name, errors in (("position", position_error), ("sync", sync_error)):
+        squares = np.sum(np.asarray(errors) ** 2, axis=-1)
+        norms = np.where(on, np.sqrt(squares), 0.0)
+        columns[f"max_{name}_error"] = np.max(norms, axis=(1, 2))
+        columns[f"final_{name}_error"] = np.max(norms[:, -1], axis=1)
+        columns[f"rms_{name}_error"] = np.sqrt(
+            np.sum(squares * weight, axis=(1, 2)) / count
+        )
+        if name == "position":
+            outside = np.max(norms, axis=2) > band  # (B, T)
+    columns["theorem1_margin"] = np.asarray(theorem1_margin, dtype=float)
+    columns["min_distance"] = _min_distances(np.asarray(q), on)
+    rows = []
+    for b in range(len(columns["min_distance"])):
+        figures = {name: float(value[b]) for name, value in columns.items()}
+        late = np.flatnonzero(outside[b])
+        if not len(late):
+            figures["settling_time"] = float(t[0])
+        else:
+            last = int(late[-1]) + 1
+            figures["settling_time"] = float(t[last]) if last < len(t) else np.nan
+        figures["converged"] = bool(
+            figures["final_position_error"] <= band
+            and figures["final_sync_error"] <= band
+        )
+        rows.append(figures)
+    return rows

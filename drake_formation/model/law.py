@@ -857,6 +857,17 @@ def fleet_velocity_terms(
     return join(eps), join(velocity), join(rho)
 
 
+def fleet_sync_errors(*, e, c, active, link_next):
+    """Returns eps_i = c_i e_i - c_{i+1} e_{i+1} (eq. 7), (..., n, 2) in m,
+    with inactive robots' z = c e held at 0 (virtual) and eps_i = 0 where
+    the link to robot i+1 is down: the sync errors of
+    :func:`fleet_velocity_terms`, the same to the last bit, from the
+    errors e (..., n, 2) and couplings c (..., n, 2, 2) alone."""
+    mask = np.asarray(active, dtype=float)[..., None]
+    z = join(mv(split_matrix(c), split(e))) * mask
+    return np.asarray(link_next, dtype=float)[..., None] * (z - ring_shift(z, -1))
+
+
 def _ring_inputs(e, e_dot, c, c_dot, active, link_next) -> dict:
     """The fleet's own and neighbour terms of :func:`synchronous_control`:
     e, e' and z = c e, z' masked by ``active`` (inactive robots are

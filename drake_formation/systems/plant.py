@@ -174,12 +174,16 @@ class _Plant:
     def DoCalcTimeDerivatives(self, context, derivatives):
         n = self._count
         x = context.get_continuous_state_vector().CopyToVector().reshape(n, STATE_SIZE)
-        p = self._parameters(context)
-        wrench = self._wrench(context, x, p)
         xdot = np.empty((n, STATE_SIZE), dtype=self._ops.dtype)
         xdot[:, 0:3] = x[:, 3:6]
-        xdot[:, 3:6] = self._accelerations(wrench, self._external(context), x, p)
+        xdot[:, 3:6] = self._state_accelerations(context, x)
         derivatives.get_mutable_vector().SetFromVector(xdot.ravel())
+
+    def _state_accelerations(self, context, x):
+        """Returns (n, 3): q'' and theta'' in ``context`` at the state x."""
+        p = self._parameters(context)
+        wrench = self._wrench(context, x, p)
+        return self._accelerations(wrench, self._external(context), x, p)
 
     def _accelerations(self, wrench, external, x, p):
         """Returns (n, 3): q'' (m/s^2) and theta'' (rad/s^2) under the
@@ -325,6 +329,23 @@ class _FleetPointMassPlant(_Plant):
         self._force_port = self.DeclareVectorInputPort("force", 2 * self.count)
         self._torque_port = self.DeclareVectorInputPort("heading_torque", self.count)
         self._declare_external_force()
+        # A point mass's accelerations do not depend on its state, and its
+        # inputs hold over a control step: computed once per step, not at
+        # every stage of the integrator.
+        self._input_accelerations = _common.declare_cache(
+            self,
+            "accelerations",
+            self._calc_accelerations,
+            {self.all_input_ports_ticket(), self.all_parameters_ticket()},
+        )
+
+    def _state_accelerations(self, context, x):
+        return self._input_accelerations.Eval(context)
+
+    def _calc_accelerations(self, context, value):
+        p = self._parameters(context)
+        wrench = self._wrench(context, None, p)
+        value.set_value(self._accelerations(wrench, self._external(context), None, p))
 
     def get_force_input_port(self):
         return self._force_port
