@@ -236,6 +236,8 @@ def _sync_options(controller, network, values: RobotValues, robots) -> dict:
         max_force=values.max_force,
         links_down=links_down(network.drops, robots=robots),
         link_timeout=network.link_timeout,
+        anti_windup=controller.anti_windup,
+        anti_windup_gain=controller.anti_windup_gain,
     )
 
 

@@ -75,6 +75,13 @@ def test_fleet_diagram_has_one_system_each():
         ],
         ["measurement.position_noise=0.002", "measurement.velocity_noise=0.01"],
         ["robots.max_force=[1, 2, 1.5, 3]", "robots.max_heading_torque=0.01"],
+        ["robots.max_force=[1, 2, 1.5, 3]", "controller.anti_windup=conditional"],
+        [
+            "robots.max_force=2",
+            "controller.anti_windup=back_calculation",
+            "controller.mode=continuous",
+            "duration=0.05",
+        ],
         [
             "network.delay_steps=2",
             "network.drops=[{robot: 1, neighbor: next, start: 0.1, end: 0.3},"

@@ -582,3 +582,70 @@ def test_the_smooth_band_edge_joins_damping_to_eq_23():
     ]
     assert weights[0] == 0.0 and weights[-1] == 1.0
     assert np.all(np.diff(weights) >= 0.0)
+
+
+@pytest.mark.parametrize("method", ["conditional", "back_calculation"])
+def test_anti_windup_rates(method):
+    rng = np.random.default_rng(7)
+    n = 6
+    c = law.split_matrix(rng.normal(size=(n, 2, 2)) + 3 * np.eye(2))
+    s = law.split(rng.normal(size=(n, 2)))
+    commanded = law.split(10 * rng.normal(size=(n, 2)))
+    gains = dict(method=method, gain=10.0, K_r=120.0, beta=15.0, Lambda=35.0)
+    zero = (np.zeros(n), np.zeros(n))
+
+    # Nothing clipped, nothing held: the paper's w' = s, to the last bit.
+    rate, held_rate = law.integral_rate_terms(s, commanded, commanded, c, zero, **gains)
+    np.testing.assert_array_equal(law.join(rate), law.join(s))
+    np.testing.assert_array_equal(law.join(held_rate), 0.0)
+
+    # Clipped at 4 N; something held back already.
+    applied = law.saturate_terms(commanded, 4.0)
+    held = law.split(0.01 * rng.normal(size=(n, 2)))
+    rate, held_rate = law.integral_rate_terms(s, commanded, applied, c, held, **gains)
+    rate, held_rate = law.join(rate), law.join(held_rate)
+    # w + H integrates s: the ring's sum of w + H is conserved.
+    np.testing.assert_allclose(rate + held_rate, law.join(s), atol=1e-15)
+    d = law.join(applied) - law.join(commanded)
+    clipped = np.linalg.norm(d, axis=1) > 0
+    assert clipped.any() and not clipped.all()
+    # How w' moves the command: K_r Lambda beta c^-1 w'.
+    c_inv = law.inverse(law.join([law.join(c[:2]), law.join(c[2:])]).swapaxes(-1, -2))
+    push = 120.0 * 35.0 * 15.0 * np.einsum("nij,nj->ni", c_inv, rate)
+    release = law.join(s) + 10.0 * law.join(held)
+    if method == "conditional":
+        stopped = np.all(rate == 0.0, axis=1)
+        outward = np.einsum("ni,nij,nj->n", d, c_inv, release) < 0
+        np.testing.assert_array_equal(stopped, outward)
+        np.testing.assert_array_equal(rate[~outward], release[~outward])
+        assert np.all(np.einsum("ni,ni->n", d, push)[stopped] == 0.0)
+    else:
+        # While clipped the w term moves the command by gain d per second.
+        s_push = 120.0 * 35.0 * 15.0 * np.einsum("nij,nj->ni", c_inv, law.join(s))
+        np.testing.assert_allclose((push - s_push)[clipped], 10.0 * d[clipped])
+        np.testing.assert_array_equal(rate[~clipped], release[~clipped])
+    # One robot on floats gets the fleet's numbers.
+    k = int(np.flatnonzero(clipped)[0])
+    one = law.integral_rate_terms(
+        *[tuple(float(x[k]) for x in v) for v in (s, commanded, applied, c, held)],
+        **gains,
+    )
+    np.testing.assert_array_equal(np.array(one[0]), rate[k])
+
+
+def test_back_calculation_without_w_in_the_law_changes_nothing():
+    s, commanded = (1.0, -2.0), (30.0, 40.0)
+    applied = law.saturate_terms(commanded, 5.0)
+    rate, held_rate = law.integral_rate_terms(
+        s,
+        commanded,
+        applied,
+        (1.0, 0.0, 0.0, 1.0),
+        (0.0, 0.0),
+        method="back_calculation",
+        gain=10.0,
+        K_r=120.0,
+        beta=0.0,
+        Lambda=35.0,
+    )
+    assert rate == s and held_rate == (0.0, 0.0)

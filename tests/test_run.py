@@ -443,3 +443,40 @@ def test_results_do_not_depend_on_the_duration():
     k = len(short.t)
     np.testing.assert_array_equal(long.q[:k], short.q)
     np.testing.assert_array_equal(long.force[:k], short.force)
+
+
+def test_anti_windup_converges_where_the_paper_law_winds_up():
+    # paper_sync under a 5 N limit (docs/equations.md, section 11.11).
+    def run(*overrides):
+        return metrics.summary(
+            simulate(
+                load_scenario(
+                    name="paper_sync",
+                    overrides=["duration=4", "robots.max_force=5", *overrides],
+                )
+            )
+        )
+
+    wound_up = run()
+    assert wound_up["final_position_error"] > 1.0  # m
+    for method in ("conditional", "back_calculation"):
+        cured = run(f"controller.anti_windup={method}")
+        assert cured["max_position_error"] < 0.1
+        assert cured["final_position_error"] < 1e-3
+        assert cured["final_sync_error"] < 1e-3
+    # Nothing clipped: every method runs the paper's law to the last bit.
+    free = load_scenario(name="paper_sync", overrides=["duration=0.5"])
+    plain = simulate(free)
+    for method in ("conditional", "back_calculation"):
+        same = simulate(
+            load_scenario(
+                name="paper_sync",
+                overrides=[
+                    "duration=0.5",
+                    "robots.max_force=1000",
+                    f"controller.anti_windup={method}",
+                ],
+            )
+        )
+        np.testing.assert_array_equal(same.q, plain.q)
+        np.testing.assert_array_equal(same.integral, plain.integral)

@@ -360,6 +360,18 @@ BAD_INPUTS = [
     ),
     ("simulator_config: {max_step_size: 0}", ["simulator_config.max_step_size", "0.0"]),
     ("random_seed: -1", ["random_seed", "-1"]),
+    (
+        "robots: {max_force: 5}\ncontroller: {anti_windup: clamp}",
+        ["controller.anti_windup", "'clamp'", "conditional"],
+    ),
+    (
+        "robots: {max_force: 5}\ncontroller: {anti_windup_gain: -1}",
+        ["controller.anti_windup_gain", "-1.0"],
+    ),
+    (
+        "controller: {anti_windup: conditional}",
+        ["controller.anti_windup = conditional", "robots.max_force", "[]"],
+    ),
 ]
 
 

@@ -13,7 +13,13 @@ from pydrake.systems.analysis import SimulatorConfig
 
 from drake_formation.model.events import NEIGHBORS, Abandonment, Fault, LinkDrop
 from drake_formation.model.formation import COUPLINGS
-from drake_formation.model.law import DRIVES, HEADING_TARGETS, MODES, TOPOLOGIES
+from drake_formation.model.law import (
+    ANTI_WINDUP,
+    DRIVES,
+    HEADING_TARGETS,
+    MODES,
+    TOPOLOGIES,
+)
 from drake_formation.model.schedules import Schedule
 from drake_formation.scenario._common import (
     DISTRIBUTIONS,
@@ -44,6 +50,7 @@ PER_ROBOT_FIELDS = {
 }
 
 __all__ = [
+    "ANTI_WINDUP",
     "BUILDS",
     "COUPLINGS",
     "DISTRIBUTIONS",
@@ -181,6 +188,14 @@ class Controller:
     rotational_inertia_estimate: list[float] | float = dataclasses.field(
         default_factory=list
     )
+    # What the integral w (eq. 8) does while robots.max_force clips the
+    # command: none (the paper's law: it winds up), conditional (it stops
+    # where integrating would push the command further out) or
+    # back_calculation (the clipped excess flows back into w).
+    anti_windup: str = "none"
+    # The back-calculation's rate, 1/s: the clipped excess decays this fast
+    # through w.
+    anti_windup_gain: float = 10.0
 
 
 @dataclasses.dataclass

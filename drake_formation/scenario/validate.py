@@ -23,6 +23,7 @@ from drake_formation.scenario._common import (
     show,
 )
 from drake_formation.scenario.schema import (
+    ANTI_WINDUP,
     BUILDS,
     COUPLINGS,
     DRIVES,
@@ -216,6 +217,20 @@ def _validate_controller(controller: Controller, count: int, duration) -> None:
         _check_positive(path, value)
 
 
+def _validate_anti_windup(scenario) -> None:
+    controller = scenario.controller
+    _check_choice("controller.anti_windup", controller.anti_windup, ANTI_WINDUP)
+    _check_positive("controller.anti_windup_gain", controller.anti_windup_gain)
+    if controller.anti_windup != "none" and not np.any(
+        np.isfinite(scenario.max_forces())
+    ):
+        raise ScenarioError(
+            f"controller.anti_windup = {controller.anti_windup} needs "
+            "robots.max_force (without a force limit nothing is clipped), got "
+            f"robots.max_force = {show(scenario.robots.max_force)}"
+        )
+
+
 def _validate_network(scenario) -> None:
     network, n = scenario.network, scenario.robots.count
     _check_integer("network.delay_steps", network.delay_steps, 0)
@@ -378,6 +393,7 @@ def validate(scenario: Scenario) -> None:
     count = scenario.robots.count
     _validate_formation(scenario.formation, count)
     _validate_controller(scenario.controller, count, duration)
+    _validate_anti_windup(scenario)
     _validate_planner(scenario.planner, count, duration)
     _validate_simulator_config(scenario.simulator_config)
     _check_positive("log_period", scenario.log_period)

@@ -27,6 +27,7 @@ SYNC_PARAMETERS = (
     ("K_r", "n"),
     ("max_force", "n"),
     ("link_timeout", 1),
+    ("anti_windup_gain", "n"),
 )
 
 
@@ -130,8 +131,15 @@ class _SyncControllerBase(_common.Parameterized):
         max_force=np.inf,
         links_down=(),
         link_timeout=None,
+        anti_windup="none",
+        anti_windup_gain=10.0,
     ):
         _common.check_timing(mode, period)
+        if anti_windup not in law.ANTI_WINDUP:
+            raise ValueError(
+                f"anti_windup must be one of {law.ANTI_WINDUP}, got {anti_windup!r}"
+            )
+        self._anti_windup = anti_windup
         self._count = n = count
         # One robot's law runs on floats, a fleet's on (n,) arrays.
         self._as = _common.ops(self._T, self._one_robot)
@@ -154,6 +162,7 @@ class _SyncControllerBase(_common.Parameterized):
             K_r=K_r,
             max_force=max_force,
             link_timeout=timeout,
+            anti_windup_gain=anti_windup_gain,
         )
         # The last group of the sampled state: s_k, M hat'_k, the held
         # readings of i-1 and i+1 (6 per robot each) and their ages.
@@ -163,9 +172,12 @@ class _SyncControllerBase(_common.Parameterized):
         mass0 = np.repeat(
             np.broadcast_to(np.asarray(initial_mass_estimate, dtype=float), (n,)), 2
         )
+        # With anti-windup, H: the part of the integral held back (2 per
+        # robot; law.integral_rate_terms), after the other states.
+        held = [np.zeros(2 * n)] if anti_windup != "none" else []
         if mode == "continuous":
             self.DeclareContinuousState(
-                BasicVector_[self._T](np.concatenate([np.zeros(2 * n), mass0]))
+                BasicVector_[self._T](np.concatenate([np.zeros(2 * n), mass0, *held]))
             )
             self._terms = self.DeclareCacheEntry(
                 "control_terms",
@@ -208,10 +220,12 @@ class _SyncControllerBase(_common.Parameterized):
                     np.zeros(4 * n),
                     np.concatenate([np.zeros(16 * n), np.full(2 * n, np.inf)]),
                     np.zeros(2 * n),
+                    # With anti-windup: [H_k, H'_k] (2 per robot each).
+                    *[np.zeros(4 * n) for _ in held],
                 )
             ]
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-            force, w, mass, velocity, _, sync_error = groups
+            force, w, mass, velocity, _, sync_error = groups[:6]
             self._force_port = self.DeclareStateOutputPort("force", force)
             self._integral_port = self.DeclareStateOutputPort("integral", w)
             self._mass_port = self.DeclareStateOutputPort("mass_estimate", mass)
@@ -249,8 +263,9 @@ class _SyncControllerBase(_common.Parameterized):
 
     def _parameters(self, context):
         """Returns the law's gains (keyword arguments of law.control_terms),
-        the force limits (fields; None where none is finite) and the link
-        timeout (s, a float; read only where links drop) in ``context``."""
+        the force limits (fields; None where none is finite), the link
+        timeout (s, a float; read only where links drop) and the anti-windup
+        gain (fields, 1/s) in ``context``."""
         p = self._with_drawn_gains(context, self._as.parameters(context))
         part, fields = self._slices, self._as.fields
         gains = dict(
@@ -266,7 +281,7 @@ class _SyncControllerBase(_common.Parameterized):
         timeout = None
         if self._links_down:
             timeout = _common.as_float(p[part["link_timeout"]])[0]
-        return gains, limit, timeout
+        return gains, limit, timeout, fields(p[part["anti_windup_gain"]], 1)[0]
 
     def _readings(self, context):
         """Returns (ref, x, ref_prev, x_prev, ref_next, x_next): the robots'
@@ -274,13 +289,15 @@ class _SyncControllerBase(_common.Parameterized):
         included, of themselves and of their neighbours i-1 and i+1."""
         raise NotImplementedError
 
-    def _evaluate(self, context, w, mass_estimate, previous=None):
+    def _evaluate(self, context, w, mass_estimate, previous=None, held=None):
         """Returns (law.ControlTerms of pairs, actuator gains, the network's
-        new hold state or None, the force limits or None). ``previous`` is
-        the last sample's last state group (sampled mode), whose hold the
-        links update."""
+        new hold state or None, the force limits or None, H' (pairs) or
+        None). ``previous`` is the last sample's fifth state group (sampled
+        mode), whose hold the links update; ``held`` is H (pairs) with
+        anti-windup, whose rate is then H' and the terms' integral rate
+        w' (law.integral_rate_terms)."""
         ref, x, ref_prev, x_prev, ref_next, x_next = self._readings(context)
-        gains, limit, timeout = self._parameters(context)
+        gains, limit, timeout, anti_windup_gain = self._parameters(context)
         hold = None
         if previous is not None and self._links_down:
             (x_prev, x_next), (ref_prev, ref_next), hold = self._hold(
@@ -301,7 +318,27 @@ class _SyncControllerBase(_common.Parameterized):
             mass_estimate,
             gains,
         )
-        return terms, ref[layout.ACTUATOR_GAIN], hold, limit
+        gain = ref[layout.ACTUATOR_GAIN]
+        held_rate = None
+        if held is not None:
+            commanded = (gain * terms.force[0], gain * terms.force[1])
+            applied = commanded
+            if limit is not None:
+                applied = law.saturate_terms(commanded, limit)
+            rate, held_rate = law.integral_rate_terms(
+                terms.integral_rate,
+                commanded,
+                applied,
+                _matrix(ref, layout.COUPLING),
+                held,
+                method=self._anti_windup,
+                gain=anti_windup_gain,
+                K_r=gains["K_r"],
+                beta=gains["beta"],
+                Lambda=gains["Lambda"],
+            )
+            terms = terms._replace(integral_rate=rate)
+        return terms, gain, hold, limit, held_rate
 
     def _hold(self, t, previous, readings, references, timeout):
         """Applies dropped links at t: held readings, virtual neighbours."""
@@ -339,25 +376,25 @@ class _SyncControllerBase(_common.Parameterized):
     # Continuous mode.
     def _calc_terms(self, context, value):
         xc = context.get_continuous_state_vector().CopyToVector()
-        n = self._count
-        terms, gain, _, limit = self._evaluate(
-            context,
-            self._as.fields(xc[0 : 2 * n], 2),
-            self._as.fields(xc[2 * n :], 2),
+        n, fields = self._count, self._as.fields
+        held = fields(xc[4 * n :], 2) if self._anti_windup != "none" else None
+        terms, gain, _, limit, held_rate = self._evaluate(
+            context, fields(xc[0 : 2 * n], 2), fields(xc[2 * n : 4 * n], 2), held=held
         )
-        value.set_value((terms, gain, limit))
+        value.set_value((terms, gain, limit, held_rate))
 
     def _calc_continuous_force(self, context, output):
-        terms, gain, limit = self._terms.Eval(context)
+        terms, gain, limit, _ = self._terms.Eval(context)
         output.SetFromVector(self._applied(gain, terms.force, limit))
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         if self._mode != "continuous":
             return  # Drake calls this for the empty state of a sampled system.
-        terms = self._terms.Eval(context)[0]
+        terms, _, _, held_rate = self._terms.Eval(context)
         pack = self._as.pack
+        held = [] if held_rate is None else [pack(*held_rate)]
         derivatives.get_mutable_vector().SetFromVector(
-            np.concatenate([pack(*terms.integral_rate), pack(*terms.mass_rate)])
+            np.concatenate([pack(*terms.integral_rate), pack(*terms.mass_rate), *held])
         )
 
     # Sampled mode.
@@ -370,10 +407,20 @@ class _SyncControllerBase(_common.Parameterized):
         h = self._period
         w = [w[0] + h * s[0], w[1] + h * s[1]]
         mass = [mass[0] + h * rate[0], mass[1] + h * rate[1]]
-        terms, gain, hold, limit = self._evaluate(context, w, mass, rest)
+        held = None
+        if self._anti_windup != "none":
+            n = self._count
+            last = group(values, 6)
+            held, held_rate = fields(last[: 2 * n], 2), fields(last[2 * n :], 2)
+            held = [held[0] + h * held_rate[0], held[1] + h * held_rate[1]]
+        terms, gain, hold, limit, held_rate = self._evaluate(
+            context, w, mass, rest, held
+        )
         if hold is None:
             hold = rest[self._held[0].start :]
         pack = self._as.pack
+        if held is not None:
+            discrete_state.set_value(6, np.concatenate([pack(*held), pack(*held_rate)]))
         for k, value in enumerate(
             (
                 self._applied(gain, terms.force, limit),
@@ -429,6 +476,10 @@ class _SyncController(_SyncControllerBase):
         adaptation_gain: Gamma of eq. 29; 0 keeps M hat fixed.
         initial_mass_estimate: M hat(0) (one number, kg, both axes).
         max_force: the actuators' largest |force|, N (saturation; inf: none).
+        anti_windup: how the integral w treats a clipped command: ``none``
+            (the paper's law), ``conditional`` or ``back_calculation``
+            (``law.integral_rate_terms``).
+        anti_windup_gain: the back-calculation's rate, 1/s.
         links_down: (0, side, start, end) per dropped link, side 0 for robot
             i-1 and 1 for i+1, times in s (sampled mode).
         link_timeout: longest hold of a dropped link's last reading, s;
