@@ -1,0 +1,89 @@
+"""Tests of drake_formation.model.safety: the pairwise barrier constraints
+and the least-squares filter of the commanded forces."""
+
+import numpy as np
+import pytest
+
+from drake_formation.model import safety
+
+GAINS = dict(min_distance=0.5, gain=5.0)
+
+
+def _head_on(speed=1.0, gap=1.0):
+    """Two unit masses on the x axis closing at ``speed`` each (m/s)."""
+    q = np.array([[-gap / 2, 0.0], [gap / 2, 0.0]])
+    v = np.array([[speed, 0.0], [-speed, 0.0]])
+    return q, v, np.ones(2), np.ones(2)
+
+
+def test_constraint_is_the_second_order_barrier():
+    q, v, mass, active = _head_on()
+    i, j, a, b = safety.pair_constraints(q, v, mass, active, **GAINS)
+    assert (i.tolist(), j.tolist()) == ([0], [1])
+    h = 1.0 - 0.25
+    h_dot = 2 * (-1.0) * 2.0  # p = -1, v_i - v_j = 2
+    np.testing.assert_allclose(a, [[-2.0, 0.0]])
+    np.testing.assert_allclose(b, [-2 * 4.0 - 2 * 5.0 * h_dot - 25.0 * h])
+
+
+def test_safe_commands_pass_unchanged():
+    q, v, mass, active = _head_on(speed=-1.0)  # moving apart
+    forces = np.array([[0.3, -0.2], [0.1, 0.4]])
+    out = safety.safe_forces(q, v, forces, mass, active, **GAINS)
+    assert out.status == safety.UNCHANGED
+    assert out.forces is forces or np.array_equal(out.forces, forces)
+
+
+def test_closing_robots_are_braked_as_little_as_possible():
+    q, v, mass, active = _head_on()
+    forces = np.zeros((2, 2))
+    out = safety.safe_forces(q, v, forces, mass, active, **GAINS)
+    assert out.status == safety.ADJUSTED
+    i, j, a, b = safety.pair_constraints(q, v, mass, active, **GAINS)
+    # The constraint binds, and the braking is symmetric and along x only.
+    assert safety.slack(out.forces, mass, i, j, a, b)[0] == pytest.approx(0, abs=1e-6)
+    assert out.forces[0, 0] < 0 < out.forces[1, 0]
+    assert out.forces[0, 0] == pytest.approx(-out.forces[1, 0], rel=1e-6)
+    np.testing.assert_allclose(out.forces[:, 1], 0.0, atol=1e-8)
+
+
+def test_inactive_robots_keep_their_force_and_impose_nothing():
+    q, v, mass, _ = _head_on()
+    forces = np.array([[0.0, 0.0], [0.7, 0.0]])
+    out = safety.safe_forces(q, v, forces, mass, np.array([1.0, 0.0]), **GAINS)
+    assert out.status == safety.UNCHANGED
+    np.testing.assert_array_equal(out.forces, forces)
+
+
+def test_force_limits_hold_where_they_can_and_are_dropped_where_not():
+    q, v, mass, active = _head_on(speed=1.0)  # needs 3.3 N each
+    forces = np.zeros((2, 2))
+    loose = safety.safe_forces(
+        q, v, forces, mass, active, max_force=np.full(2, 10.0), **GAINS
+    )
+    assert loose.status == safety.ADJUSTED
+    assert np.all(np.linalg.norm(loose.forces, axis=1) <= 10.0 + 1e-6)
+    # Closing fast from nearly the radius: no force within 0.01 N can stop them.
+    q, v, mass, active = _head_on(speed=2.0, gap=0.55)
+    tight = safety.safe_forces(
+        q, v, forces, mass, active, max_force=np.full(2, 0.01), **GAINS
+    )
+    assert tight.status == safety.LIMITS_RELAXED
+    i, j, a, b = safety.pair_constraints(q, v, mass, active, **GAINS)
+    assert safety.slack(tight.forces, mass, i, j, a, b)[0] >= -1e-6
+
+
+def test_many_robots_every_pair_holds():
+    # Eight robots converging on the origin: every pair's constraint holds
+    # after filtering, though only the violated pairs entered the QP first.
+    angles = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    q = 0.6 * np.column_stack([np.cos(angles), np.sin(angles)])
+    v = -q
+    mass = np.linspace(0.5, 1.5, 8)
+    active = np.ones(8)
+    forces = -2.0 * q
+    out = safety.safe_forces(q, v, forces, mass, active, **GAINS)
+    assert out.status == safety.ADJUSTED
+    i, j, a, b = safety.pair_constraints(q, v, mass, active, **GAINS)
+    assert np.all(safety.slack(out.forces, mass, i, j, a, b) >= -1e-6 * (1 + abs(b)))
+    assert np.all(safety.slack(forces, mass, i, j, a, b)[:1] < 0)
