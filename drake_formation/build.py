@@ -26,6 +26,7 @@ from drake_formation.systems.plant import (
     PointMassPlant,
     WheelTorqueMap,
 )
+from drake_formation.systems.safety import SafetyFilter
 from drake_formation.systems.sensors import MeasurementNoise
 from drake_formation.systems.uncertainty import UncertaintySource
 
@@ -123,12 +124,14 @@ def _add_vehicle(
     count=1,
     drawn=False,
     drawn_gains=False,
+    filtered=False,
 ):
     """Adds the plant (true mass and inertia, starting at ``initial_state``,
     (count, 6)) and the heading controller (its inertia estimate) of one
     robot or a fleet that ``sync`` drives and wires them. ``robots`` and
     ``ctrl`` are the scenario's ``robots`` and ``controller`` sections;
-    ``values`` the robots' numbers. Returns (plant, heading controller,
+    ``values`` the robots' numbers; with ``filtered`` the plant's force
+    input is left for a safety filter. Returns (plant, heading controller,
     wheel torque map or None)."""
     heading = builder.AddNamedSystem(
         "heading_controller",
@@ -190,7 +193,8 @@ def _add_vehicle(
             plant = builder.AddNamedSystem(
                 "plant", FleetPointMassPlant(**options, drawn=drawn)
             )
-        builder.Connect(sync.get_force_output_port(), plant.get_force_input_port())
+        if not filtered:
+            builder.Connect(sync.get_force_output_port(), plant.get_force_input_port())
         builder.Connect(
             heading.get_heading_torque_output_port(),
             plant.get_heading_torque_input_port(),
@@ -251,6 +255,7 @@ def make_robot(
     initial_state,
     drawn: bool = False,
     drawn_gains: bool = False,
+    filtered: bool = False,
 ) -> Diagram:
     """Returns robot i's Diagram ``robot_<i>``: plant and its two controllers.
 
@@ -264,7 +269,9 @@ def make_robot(
     plant's ``draws`` (systems.uncertainty; with ``drawn_gains`` the
     controllers' too), and ``external_force`` (N, on the plant).
     Exported outputs: ``state`` and ``telemetry`` (state, commands,
-    integral, mass estimate; see TELEMETRY_FIELDS).
+    integral, mass estimate; see TELEMETRY_FIELDS). With ``filtered`` the
+    synchronous controller's ``force_command`` is exported and the plant's
+    ``force`` input too, for a safety filter between them.
     """
     links = law.ring_links(robots.count, controller.topology)
     builder = DiagramBuilder()
@@ -275,6 +282,7 @@ def make_robot(
             link_prev=links[i - 1],
             **_sync_options(controller, network, values, robots=[i]),
             drawn_gains=drawn_gains,
+            filtered=filtered,
         ),
     )
     plant, heading, _ = _add_vehicle(
@@ -286,7 +294,12 @@ def make_robot(
         initial_state,
         drawn=drawn,
         drawn_gains=drawn_gains,
+        filtered=filtered,
     )
+    if filtered:
+        builder.ExportOutput(sync.get_force_output_port(), "force_command")
+        force = builder.ExportInput(plant.get_force_input_port(), "force")
+        builder.ConnectInput(force, sync.get_applied_force_input_port())
     reference = builder.ExportInput(sync.get_reference_input_port(), "reference")
     builder.ConnectInput(reference, heading.get_reference_input_port())
     builder.ExportInput(
@@ -347,7 +360,10 @@ class Formation:
     :meth:`set_parameter`. ``uncertainty`` is the UncertaintySource of a
     scenario with an ``uncertainty`` section or of a batch (None without
     either): see :meth:`sample`. ``copies`` is the batch's B (1: no batch;
-    ``count`` is then B n robots, copy after copy).
+    ``count`` is then B n robots, copy after copy). ``safety`` is the
+    SafetyFilter between the synchronous controllers and the plants (with
+    ``safety.min_distance`` > 0), whose ``safety_telemetry`` the
+    ``safety_logger`` logs.
     """
 
     planner: FormationPlanner
@@ -363,6 +379,10 @@ class Formation:
     controllers: list
     uncertainty: UncertaintySource | None
     copies: int
+    # The collision-safety filter and its logger (None without
+    # safety.min_distance).
+    safety: SafetyFilter | None = None
+    safety_logger: VectorLogSink | None = None
 
     def sample(self, root_context) -> tuple:
         """Returns (the generator seed, (n, 6) draws, {gain: value}) of the
@@ -466,7 +486,7 @@ class FormationDiagram(Formation):
     and the handles of :class:`Formation`, whose external force inputs are
     fed zeros."""
 
-    diagram: Diagram
+    diagram: Diagram = dataclasses.field(kw_only=True)
 
 
 def _planner(
@@ -735,6 +755,7 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
                 initial_state=x0[i],
                 drawn=drawn,
                 drawn_gains=drawn_gains,
+                filtered=scenario.safety.min_distance > 0,
             )
         )
         for i in range(n)
@@ -792,6 +813,23 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
             _mux(builder, telemetry, "telemetry"),
             logger_period(scenario.controller, scenario.log_period),
         )
+    filter_, safety_logger = None, None
+    if scenario.safety.min_distance > 0:
+        filter_, safety_logger = _add_safety(
+            builder,
+            scenario,
+            planner,
+            x0,
+            [
+                (
+                    r.GetOutputPort("state"),
+                    r.GetOutputPort("force_command"),
+                    r.GetInputPort("force"),
+                )
+                for r in robots
+            ],
+            log,
+        )
     return Formation(
         planner=planner,
         robots=robots,
@@ -811,7 +849,46 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
         ],
         uncertainty=uncertainty,
         copies=1,
+        safety=filter_,
+        safety_logger=safety_logger,
     )
+
+
+def _add_safety(builder, scenario, planner, x0, wires, log):
+    """Adds the SafetyFilter between each (state output, force command
+    output, plant force input) of ``wires`` (one per robot, or one for the
+    fleet), and its logger with ``log``; returns (filter, logger or None)."""
+    filter_ = builder.AddNamedSystem(
+        "safety_filter",
+        SafetyFilter(
+            count=scenario.robots.count,
+            period=scenario.controller.period,
+            mass=scenario.initial_mass_estimates(),
+            max_force=scenario.max_forces(),
+            min_distance=scenario.safety.min_distance,
+            gain=scenario.safety.gain,
+            initial_state=x0,
+            per_robot=len(wires) > 1,
+        ),
+    )
+    for k, (state, command, force) in enumerate(wires):
+        builder.Connect(state, filter_.get_state_input_port(k))
+        builder.Connect(command, filter_.get_force_command_input_port(k))
+        builder.Connect(filter_.get_force_output_port(k), force)
+    builder.Connect(
+        planner.get_fleet_reference_output_port(), filter_.get_reference_input_port()
+    )
+    logger = None
+    if log:
+        port = filter_.get_safety_telemetry_output_port()
+        logger = builder.AddNamedSystem(
+            "safety_logger",
+            VectorLogSink(
+                port.size(), logger_period(scenario.controller, scenario.log_period)
+            ),
+        )
+        builder.Connect(port, logger.get_input_port())
+    return filter_, logger
 
 
 def _check_batch(scenario, copies) -> None:
@@ -826,6 +903,7 @@ def _check_batch(scenario, copies) -> None:
             scenario.planner.detect_position_error == 0.0,
             "planner.detect_position_error",
         ),
+        (scenario.safety.min_distance == 0.0, "safety.min_distance"),
     ):
         if not ok:
             raise ValueError(f"a batch of copies cannot run with {what}")
@@ -865,6 +943,7 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
             block=n if copies > 1 else None,
             **options,
             drawn_gains=drawn_gains,
+            filtered=scenario.safety.min_distance > 0,
         ),
     )
     plant, heading, wheels = _add_vehicle(
@@ -877,6 +956,7 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
         count,
         drawn=uncertainty is not None,
         drawn_gains=drawn_gains,
+        filtered=scenario.safety.min_distance > 0,
     )
     if uncertainty is not None:
         consumers = (plant, sync, heading) if drawn_gains else (plant,)
@@ -915,6 +995,25 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
         logger = _add_logger(
             builder, telemetry, logger_period(ctrl, scenario.log_period)
         )
+    filter_, safety_logger = None, None
+    if scenario.safety.min_distance > 0:
+        filter_, safety_logger = _add_safety(
+            builder,
+            scenario,
+            planner,
+            x0,
+            [
+                (
+                    plant.get_state_output_port(),
+                    sync.get_force_output_port(),
+                    plant.get_force_input_port(),
+                )
+            ],
+            log,
+        )
+        builder.Connect(
+            filter_.get_force_output_port(), sync.get_applied_force_input_port()
+        )
     return Formation(
         planner=planner,
         robots=[],
@@ -933,4 +1032,6 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
         ],
         uncertainty=uncertainty,
         copies=copies,
+        safety=filter_,
+        safety_logger=safety_logger,
     )

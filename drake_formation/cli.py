@@ -345,6 +345,27 @@ class _Progress:
         print(line.ljust(78), end=end, file=sys.stderr, flush=True)
 
 
+def _safety_report(result, radius: float) -> None:
+    activity = metrics.safety_activity(result)
+    print(
+        f"safety filter: changed the commands for "
+        f"{activity['safety_active_time']:.4g} s (largest change "
+        f"{activity['max_safety_correction']:.4g} N); closest robots "
+        f"{metrics.min_distance(result.q, result.active):.4g} m, closer than "
+        f"safety.min_distance = {radius:g} m for "
+        f"{metrics.time_below(result.t, result.q, radius, result.active):.4g} s"
+    )
+    if activity["safety_relaxed_time"] > 0:
+        status = zip(result.t, result.safety_status, strict=True)
+        first = next(t for t, k in status if k > 1)
+        print(
+            f"{PROG}: the safety filter could not keep the distance within "
+            f"robots.max_force for {activity['safety_relaxed_time']:.4g} s "
+            f"(first at t = {first:.4g} s) and exceeded the limit there",
+            file=sys.stderr,
+        )
+
+
 def _simulate(args) -> int:
     from drake_formation.run import simulate
 
@@ -357,6 +378,8 @@ def _simulate(args) -> int:
     result.save(args.output)
     if len(result.t):
         print(metrics.format_summary(metrics.summary(result)))
+        if scenario.safety.min_distance > 0:
+            _safety_report(result, scenario.safety.min_distance)
     print(f"wrote {args.output}")
     if not result.complete:
         print(

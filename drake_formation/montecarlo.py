@@ -247,13 +247,15 @@ def run_sample(job: dict) -> dict:
 def batch_problem(scenario) -> str:
     """Returns why ``scenario``'s samples cannot run side by side in one
     Simulator ("" if they can): the batch needs the fleet build and
-    sampled mode, and no fault detection."""
+    sampled mode, and no fault detection or safety filter."""
     if scenario.build != "fleet":
         return f"--build {scenario.build}"
     if scenario.controller.mode != "sampled":
         return "controller.mode=continuous (error control would share one step size)"
     if scenario.planner.detect_position_error > 0.0:
         return "planner.detect_position_error"
+    if scenario.safety.min_distance > 0.0:
+        return "safety.min_distance (the filter couples every pair of robots)"
     return ""
 
 

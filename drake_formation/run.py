@@ -52,6 +52,10 @@ RESULT_ARRAYS = {
     "lyapunov": "(T,) V of Theorem 1",
     "abandon_time": "(n,) s, when each robot was abandoned (inf: never)",
     "theorem1_margin": "(T, n) N s/m, min eig of sym(K_r - M (c^-1)' c); >= 0 needed",
+    "safety_correction": "(T, n, 2) N, what the safety filter added to the "
+    "command (0 without one; force is the command plus this)",
+    "safety_status": "(T,) the safety filter's sample: 0 unchanged, 1 adjusted, "
+    "2 force limits relaxed to keep the distance (0 without a filter)",
 }
 
 
@@ -86,6 +90,8 @@ class Result:
     lyapunov: np.ndarray
     abandon_time: np.ndarray
     theorem1_margin: np.ndarray
+    safety_correction: np.ndarray
+    safety_status: np.ndarray
     scenario: str = ""
     # False when the run stopped early (a non-finite state or a runaway);
     # ``stop_reason`` then says when, which robot and which quantity.
@@ -106,7 +112,10 @@ class Result:
     @staticmethod
     def load(path) -> "Result":
         with np.load(path) as data:
-            fields = {k: data[k] for k in RESULT_ARRAYS}
+            fields = {k: data[k] for k in RESULT_ARRAYS if k in data.files}
+            # Files written before the safety filter existed.
+            fields.setdefault("safety_correction", np.zeros_like(fields["q"]))
+            fields.setdefault("safety_status", np.zeros_like(fields["t"]))
             return Result(
                 **fields,
                 scenario=str(data["scenario"]),
@@ -358,7 +367,28 @@ def _run(scenario, built, context, *, progress=None, realtime_rate=0.0, read=Non
     t = _log_times(scenario.duration, scenario.log_period)
     log = built.logger.FindLog(context)
     data = (read or _copies_telemetry)(built, log, t, h, sampled, watch.stop_times)
+    if built.safety_logger is not None:  # never in a batch
+        data = [
+            _with_safety(
+                built.safety_logger.FindLog(context),
+                data[0],
+                t,
+                h,
+                sampled,
+                watch.stop_times[0],
+            )
+        ]
     return t, data, watch.stop_reasons, detected
+
+
+def _with_safety(log, telemetry, t, h, sampled, stopped_at) -> np.ndarray:
+    """Returns ``telemetry`` (T, n, TELEMETRY_SIZE) with the safety
+    filter's telemetry (its log, SAFETY_TELEMETRY_SIZE per robot) after
+    it, held like the commands (the sample after t_k in sampled mode)."""
+    samples, rows = _log_rows(log, t, h, sampled, stopped_at)
+    rows = rows[: len(telemetry)] + int(sampled)
+    part = np.asarray(samples[rows]).reshape(len(rows), telemetry.shape[1], -1)
+    return np.concatenate([telemetry, part], axis=2)
 
 
 def _copies_telemetry(built, log, t, h, sampled, stop_times) -> list:
@@ -553,8 +583,16 @@ def analyze(scenario, t, telemetry, detected=None, record=True) -> Result:
             if name not in out:
                 out[name] = np.empty((len(t), *value.shape[1:]), value.dtype)
             out[name][block] = value
+    # The safety filter's columns, after TELEMETRY_SIZE, when it ran.
+    safety = telemetry[..., TELEMETRY_SIZE:]
+    correction = np.zeros_like(force)
+    status = np.zeros(len(t))
+    if safety.shape[-1]:
+        correction = safety[..., 0:2]
+        status = safety[..., 2].max(axis=1, initial=0.0)
     if scenario.robots.drive != "differential_drive":
-        out["force"], out["heading_torque"] = force, heading_torque[..., 0]
+        out["force"] = force + correction if safety.shape[-1] else force
+        out["heading_torque"] = heading_torque[..., 0]
     return Result(
         t=t,
         q=x[..., layout.POSITION],
@@ -568,6 +606,8 @@ def analyze(scenario, t, telemetry, detected=None, record=True) -> Result:
         mass_estimate=mass_estimate,
         mass=computed.mass,
         abandon_time=abandon_time,
+        safety_correction=correction,
+        safety_status=status,
         scenario=scenario_to_yaml(scenario) if record else "",
         **out,
     )

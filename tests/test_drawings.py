@@ -98,8 +98,9 @@ def test_bundled_scenarios_with_the_same_structure_share_their_files(
 ):
     files, shared = bundled_files
     # Gains and schedules do not show in a diagram: only the 20-robot point
-    # masses, the same with drawn masses and the 3-robot differential drives
-    # differ in structure.
+    # masses, the same with drawn masses, the 3-robot differential drives,
+    # the 4-robot crossing and the same with the safety filter differ in
+    # structure.
     assert shared == {
         "paper_nonsync": "paper_sync",
         "paper_malfunction": "paper_sync",
@@ -108,7 +109,13 @@ def test_bundled_scenarios_with_the_same_structure_share_their_files(
     }
     assert sorted(f.stem for f in files) == sorted(
         f"{name}{suffix}"
-        for name in ("paper_sync", "paper_study", "paper_triangle")
+        for name in (
+            "paper_sync",
+            "paper_study",
+            "paper_triangle",
+            "crossing",
+            "crossing_safe",
+        )
         for suffix in ("", "_robot", "_full", "_fleet")
     )
 

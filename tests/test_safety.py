@@ -87,3 +87,90 @@ def test_many_robots_every_pair_holds():
     i, j, a, b = safety.pair_constraints(q, v, mass, active, **GAINS)
     assert np.all(safety.slack(out.forces, mass, i, j, a, b) >= -1e-6 * (1 + abs(b)))
     assert np.all(safety.slack(forces, mass, i, j, a, b)[:1] < 0)
+
+
+def _run(name, *overrides):
+    from drake_formation.run import simulate
+    from drake_formation.scenario import load_scenario
+
+    return simulate(load_scenario(name=name, overrides=list(overrides)))
+
+
+def test_the_crossing_without_and_with_the_filter():
+    from drake_formation.analysis import metrics
+
+    unsafe = _run("crossing")
+    assert metrics.min_distance(unsafe.q) < 0.01  # m: they nearly touch
+    assert metrics.time_below(unsafe.t, unsafe.q, 0.3) > 0.1
+    assert not unsafe.safety_correction.any() and not unsafe.safety_status.any()
+    safe = _run("crossing_safe")
+    assert safe.complete
+    # Never closer than the radius, sampled at 5 ms (within 1 mm).
+    assert metrics.min_distance(safe.q) >= 0.3 - 1e-3
+    assert metrics.time_below(safe.t, safe.q, 0.3 - 1e-3) == 0.0
+    # ... and the formation converges after the crossing.
+    assert np.linalg.norm(safe.position_error[-1], axis=-1).max() < 1e-6
+    activity = metrics.safety_activity(safe)
+    assert activity["safety_active_time"] > 0.5 and activity["safety_relaxed_time"] == 0
+    # The applied force is the command plus the filter's change.
+    np.testing.assert_allclose(safe.force, safe.force_command + safe.safety_correction)
+    assert np.abs(safe.safety_correction).max() > 1.0
+
+
+def test_the_filter_runs_the_same_in_both_builds():
+    from drake_formation.run import RESULT_ARRAYS
+
+    fleet = _run("crossing_safe", "duration=1.5", "build=fleet")
+    per_robot = _run("crossing_safe", "duration=1.5", "build=per_robot")
+    assert fleet.safety_status.any()
+    for name in RESULT_ARRAYS:
+        np.testing.assert_array_equal(
+            getattr(fleet, name), getattr(per_robot, name), err_msg=name
+        )
+
+
+def test_without_a_radius_there_is_no_filter():
+    from drake_formation.build import build_diagram
+    from drake_formation.montecarlo import batch_problem
+    from drake_formation.scenario import load_scenario
+
+    for build in ("fleet", "per_robot"):
+        scenario = load_scenario(name="crossing", overrides=[f"build={build}"])
+        built = build_diagram(scenario)
+        assert built.safety is None and built.safety_logger is None
+        assert not built.diagram.HasSubsystemNamed("safety_filter")
+        safe = build_diagram(
+            load_scenario(name="crossing_safe", overrides=[f"build={build}"])
+        )
+        assert safe.diagram.HasSubsystemNamed("safety_filter")
+    assert "safety.min_distance" in batch_problem(load_scenario(name="crossing_safe"))
+
+
+def test_the_report_says_when_the_limits_were_dropped(capsys):
+    from drake_formation import cli
+
+    class Run:
+        t = np.arange(5) * 0.1
+        q = np.array([[[0.0, 0.0], [1.0, 0.0]]] * 5)
+        active = np.ones((5, 2))
+        safety_correction = np.zeros((5, 2, 2))
+        safety_status = np.array([0, 1, 2, 2, 0])
+
+    cli._safety_report(Run(), 0.5)
+    out, err = capsys.readouterr()
+    assert "changed the commands for 0.3 s" in out
+    assert "closer than safety.min_distance = 0.5 m for 0 s" in out
+    assert "for 0.2 s (first at t = 0.2 s)" in err and "\n" == err[-1]
+
+
+def test_results_written_before_the_filter_load_with_zeros(tmp_path):
+    from drake_formation.run import RESULT_ARRAYS, Result
+
+    result = _run("crossing", "duration=0.1")
+    arrays = {k: getattr(result, k) for k in RESULT_ARRAYS}
+    del arrays["safety_correction"], arrays["safety_status"]
+    path = tmp_path / "old.npz"
+    np.savez(path, **arrays, scenario=np.array(""), complete=True, stop_reason="")
+    old = Result.load(path)
+    assert old.safety_correction.shape == result.q.shape
+    assert not old.safety_correction.any() and old.safety_status.shape == result.t.shape

@@ -368,9 +368,28 @@ BAD_INPUTS = [
         "robots: {max_force: 5}\ncontroller: {anti_windup_gain: -1}",
         ["controller.anti_windup_gain", "-1.0"],
     ),
+    ("safety: {min_distance: -0.1}", ["safety.min_distance", "-0.1"]),
+    ("safety: {min_distance: 0.1, gain: 0}", ["safety.gain", "0.0"]),
+    (
+        "safety: {min_distance: 0.5}",
+        ["safety.min_distance must be <= 0.3128", "robots 9 and 10", "got 0.5"],
+    ),
+    (
+        "robots: {drive: differential_drive}\nsafety: {min_distance: 0.1}",
+        ["safety.min_distance > 0 needs robots.drive: point_mass"],
+    ),
+    (
+        "controller: {mode: continuous}\nsafety: {min_distance: 0.1}",
+        ["safety.min_distance > 0 needs controller.mode: sampled"],
+    ),
+    (
+        "robots: {count: 3, initial_position: [[0, 0], [0.05, 0], [1, 1]]}\n"
+        "safety: {min_distance: 0.1}",
+        ["robots 0 and 1 in robots.initial_position", "0.1"],
+    ),
     (
         "controller: {anti_windup: conditional}",
-        ["controller.anti_windup = conditional", "robots.max_force", "[]"],
+        ["controller.anti_windup = conditional", "robots.max_force or safety", "[]"],
     ),
 ]
 

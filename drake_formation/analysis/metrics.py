@@ -102,13 +102,20 @@ def min_distance(q, active=None) -> float:
 def _min_distances(q, active) -> np.ndarray:
     """(B,) smallest distances (m) of B samples' robots q (B, T, n, 2)
     (active: (B, T, n) or None)."""
+    # The square root of the smallest square is the smallest distance, to
+    # the last bit.
+    return np.sqrt(_closest_squares(q, active).min(axis=1, initial=np.inf))
+
+
+def _closest_squares(q, active) -> np.ndarray:
+    """(B, T) smallest squared distance (m^2) between two (active) robots of
+    B samples q (B, T, n, 2) at each time (inf: fewer than two)."""
     n = q.shape[2]
+    out = np.full(q.shape[:2], np.inf)
     if n < 2:
-        return np.full(q.shape[0], np.inf)
+        return out
     i, j = np.triu_indices(n, k=1)
-    best = np.full(q.shape[0], np.inf)
-    # Chunks of times keep the (B, T, pairs) array small; the square root
-    # of the smallest square is the smallest distance, to the last bit.
+    # Chunks of times keep the (B, T, pairs) array small.
     step = max(1, 2_000_000 // (len(i) * q.shape[0]))
     for start in range(0, q.shape[1], step):
         block = q[:, start : start + step]
@@ -118,8 +125,37 @@ def _min_distances(q, active) -> np.ndarray:
         if active is not None:
             a = active[:, start : start + step] > 0
             d2 = np.where(a[:, :, i] & a[:, :, j], d2, np.inf)
-        best = np.minimum(best, d2.min(axis=(1, 2), initial=np.inf))
-    return np.sqrt(best)
+        out[:, start : start + step] = d2.min(axis=2)
+    return out
+
+
+def time_below(t, q, radius: float, active=None) -> float:
+    """Returns how long (s) some two (active) robots were closer than
+    ``radius`` (m): the log periods (t (T,), s) that begin at a sample of
+    q (T, n, 2) at which they were."""
+    q = np.asarray(q)
+    closest = _closest_squares(
+        q[None], None if active is None else np.asarray(active)[None]
+    )[0]
+    below = np.sqrt(closest[:-1]) < radius
+    if len(t) < 2:
+        return 0.0
+    return float(np.count_nonzero(below) * (t[1] - t[0]))
+
+
+def safety_activity(result) -> dict:
+    """Returns the safety filter's activity in a run: how long it changed
+    the commands (s), how long it had to drop the force limits (s), and its
+    largest change of a force (N); zeros without a filter. A sample's
+    status holds over the log period that begins at it."""
+    period = float(result.t[1] - result.t[0]) if len(result.t) > 1 else 0.0
+    change = np.linalg.norm(result.safety_correction, axis=-1)
+    status = np.asarray(result.safety_status)[:-1]
+    return {
+        "safety_active_time": float(np.count_nonzero(status > 0)) * period,
+        "safety_relaxed_time": float(np.count_nonzero(status > 1)) * period,
+        "max_safety_correction": float(change.max(initial=0.0)),
+    }
 
 
 def sample_metrics(result, band: float) -> dict:

@@ -71,6 +71,7 @@ __all__ = [
     "Network",
     "Planner",
     "Robots",
+    "Safety",
     "Scenario",
     "Uncertainty",
     "default_simulator_config",
@@ -270,6 +271,22 @@ class Measurement:
 
 
 @dataclasses.dataclass
+class Safety:
+    """A collision-safety filter between the synchronous controllers and
+    the plants (drake_formation.model.safety): the smallest change of the
+    commanded forces that keeps every pair of active robots at least
+    ``min_distance`` apart. Point masses, sampled mode."""
+
+    # The smallest distance between two robots' centres, m; 0 turns the
+    # filter off.
+    min_distance: float = 0.0
+    # lambda of the barrier h'' + 2 lambda h' + lambda^2 h >= 0, 1/s: how
+    # fast robots may close in on the radius (high: the barrier binds late;
+    # low: it brakes early, from afar).
+    gain: float = 20.0
+
+
+@dataclasses.dataclass
 class Uncertainty:
     """What a Monte Carlo study draws for each sample (drake_formation.montecarlo).
 
@@ -348,6 +365,8 @@ class Scenario:
     measurement: Measurement = dataclasses.field(default_factory=Measurement)
     # Delays and dropped links between neighbours.
     network: Network = dataclasses.field(default_factory=Network)
+    # The collision-safety filter (off unless safety.min_distance > 0).
+    safety: Safety = dataclasses.field(default_factory=Safety)
     # A robot farther than this from its desired position stops the run as a
     # runaway (the result is written, marked incomplete), m.
     runaway_position_error: float = 100.0

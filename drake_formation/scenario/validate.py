@@ -221,14 +221,50 @@ def _validate_anti_windup(scenario) -> None:
     controller = scenario.controller
     _check_choice("controller.anti_windup", controller.anti_windup, ANTI_WINDUP)
     _check_positive("controller.anti_windup_gain", controller.anti_windup_gain)
-    if controller.anti_windup != "none" and not np.any(
-        np.isfinite(scenario.max_forces())
+    clipped = np.any(np.isfinite(scenario.max_forces()))
+    if controller.anti_windup != "none" and not clipped:
+        if not scenario.safety.min_distance > 0:
+            raise ScenarioError(
+                f"controller.anti_windup = {controller.anti_windup} needs "
+                "robots.max_force or safety.min_distance (without either "
+                "nothing is clipped), got robots.max_force = "
+                f"{show(scenario.robots.max_force)}"
+            )
+
+
+def _validate_safety(scenario) -> None:
+    safety = scenario.safety
+    _check_nonnegative("safety.min_distance", safety.min_distance)
+    _check_positive("safety.gain", safety.gain)
+    radius = safety.min_distance
+    if radius == 0:
+        return
+    for path, value, needed in (
+        ("robots.drive", scenario.robots.drive, "point_mass"),
+        ("controller.mode", scenario.controller.mode, "sampled"),
     ):
-        raise ScenarioError(
-            f"controller.anti_windup = {controller.anti_windup} needs "
-            "robots.max_force (without a force limit nothing is clipped), got "
-            f"robots.max_force = {show(scenario.robots.max_force)}"
-        )
+        if value != needed:
+            raise ScenarioError(
+                f"safety.min_distance > 0 needs {path}: {needed}, got {value!r}"
+            )
+    from drake_formation.model.formation import make_formation
+
+    n = scenario.robots.count
+    # Only the positions: a coupling singular at t = 0 is check_scenario's.
+    with np.errstate(all="ignore"):
+        desired = make_formation(scenario.formation, n).reference(0.0).q_desired
+    starts = {"the desired positions at t = 0": desired}
+    if scenario.initial_positions() is not None:
+        starts["robots.initial_position"] = scenario.initial_positions()
+    for what, q in starts.items():
+        i, j = np.triu_indices(n, k=1)
+        distance = np.linalg.norm(q[i] - q[j], axis=1)
+        if len(distance) and distance.min() < radius:
+            k = int(np.argmin(distance))
+            raise ScenarioError(
+                f"safety.min_distance must be <= {distance[k]:.6g} m, the "
+                f"distance of robots {i[k]} and {j[k]} in {what}, got {radius!r}"
+            )
 
 
 def _validate_network(scenario) -> None:
@@ -403,6 +439,7 @@ def validate(scenario: Scenario) -> None:
     _check_choice("build", scenario.build, BUILDS)
     _check_positive("runaway_position_error", scenario.runaway_position_error)
     _validate_network(scenario)
+    _validate_safety(scenario)
     _check_nonnegative(
         "measurement.position_noise", scenario.measurement.position_noise
     )

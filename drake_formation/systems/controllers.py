@@ -236,6 +236,18 @@ class _SyncControllerBase(_common.Parameterized):
                 "sync_error", sync_error
             )
 
+    def _declare_applied(self, count: int) -> None:
+        """Declares the ``applied_force`` input (2 per robot, N): what a
+        safety filter makes of the last sample's ``force`` (sampled mode),
+        whose change the anti-windup counts as clipped."""
+        if self._mode != "sampled":
+            raise ValueError("applied_force (a safety filter) needs mode sampled")
+        self._applied_port = self.DeclareVectorInputPort("applied_force", 2 * count)
+
+    def get_applied_force_input_port(self):
+        """The ``applied_force`` input, or None (no safety filter)."""
+        return getattr(self, "_applied_port", None)
+
     def _continuous_slice_port(self, name, index):
         return self.DeclareVectorOutputPort(
             name,
@@ -325,6 +337,14 @@ class _SyncControllerBase(_common.Parameterized):
             applied = commanded
             if limit is not None:
                 applied = law.saturate_terms(commanded, limit)
+            port = getattr(self, "_applied_port", None)
+            if port is not None:
+                # What the safety filter took off the last sample's force
+                # (group 0, before this update) counts as clipped too.
+                fields = self._as.fields
+                delivered = fields(port.Eval(context), 2)
+                last = fields(self._as.group(context.get_discrete_state(), 0), 2)
+                applied = tuple(applied[k] + delivered[k] - last[k] for k in (0, 1))
             rate, held_rate = law.integral_rate_terms(
                 terms.integral_rate,
                 commanded,
@@ -451,6 +471,7 @@ class _SyncController(_SyncControllerBase):
         - neighbor_reference_next
         - measurement_noise
         - draws (with drawn_gains)
+        - applied_force (with filtered)
         output_ports:
         - force
         - integral
@@ -486,6 +507,8 @@ class _SyncController(_SyncControllerBase):
             None: no limit.
         drawn_gains: whether a ``draws`` input (systems.uncertainty)
             replaces the gains it draws.
+        filtered: whether an ``applied_force`` input (a safety filter's
+            output) tells the anti-windup what reached the robots.
 
     Every argument is keyword-only; ``options`` are those of
     :class:`_SyncControllerBase` (unknown names raise TypeError).
@@ -494,7 +517,13 @@ class _SyncController(_SyncControllerBase):
     _one_robot = True
 
     def _declare(
-        self, *, link_next: float, link_prev: float, drawn_gains=False, **options
+        self,
+        *,
+        link_next: float,
+        link_prev: float,
+        drawn_gains=False,
+        filtered=False,
+        **options,
     ):
         self._declare_base(
             count=1, link_next=[link_next], link_prev=[link_prev], **options
@@ -519,6 +548,8 @@ class _SyncController(_SyncControllerBase):
         )
         if drawn_gains:
             self._declare_draws(self._count)
+        if filtered:
+            self._declare_applied(self._count)
 
     def get_state_input_port(self):
         return self._state_port
@@ -569,6 +600,7 @@ class _FleetSyncController(_SyncControllerBase):
         - neighbor_reference
         - measurement_noise
         - draws (with drawn_gains)
+        - applied_force (with filtered)
         output_ports:
         - force
         - integral
@@ -595,7 +627,14 @@ class _FleetSyncController(_SyncControllerBase):
     """
 
     def _declare(
-        self, *, count: int, link_next, drawn_gains=False, block=None, **options
+        self,
+        *,
+        count: int,
+        link_next,
+        drawn_gains=False,
+        block=None,
+        filtered=False,
+        **options,
     ):
         link_next = np.asarray(link_next, dtype=float)
         self._block = block
@@ -623,6 +662,8 @@ class _FleetSyncController(_SyncControllerBase):
         )
         if drawn_gains:
             self._declare_draws(self._count)
+        if filtered:
+            self._declare_applied(self._count)
 
     def get_state_input_port(self):
         return self._state_port

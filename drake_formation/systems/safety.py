@@ -1,0 +1,169 @@
+"""The collision-safety filter between the synchronous controllers and the
+plants (the filter itself: drake_formation.model.safety)."""
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from drake_formation.model import safety
+from drake_formation.systems import _common, layout
+
+# The filter's telemetry per robot: [F - F_commanded (2, N), status (1)].
+SAFETY_TELEMETRY_SIZE = 3
+
+
+class SafetyFilter(LeafSystem):
+    """The smallest change of the commanded forces that keeps every pair of
+    active robots ``min_distance`` apart (docs/equations.md, section 11.12).
+
+    .. pydrake_system::
+
+        name: SafetyFilter
+        input_ports:
+        - state (or state_<i> per robot)
+        - force_command (or force_command_<i> per robot)
+        - reference
+        output_ports:
+        - force (or force_<i> per robot)
+        - safety_telemetry
+
+    A periodic update at t_k = k h samples the robots' states; at t_k the
+    controllers' commands change too, so ``force`` over [t_k, t_k + h) is
+    ``model.safety.safe_forces`` of the states at t_k and the commands
+    computed at t_k (computed once per sample, as the commands are held).
+    The robots' masses are the ones the controllers assume; ``active`` is
+    the planner's (``reference``, every robot's, layout.REFERENCE_SIZE
+    each). ``safety_telemetry`` is, per robot, the change of the force
+    (N, 2) and the sample's status (model.safety: 0 unchanged, 1 adjusted,
+    2 force limits relaxed). Double only (a QP per sample).
+
+    Args:
+        count: robots.
+        period: h, s.
+        mass: the masses the filter assumes, (count,) kg.
+        max_force: force limits, (count,) N (inf: none).
+        min_distance: D, m.
+        gain: lambda, 1/s.
+        initial_state: the robots' states until the first sample, (count, 6).
+        per_robot: one state, command and force port per robot (the
+            per-robot build) or one for all (the fleet build).
+    """
+
+    def __init__(
+        self,
+        *,
+        count,
+        period,
+        mass,
+        max_force,
+        min_distance,
+        gain,
+        initial_state,
+        per_robot=False,
+    ):
+        super().__init__()
+        self._count = n = int(count)
+        self._mass = np.broadcast_to(np.asarray(mass, dtype=float), (n,)).copy()
+        self._limit = np.broadcast_to(np.asarray(max_force, dtype=float), (n,)).copy()
+        self._settings = dict(min_distance=float(min_distance), gain=float(gain))
+        state, force = layout.STATE_SIZE, 2
+        if per_robot:
+            self._state_ports = [
+                self.DeclareVectorInputPort(f"state_{i}", state) for i in range(n)
+            ]
+            self._command_ports = [
+                self.DeclareVectorInputPort(f"force_command_{i}", force)
+                for i in range(n)
+            ]
+        else:
+            self._state_ports = [self.DeclareVectorInputPort("state", state * n)]
+            self._command_ports = [
+                self.DeclareVectorInputPort("force_command", force * n)
+            ]
+        self._reference_port = self.DeclareVectorInputPort(
+            "reference", layout.REFERENCE_SIZE * n
+        )
+        x0 = np.asarray(initial_state, dtype=float).reshape(n * state)
+        self._sampled = self.DeclareDiscreteState(x0)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._sample)
+        self._filtered = _common.declare_cache(
+            self,
+            "filtered_forces",
+            self._calc_filtered,
+            {
+                self.xd_ticket(),
+                *(port.ticket() for port in self._command_ports),
+                self._reference_port.ticket(),
+            },
+        )
+        ticket = {self._filtered.ticket()}
+        if per_robot:
+            self._force_ports = [
+                self.DeclareVectorOutputPort(
+                    f"force_{i}",
+                    force,
+                    lambda c, o, i=i: o.SetFromVector(self._filtered.Eval(c).forces[i]),
+                    prerequisites_of_calc=ticket,
+                )
+                for i in range(n)
+            ]
+        else:
+            self._force_ports = [
+                self.DeclareVectorOutputPort(
+                    "force",
+                    force * n,
+                    lambda c, o: o.SetFromVector(self._filtered.Eval(c).forces.ravel()),
+                    prerequisites_of_calc=ticket,
+                )
+            ]
+        self._telemetry_port = self.DeclareVectorOutputPort(
+            "safety_telemetry",
+            SAFETY_TELEMETRY_SIZE * n,
+            self._calc_telemetry,
+            prerequisites_of_calc=ticket,
+        )
+
+    def get_state_input_port(self, robot: int = 0):
+        return self._state_ports[robot]
+
+    def get_force_command_input_port(self, robot: int = 0):
+        return self._command_ports[robot]
+
+    def get_reference_input_port(self):
+        return self._reference_port
+
+    def get_force_output_port(self, robot: int = 0):
+        return self._force_ports[robot]
+
+    def get_safety_telemetry_output_port(self):
+        return self._telemetry_port
+
+    def _sample(self, context, discrete_state):
+        states = [port.Eval(context) for port in self._state_ports]
+        discrete_state.set_value(0, np.concatenate(states))
+
+    def _commands(self, context) -> np.ndarray:
+        return np.concatenate(
+            [port.Eval(context) for port in self._command_ports]
+        ).reshape(self._count, 2)
+
+    def _calc_filtered(self, context, value):
+        x = context.get_discrete_state(0).value().reshape(self._count, -1)
+        reference = self._reference_port.Eval(context).reshape(self._count, -1)
+        commands = self._commands(context)
+        value.set_value(
+            safety.safe_forces(
+                x[:, layout.POSITION],
+                x[:, layout.VELOCITY],
+                commands,
+                self._mass,
+                reference[:, layout.ACTIVE],
+                max_force=self._limit,
+                **self._settings,
+            )
+        )
+
+    def _calc_telemetry(self, context, output):
+        filtered = self._filtered.Eval(context)
+        change = filtered.forces - self._commands(context)
+        status = np.full((self._count, 1), float(filtered.status))
+        output.SetFromVector(np.hstack([change, status]).ravel())
