@@ -130,9 +130,10 @@ def _add_vehicle(
     (count, 6)) and the heading controller (its inertia estimate) of one
     robot or a fleet that ``sync`` drives and wires them. ``robots`` and
     ``ctrl`` are the scenario's ``robots`` and ``controller`` sections;
-    ``values`` the robots' numbers; with ``filtered`` the plant's force
-    input is left for a safety filter. Returns (plant, heading controller,
-    wheel torque map or None)."""
+    ``values`` the robots' numbers; with ``filtered`` the plant's and the
+    heading controller's force inputs are left for a safety filter's
+    output. Returns (plant, heading controller, wheel torque map or
+    None)."""
     heading = builder.AddNamedSystem(
         "heading_controller",
         HeadingController(
@@ -202,7 +203,8 @@ def _add_vehicle(
     state = plant.get_state_output_port()
     builder.Connect(state, sync.get_state_input_port())
     builder.Connect(state, heading.get_state_input_port())
-    builder.Connect(sync.get_force_output_port(), heading.get_force_input_port())
+    if not filtered:
+        builder.Connect(sync.get_force_output_port(), heading.get_force_input_port())
     builder.Connect(
         sync.get_reference_velocity_output_port(),
         heading.get_reference_velocity_input_port(),
@@ -300,6 +302,7 @@ def make_robot(
         builder.ExportOutput(sync.get_force_output_port(), "force_command")
         force = builder.ExportInput(plant.get_force_input_port(), "force")
         builder.ConnectInput(force, sync.get_applied_force_input_port())
+        builder.ConnectInput(force, heading.get_force_input_port())
     reference = builder.ExportInput(sync.get_reference_input_port(), "reference")
     builder.ConnectInput(reference, heading.get_reference_input_port())
     builder.ExportInput(
@@ -1011,9 +1014,11 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
             ],
             log,
         )
-        builder.Connect(
-            filter_.get_force_output_port(), sync.get_applied_force_input_port()
-        )
+        for port in (
+            sync.get_applied_force_input_port(),
+            heading.get_force_input_port(),
+        ):
+            builder.Connect(filter_.get_force_output_port(), port)
     return Formation(
         planner=planner,
         robots=[],

@@ -346,14 +346,15 @@ class _Progress:
 
 
 def _safety_report(result, radius: float) -> None:
+    # Every robot counts: to the filter an abandoned one is an obstacle.
     activity = metrics.safety_activity(result)
     print(
         f"safety filter: changed the commands for "
         f"{activity['safety_active_time']:.4g} s (largest change "
         f"{activity['max_safety_correction']:.4g} N); closest robots "
-        f"{metrics.min_distance(result.q, result.active):.4g} m, closer than "
+        f"{metrics.min_distance(result.q):.4g} m, closer than "
         f"safety.min_distance = {radius:g} m for "
-        f"{metrics.time_below(result.t, result.q, radius, result.active):.4g} s"
+        f"{metrics.time_below(result.t, result.q, radius):.4g} s"
     )
     if activity["safety_relaxed_time"] > 0:
         status = zip(result.t, result.safety_status, strict=True)

@@ -112,8 +112,11 @@ class Result:
     @staticmethod
     def load(path) -> "Result":
         with np.load(path) as data:
-            fields = {k: data[k] for k in RESULT_ARRAYS if k in data.files}
-            # Files written before the safety filter existed.
+            # Files written before the safety filter existed lack its two.
+            newer = ("safety_correction", "safety_status")
+            fields = {
+                k: data[k] for k in RESULT_ARRAYS if k in data.files or k not in newer
+            }
             fields.setdefault("safety_correction", np.zeros_like(fields["q"]))
             fields.setdefault("safety_status", np.zeros_like(fields["t"]))
             return Result(
@@ -340,6 +343,8 @@ def _run(scenario, built, context, *, progress=None, realtime_rate=0.0, read=Non
     samples = math.ceil(end / h - 1e-9)
     # Room for every sample at once: a growing log would copy itself.
     built.logger.FindMutableLog(context).Reserve(samples + 2)
+    if built.safety_logger is not None:
+        built.safety_logger.FindMutableLog(context).Reserve(samples + 2)
     chunks = np.unique(np.round(np.linspace(0, samples, min(100, samples) + 1)))
     # A diverging run overflows before the monitor sees it; the monitor
     # reports it (time, robot, quantity), so NumPy's warnings are noise here.

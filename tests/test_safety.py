@@ -47,12 +47,21 @@ def test_closing_robots_are_braked_as_little_as_possible():
     np.testing.assert_allclose(out.forces[:, 1], 0.0, atol=1e-8)
 
 
-def test_inactive_robots_keep_their_force_and_impose_nothing():
+def test_robots_that_cannot_move_keep_their_force_and_are_obstacles():
+    # Robot 1 is abandoned (or its actuator dead) but still there: robot 0
+    # alone must stop short of it; nothing is asked of robot 1.
     q, v, mass, _ = _head_on()
     forces = np.array([[0.0, 0.0], [0.7, 0.0]])
-    out = safety.safe_forces(q, v, forces, mass, np.array([1.0, 0.0]), **GAINS)
-    assert out.status == safety.UNCHANGED
-    np.testing.assert_array_equal(out.forces, forces)
+    movable = np.array([1.0, 0.0])
+    out = safety.safe_forces(q, v, forces, mass, movable, **GAINS)
+    assert out.status == safety.ADJUSTED
+    np.testing.assert_array_equal(out.forces[1], forces[1])
+    i, j, a, b = safety.pair_constraints(q, v, mass, movable, **GAINS)
+    assert safety.slack(out.forces, mass, i, j, a, b)[0] >= -1e-6
+    assert out.forces[0, 0] < -1.0  # braking hard, alone
+    # Two robots that cannot move: no pair, nothing to do.
+    both = safety.safe_forces(q, v, forces, mass, np.zeros(2), **GAINS)
+    assert both.status == safety.UNCHANGED
 
 
 def test_force_limits_hold_where_they_can_and_are_dropped_where_not():
@@ -174,3 +183,26 @@ def test_results_written_before_the_filter_load_with_zeros(tmp_path):
     old = Result.load(path)
     assert old.safety_correction.shape == result.q.shape
     assert not old.safety_correction.any() and old.safety_status.shape == result.t.shape
+
+
+def test_the_plant_gets_the_filtered_force_once_per_sample(monkeypatch):
+    from drake_formation.systems import safety as filter_system
+
+    calls = []
+    solve = safety.safe_forces
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(filter_system.safety, "safe_forces", counted)
+    result = _run("crossing_safe", "duration=0.5")
+    # One solution per control sample (101), not one per integrator stage.
+    assert len(result.t) <= len(calls) <= len(result.t) + 3
+    # The velocities change by F / m over each held sample: F is the
+    # filtered force, not the command (which differs by up to kN here).
+    h = result.t[1] - result.t[0]
+    mass = np.array([1.0, 1.2, 1.4, 1.6])[:, None]
+    rate = np.diff(result.v, axis=0) / h
+    np.testing.assert_allclose(rate, result.force[:-1] / mass, rtol=1e-9, atol=1e-6)
+    assert np.abs(result.force_command[:-1] / mass - rate).max() > 10.0

@@ -366,7 +366,8 @@ def integral_rate_terms(
       d = applied - commanded (which points inward);
     - ``back_calculation``: w' = s + gain / (K_r Lambda beta) c d while
       clipped, which makes the clipped excess decay at ``gain`` (1/s)
-      through w (no correction where K_r Lambda beta = 0: w is then not in
+      through w (at gain times the actuator gain g, which scales the
+      command; no correction where K_r Lambda beta = 0: w is then not in
       the law), else w' = s + gain H.
 
     H' = s - w' in both, so that w + H integrates s: the ring's sum of

@@ -24,10 +24,11 @@ import numpy as np
 # Filter status of a sample (safe_forces).
 UNCHANGED, ADJUSTED, LIMITS_RELAXED = 0, 1, 2
 
-# The constraint's slack (m^2/s^2) below which a pair enters the QP: pairs
-# that the commanded forces satisfy by more cannot bind nearby.
+# The constraint's slack (m^2/s^2) below which a pair enters the first QP;
+# pairs its solution breaks join the next.
 NEAR = 1e-9
-# Rounds of adding the pairs the last solution violates, at most.
+# Rounds of adding the pairs the last solution breaks, after which one QP
+# takes every pair.
 ROUNDS = 20
 
 
@@ -40,16 +41,19 @@ class Filtered(typing.NamedTuple):
     status: int
 
 
-def pair_constraints(q, v, mass, active, *, min_distance, gain):
-    """Returns (i, j, a, b) of every pair i < j of active robots: the
-    constraint a . (F_i / m_i - F_j / m_j) >= b of the module docstring,
-    a (pairs, 2) in m and b (pairs,) in m^2/s^2, for positions q and
-    velocities v (n, 2), masses (n,) kg, ``min_distance`` D (m) and
-    ``gain`` lambda (1/s)."""
+def pair_constraints(q, v, mass, movable, *, min_distance, gain):
+    """Returns (i, j, a, b) of every pair i < j of robots of which at least
+    one is ``movable`` (a robot that is not, such as an abandoned one or a
+    dead actuator, is still an obstacle): the constraint
+    a . (F_i / m_i - F_j / m_j) >= b of the module docstring, a (pairs, 2)
+    in m and b (pairs,) in m^2/s^2, for positions q and velocities v
+    (n, 2), masses (n,) kg, ``min_distance`` D (m) and ``gain`` lambda
+    (1/s)."""
     q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
-    robots = np.flatnonzero(np.asarray(active) > 0)
-    i, j = np.triu_indices(len(robots), k=1)
-    i, j = robots[i], robots[j]
+    movable = np.asarray(movable) > 0
+    i, j = np.triu_indices(len(q), k=1)
+    keep = movable[i] | movable[j]
+    i, j = i[keep], j[keep]
     p, dv = q[i] - q[j], v[i] - v[j]
     h = np.sum(p * p, axis=1) - min_distance**2
     h_dot = 2.0 * np.sum(p * dv, axis=1)
@@ -64,14 +68,15 @@ def slack(forces, mass, i, j, a, b):
 
 
 def safe_forces(
-    q, v, forces, mass, active, *, min_distance, gain, max_force=None
+    q, v, forces, mass, movable, *, min_distance, gain, max_force=None
 ) -> Filtered:
     """Returns the forces (n, 2), N, closest to ``forces`` in least squares
-    such that every pair of active robots satisfies its barrier constraint
-    (:func:`pair_constraints`) and each active robot |F_i| <= max_force_i
-    ((n,) N, inf or None: none); inactive robots keep their forces. The
-    commanded forces are returned as they are where they already satisfy
-    every constraint (status UNCHANGED)."""
+    such that every pair with a ``movable`` robot satisfies its barrier
+    constraint (:func:`pair_constraints`) and each movable robot
+    |F_i| <= max_force_i ((n,) N, inf or None: none); the others keep their
+    forces (constants in their pairs' constraints). The commanded forces are
+    returned as they are where they already satisfy every constraint
+    (status UNCHANGED)."""
     from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
     forces = np.asarray(forces, dtype=float)
@@ -79,26 +84,31 @@ def safe_forces(
     n = len(forces)
     limit = np.full(n, np.inf) if max_force is None else np.asarray(max_force)
     i, j, a, b = pair_constraints(
-        q, v, mass, active, min_distance=min_distance, gain=gain
+        q, v, mass, movable, min_distance=min_distance, gain=gain
     )
     if not len(i) or np.all(slack(forces, mass, i, j, a, b) >= 0.0):
         return Filtered(forces, UNCHANGED)
-    movable = np.flatnonzero(np.asarray(active) > 0)
-    column = {robot: k for k, robot in enumerate(movable)}
+    moving = np.flatnonzero(np.asarray(movable) > 0)
+    column = dict(zip(moving.tolist(), range(len(moving)), strict=True))
     solver = ClarabelSolver()
 
     def solve(pairs, limited):
         prog = MathematicalProgram()
-        x = prog.NewContinuousVariables(2 * len(movable), "F")
-        prog.AddQuadraticErrorCost(np.eye(len(x)), forces[movable].ravel(), x)
+        x = prog.NewContinuousVariables(2 * len(moving), "F")
+        prog.AddQuadraticErrorCost(np.eye(len(x)), forces[moving].ravel(), x)
         rows = np.zeros((len(pairs), len(x)))
+        lower = b[pairs].copy()
         for row, k in enumerate(pairs):
-            ci, cj = column[i[k]], column[j[k]]
-            rows[row, 2 * ci : 2 * ci + 2] += a[k] / mass[i[k]]
-            rows[row, 2 * cj : 2 * cj + 2] -= a[k] / mass[j[k]]
-        prog.AddLinearConstraint(rows, b[pairs], np.full(len(pairs), np.inf), x)
+            for robot, sign in ((i[k], 1.0), (j[k], -1.0)):
+                term = sign * a[k] / mass[robot]
+                if robot in column:
+                    c = column[robot]
+                    rows[row, 2 * c : 2 * c + 2] += term
+                else:  # a fixed force: a known part of the left side
+                    lower[row] -= term @ forces[robot]
+        prog.AddLinearConstraint(rows, lower, np.full(len(pairs), np.inf), x)
         if limited:
-            for k, robot in enumerate(movable):
+            for k, robot in enumerate(moving):
                 if np.isfinite(limit[robot]):
                     # (limit, F_x, F_y) in the Lorentz cone: |F| <= limit.
                     prog.AddLorentzConeConstraint(
@@ -110,26 +120,28 @@ def safe_forces(
         if not result.is_success():
             return None
         out = forces.copy()
-        out[movable] = result.GetSolution(x).reshape(-1, 2)
+        out[moving] = result.GetSolution(x).reshape(-1, 2)
         return out
 
-    limited = bool(np.any(np.isfinite(limit[movable])))
+    limited = bool(np.any(np.isfinite(limit[moving])))
     status = ADJUSTED
     pairs = np.flatnonzero(slack(forces, mass, i, j, a, b) < NEAR)
-    for _ in range(ROUNDS):
+    for round_ in range(ROUNDS + 1):
+        if round_ == ROUNDS:
+            pairs = np.arange(len(i))  # the last round takes every pair
         out = solve(pairs, limited)
         if out is None and limited:
             limited, status = False, LIMITS_RELAXED
             out = solve(pairs, limited)
         if out is None:
             raise RuntimeError(
-                "safety filter: the pair constraints have no solution "
-                f"({len(pairs)} pairs)"
+                f"safety filter: Clarabel found no forces for {len(pairs)} "
+                "pair constraints (robots that cannot move hemming one in?)"
             )
         # Pairs the solution breaks (beyond the solver's tolerance) join.
         broken = np.flatnonzero(slack(out, mass, i, j, a, b) < -1e-6 * (1 + abs(b)))
         broken = np.setdiff1d(broken, pairs)
         if not len(broken):
-            return Filtered(out, status)
+            break
         pairs = np.union1d(pairs, broken)
     return Filtered(out, status)

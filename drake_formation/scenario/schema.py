@@ -194,8 +194,8 @@ class Controller:
     # where integrating would push the command further out) or
     # back_calculation (the clipped excess flows back into w).
     anti_windup: str = "none"
-    # The back-calculation's rate, 1/s: the clipped excess decays this fast
-    # through w.
+    # 1/s: how fast back-calculation returns a clipped excess through w, and
+    # how fast both methods return what they held back once unclipped.
     anti_windup_gain: float = 10.0
 
 

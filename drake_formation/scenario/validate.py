@@ -429,7 +429,6 @@ def validate(scenario: Scenario) -> None:
     count = scenario.robots.count
     _validate_formation(scenario.formation, count)
     _validate_controller(scenario.controller, count, duration)
-    _validate_anti_windup(scenario)
     _validate_planner(scenario.planner, count, duration)
     _validate_simulator_config(scenario.simulator_config)
     _check_positive("log_period", scenario.log_period)
@@ -440,6 +439,7 @@ def validate(scenario: Scenario) -> None:
     _check_positive("runaway_position_error", scenario.runaway_position_error)
     _validate_network(scenario)
     _validate_safety(scenario)
+    _validate_anti_windup(scenario)
     _check_nonnegative(
         "measurement.position_noise", scenario.measurement.position_noise
     )

@@ -105,9 +105,14 @@ class _SyncControllerBase(_common.Parameterized):
     (``links_down``), it uses the last reading received; once that is older
     than ``link_timeout`` (or was never received) the neighbour is virtual.
 
+    With ``anti_windup``, a seventh group [H_k, H'_k] (2 per robot each)
+    holds what the integral held back (law.integral_rate_terms), and the
+    fifth group's first slot holds the rate w'_k actually integrated.
+
     Scalar types: double, AutoDiffXd, Expression. The link drops' timing
-    uses the float values of the hold ages; saturation (``max_force``) and
-    dropped links cannot be evaluated symbolically (their branches).
+    uses the float values of the hold ages; saturation (``max_force``),
+    anti-windup and dropped links cannot be evaluated symbolically (their
+    branches), and a diagram with a safety filter is double only.
 
     Subclasses declare the inputs and implement ``_readings``.
     """
@@ -500,7 +505,8 @@ class _SyncController(_SyncControllerBase):
         anti_windup: how the integral w treats a clipped command: ``none``
             (the paper's law), ``conditional`` or ``back_calculation``
             (``law.integral_rate_terms``).
-        anti_windup_gain: the back-calculation's rate, 1/s.
+        anti_windup_gain: k_a, 1/s: the back-calculation's rate, and the
+            rate at which both methods return what they held back.
         links_down: (0, side, start, end) per dropped link, side 0 for robot
             i-1 and 1 for i+1, times in s (sampled mode).
         link_timeout: longest hold of a dropped link's last reading, s;

@@ -26,15 +26,18 @@ class SafetyFilter(LeafSystem):
         - force (or force_<i> per robot)
         - safety_telemetry
 
-    A periodic update at t_k = k h samples the robots' states; at t_k the
-    controllers' commands change too, so ``force`` over [t_k, t_k + h) is
-    ``model.safety.safe_forces`` of the states at t_k and the commands
-    computed at t_k (computed once per sample, as the commands are held).
-    The robots' masses are the ones the controllers assume; ``active`` is
-    the planner's (``reference``, every robot's, layout.REFERENCE_SIZE
-    each). ``safety_telemetry`` is, per robot, the change of the force
-    (N, 2) and the sample's status (model.safety: 0 unchanged, 1 adjusted,
-    2 force limits relaxed). Double only (a QP per sample).
+    A periodic update at t_k = k h samples the robots' states and which of
+    them can move (active in the planner's ``reference`` with an actuator
+    gain > 0; layout.REFERENCE_SIZE per robot); at t_k the controllers'
+    commands change too, so ``force`` over [t_k, t_k + h) is
+    ``model.safety.safe_forces`` of what was sampled and the commands
+    computed at t_k, computed once per sample (it depends on nothing else).
+    A robot that cannot move keeps its command and is an obstacle to the
+    others. A partly failed actuator (0 < gain < 1) gets the filter's change
+    in full. The robots' masses are the ones the controllers assume.
+    ``safety_telemetry`` is, per robot, the change of the force (N, 2) and
+    the sample's status (model.safety: 0 unchanged, 1 adjusted, 2 force
+    limits relaxed). Double only (a QP per sample).
 
     Args:
         count: robots.
@@ -83,17 +86,14 @@ class SafetyFilter(LeafSystem):
             "reference", layout.REFERENCE_SIZE * n
         )
         x0 = np.asarray(initial_state, dtype=float).reshape(n * state)
-        self._sampled = self.DeclareDiscreteState(x0)
+        # The sample: the states, then who can move (1) or not (0).
+        self.DeclareDiscreteState(np.concatenate([x0, np.ones(n)]))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._sample)
         self._filtered = _common.declare_cache(
             self,
             "filtered_forces",
             self._calc_filtered,
-            {
-                self.xd_ticket(),
-                *(port.ticket() for port in self._command_ports),
-                self._reference_port.ticket(),
-            },
+            {self.xd_ticket(), *(port.ticket() for port in self._command_ports)},
         )
         ticket = {self._filtered.ticket()}
         if per_robot:
@@ -139,7 +139,11 @@ class SafetyFilter(LeafSystem):
 
     def _sample(self, context, discrete_state):
         states = [port.Eval(context) for port in self._state_ports]
-        discrete_state.set_value(0, np.concatenate(states))
+        reference = self._reference_port.Eval(context).reshape(self._count, -1)
+        movable = (reference[:, layout.ACTIVE] > 0) & (
+            reference[:, layout.ACTUATOR_GAIN] > 0
+        )
+        discrete_state.set_value(0, np.concatenate([*states, movable.astype(float)]))
 
     def _commands(self, context) -> np.ndarray:
         return np.concatenate(
@@ -147,16 +151,16 @@ class SafetyFilter(LeafSystem):
         ).reshape(self._count, 2)
 
     def _calc_filtered(self, context, value):
-        x = context.get_discrete_state(0).value().reshape(self._count, -1)
-        reference = self._reference_port.Eval(context).reshape(self._count, -1)
-        commands = self._commands(context)
+        n = self._count
+        sample = context.get_discrete_state(0).value()
+        x = sample[: layout.STATE_SIZE * n].reshape(n, -1)
         value.set_value(
             safety.safe_forces(
                 x[:, layout.POSITION],
                 x[:, layout.VELOCITY],
-                commands,
+                self._commands(context),
                 self._mass,
-                reference[:, layout.ACTIVE],
+                sample[layout.STATE_SIZE * n :],
                 max_force=self._limit,
                 **self._settings,
             )
