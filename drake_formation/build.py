@@ -816,23 +816,21 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
             _mux(builder, telemetry, "telemetry"),
             logger_period(scenario.controller, scenario.log_period),
         )
-    filter_, safety_logger = None, None
-    if scenario.safety.min_distance > 0:
-        filter_, safety_logger = _add_safety(
-            builder,
-            scenario,
-            planner,
-            x0,
-            [
-                (
-                    r.GetOutputPort("state"),
-                    r.GetOutputPort("force_command"),
-                    r.GetInputPort("force"),
-                )
-                for r in robots
-            ],
-            log,
-        )
+    filter_, safety_logger = _add_safety(
+        builder,
+        scenario,
+        planner,
+        x0,
+        lambda: [
+            (
+                r.GetOutputPort("state"),
+                r.GetOutputPort("force_command"),
+                r.GetInputPort("force"),
+            )
+            for r in robots
+        ],
+        log,
+    )
     return Formation(
         planner=planner,
         robots=robots,
@@ -858,9 +856,13 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
 
 
 def _add_safety(builder, scenario, planner, x0, wires, log):
-    """Adds the SafetyFilter between each (state output, force command
-    output, plant force input) of ``wires`` (one per robot, or one for the
-    fleet), and its logger with ``log``; returns (filter, logger or None)."""
+    """With ``safety.min_distance`` > 0, adds the SafetyFilter between each
+    (state output, force command output, plant force input) of ``wires()``
+    (one per robot, or one for the fleet), and its logger with ``log``;
+    returns (filter, logger or None), or (None, None) without a radius."""
+    if not scenario.safety.min_distance > 0:
+        return None, None
+    wires = wires()
     filter_ = builder.AddNamedSystem(
         "safety_filter",
         SafetyFilter(
@@ -998,22 +1000,21 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
         logger = _add_logger(
             builder, telemetry, logger_period(ctrl, scenario.log_period)
         )
-    filter_, safety_logger = None, None
-    if scenario.safety.min_distance > 0:
-        filter_, safety_logger = _add_safety(
-            builder,
-            scenario,
-            planner,
-            x0,
-            [
-                (
-                    plant.get_state_output_port(),
-                    sync.get_force_output_port(),
-                    plant.get_force_input_port(),
-                )
-            ],
-            log,
-        )
+    filter_, safety_logger = _add_safety(
+        builder,
+        scenario,
+        planner,
+        x0,
+        lambda: [
+            (
+                plant.get_state_output_port(),
+                sync.get_force_output_port(),
+                plant.get_force_input_port(),
+            )
+        ],
+        log,
+    )
+    if filter_ is not None:
         for port in (
             sync.get_applied_force_input_port(),
             heading.get_force_input_port(),

@@ -407,37 +407,34 @@ def _copies_telemetry(built, log, t, h, sampled, stop_times) -> list:
     return [
         complete[:, b * n : (b + 1) * n]
         if stopped_at is None
-        else _logged_telemetry(
-            built,
-            log,
-            t,
-            h,
-            sampled,
-            stopped_at=stopped_at,
-            robots=slice(b * n, (b + 1) * n),
-        )
+        else _stopped_telemetry(built, log, t, h, sampled, b, stopped_at)
         for b, stopped_at in enumerate(stop_times)
     ]
+
+
+def _stopped_telemetry(built, log, t, h, sampled, b, stopped_at) -> np.ndarray:
+    """Copy b's logged telemetry until it stopped at ``stopped_at`` (s)."""
+    n = built.count // built.copies
+    return _logged_telemetry(
+        built,
+        log,
+        t,
+        h,
+        sampled,
+        stopped_at=stopped_at,
+        robots=slice(b * n, (b + 1) * n),
+    )
 
 
 def _positions_or_telemetry(built, log, t, h, sampled, stop_times) -> list:
     """[every copy's logged positions (T, B n, 2), then per copy its logged
     telemetry if it stopped early (else None)]: what batch metrics read."""
-    n = built.count // built.copies
     samples, rows = _log_rows(log, t, h, sampled)
     state = built.telemetry_field(samples, "state", rows)
     return [state[..., layout.POSITION]] + [
         None
         if stopped_at is None
-        else _logged_telemetry(
-            built,
-            log,
-            t,
-            h,
-            sampled,
-            stopped_at=stopped_at,
-            robots=slice(b * n, (b + 1) * n),
-        )
+        else _stopped_telemetry(built, log, t, h, sampled, b, stopped_at)
         for b, stopped_at in enumerate(stop_times)
     ]
 
