@@ -277,9 +277,7 @@ def _run_batch(scenario, seeds, samples, built, progress, read=None):
         )
     context = built.diagram.CreateDefaultContext()
     built.uncertainty.set_sample_seeds(context, seeds)
-    t, data, reasons, _ = _run(
-        scenario, built, context, progress=progress, read=read or _copies_telemetry
-    )
+    t, data, reasons, _ = _run(scenario, built, context, progress=progress, read=read)
     return t, data, reasons
 
 

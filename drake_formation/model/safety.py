@@ -77,8 +77,6 @@ def safe_forces(
     forces (constants in their pairs' constraints). The commanded forces are
     returned as they are where they already satisfy every constraint
     (status UNCHANGED)."""
-    from pydrake.solvers import ClarabelSolver, MathematicalProgram
-
     forces = np.asarray(forces, dtype=float)
     mass = np.asarray(mass, dtype=float)
     n = len(forces)
@@ -88,6 +86,9 @@ def safe_forces(
     )
     if not len(i) or np.all(slack(forces, mass, i, j, a, b) >= 0.0):
         return Filtered(forces, UNCHANGED)
+    # Only a sample that needs a QP needs Drake's solvers.
+    from pydrake.solvers import ClarabelSolver, MathematicalProgram
+
     moving = np.flatnonzero(np.asarray(movable) > 0)
     column = dict(zip(moving.tolist(), range(len(moving)), strict=True))
     solver = ClarabelSolver()

@@ -282,7 +282,7 @@ class _SyncControllerBase(_common.Parameterized):
         """Returns the law's gains (keyword arguments of law.control_terms),
         the force limits (fields; None where none is finite), the link
         timeout (s, a float; read only where links drop) and the anti-windup
-        gain (fields, 1/s) in ``context``."""
+        gain (fields, 1/s; read only with anti-windup) in ``context``."""
         p = self._with_drawn_gains(context, self._as.parameters(context))
         part, fields = self._slices, self._as.fields
         gains = dict(
@@ -298,7 +298,10 @@ class _SyncControllerBase(_common.Parameterized):
         timeout = None
         if self._links_down:
             timeout = _common.as_float(p[part["link_timeout"]])[0]
-        return gains, limit, timeout, fields(p[part["anti_windup_gain"]], 1)[0]
+        anti_windup_gain = None
+        if self._anti_windup != "none":
+            anti_windup_gain = fields(p[part["anti_windup_gain"]], 1)[0]
+        return gains, limit, timeout, anti_windup_gain
 
     def _readings(self, context):
         """Returns (ref, x, ref_prev, x_prev, ref_next, x_next): the robots'
@@ -307,9 +310,10 @@ class _SyncControllerBase(_common.Parameterized):
         raise NotImplementedError
 
     def _evaluate(self, context, w, mass_estimate, previous=None, held=None):
-        """Returns (law.ControlTerms of pairs, actuator gains, the network's
-        new hold state or None, the force limits or None, H' (pairs) or
-        None). ``previous`` is the last sample's fifth state group (sampled
+        """Returns (law.ControlTerms of pairs, the force the actuators
+        deliver (a pair: the law's times the actuator gain, saturated at
+        the force limits), the network's new hold state or None, H' (pairs)
+        or None). ``previous`` is the last sample's fifth state group (sampled
         mode), whose hold the links update; ``held`` is H (pairs) with
         anti-windup, whose rate is then H' and the terms' integral rate
         w' (law.integral_rate_terms)."""
@@ -336,20 +340,21 @@ class _SyncControllerBase(_common.Parameterized):
             gains,
         )
         gain = ref[layout.ACTUATOR_GAIN]
+        commanded = (gain * terms.force[0], gain * terms.force[1])
+        delivered = commanded
+        if limit is not None:
+            delivered = law.saturate_terms(commanded, limit)
         held_rate = None
         if held is not None:
-            commanded = (gain * terms.force[0], gain * terms.force[1])
-            applied = commanded
-            if limit is not None:
-                applied = law.saturate_terms(commanded, limit)
+            applied = delivered
             port = getattr(self, "_applied_port", None)
             if port is not None:
                 # What the safety filter took off the last sample's force
                 # (group 0, before this update) counts as clipped too.
                 fields = self._as.fields
-                delivered = fields(port.Eval(context), 2)
+                filtered = fields(port.Eval(context), 2)
                 last = fields(self._as.group(context.get_discrete_state(), 0), 2)
-                applied = tuple(applied[k] + delivered[k] - last[k] for k in (0, 1))
+                applied = tuple(applied[k] + filtered[k] - last[k] for k in (0, 1))
             rate, held_rate = law.integral_rate_terms(
                 terms.integral_rate,
                 commanded,
@@ -363,7 +368,7 @@ class _SyncControllerBase(_common.Parameterized):
                 Lambda=gains["Lambda"],
             )
             terms = terms._replace(integral_rate=rate)
-        return terms, gain, hold, limit, held_rate
+        return terms, delivered, hold, held_rate
 
     def _hold(self, t, previous, readings, references, timeout):
         """Applies dropped links at t: held readings, virtual neighbours."""
@@ -387,14 +392,6 @@ class _SyncControllerBase(_common.Parameterized):
             refs.append(self._as.unrows(ref))
         return used, refs, np.concatenate([*held, age.ravel()])
 
-    def _applied(self, gain, force, limit):
-        """The force the actuators deliver: the law's, times the actuator
-        gain, saturated at ``limit`` (None: none); one vector."""
-        force = (gain * force[0], gain * force[1])
-        if limit is not None:
-            force = law.saturate_terms(force, limit)
-        return self._as.pack(*force)
-
     def _velocity(self, terms):
         return self._as.pack(*terms.velocity, *terms.velocity_rate)
 
@@ -403,19 +400,18 @@ class _SyncControllerBase(_common.Parameterized):
         xc = context.get_continuous_state_vector().CopyToVector()
         n, fields = self._count, self._as.fields
         held = fields(xc[4 * n :], 2) if self._anti_windup != "none" else None
-        terms, gain, _, limit, held_rate = self._evaluate(
+        terms, delivered, _, held_rate = self._evaluate(
             context, fields(xc[0 : 2 * n], 2), fields(xc[2 * n : 4 * n], 2), held=held
         )
-        value.set_value((terms, gain, limit, held_rate))
+        value.set_value((terms, delivered, held_rate))
 
     def _calc_continuous_force(self, context, output):
-        terms, gain, limit, _ = self._terms.Eval(context)
-        output.SetFromVector(self._applied(gain, terms.force, limit))
+        output.SetFromVector(self._as.pack(*self._terms.Eval(context)[1]))
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         if self._mode != "continuous":
             return  # Drake calls this for the empty state of a sampled system.
-        terms, _, _, held_rate = self._terms.Eval(context)
+        terms, _, held_rate = self._terms.Eval(context)
         pack = self._as.pack
         held = [] if held_rate is None else [pack(*held_rate)]
         derivatives.get_mutable_vector().SetFromVector(
@@ -438,9 +434,7 @@ class _SyncControllerBase(_common.Parameterized):
             last = group(values, 6)
             held, held_rate = fields(last[: 2 * n], 2), fields(last[2 * n :], 2)
             held = [held[0] + h * held_rate[0], held[1] + h * held_rate[1]]
-        terms, gain, hold, limit, held_rate = self._evaluate(
-            context, w, mass, rest, held
-        )
+        terms, delivered, hold, held_rate = self._evaluate(context, w, mass, rest, held)
         if hold is None:
             hold = rest[self._held[0].start :]
         pack = self._as.pack
@@ -448,7 +442,7 @@ class _SyncControllerBase(_common.Parameterized):
             discrete_state.set_value(6, np.concatenate([pack(*held), pack(*held_rate)]))
         for k, value in enumerate(
             (
-                self._applied(gain, terms.force, limit),
+                pack(*delivered),
                 pack(*w),
                 pack(*mass),
                 self._velocity(terms),
