@@ -128,7 +128,7 @@ def numpy_loop(scenario):
     n, h = scenario.robots.count, ctrl.period
     formation = make_formation(scenario.formation, scenario.robots.count)
     mass = np.repeat(scenario.masses()[:, None], 2, axis=1)
-    links = law.ring_links(n, ctrl.topology)
+    graph = scenario.graph()
     ref = formation.reference(0.0)
     q, v = ref.q_desired.copy(), np.zeros((n, 2))
     w = np.zeros((n, 2))
@@ -147,7 +147,7 @@ def numpy_loop(scenario):
             w=w,
             mass_estimate=mass,
             active=np.ones(n),
-            link_next=links,
+            graph=graph,
             beta=ctrl.beta,
             Lambda=ctrl.Lambda,
             K_eps=ctrl.K_eps,

@@ -27,7 +27,7 @@ from drake_formation.systems.plant import (
     WheelTorqueMap,
 )
 from drake_formation.systems.safety import SafetyFilter
-from drake_formation.systems.sensors import MeasurementNoise
+from drake_formation.systems.sensors import MeasurementNoise, noise_size
 from drake_formation.systems.uncertainty import UncertaintySource
 
 # What each robot's ``telemetry`` output carries, in order, with sizes.
@@ -125,6 +125,7 @@ def _add_vehicle(
     drawn=False,
     drawn_gains=False,
     filtered=False,
+    noise_width=12,
 ):
     """Adds the plant (true mass and inertia, starting at ``initial_state``,
     (count, 6)) and the heading controller (its inertia estimate) of one
@@ -132,8 +133,9 @@ def _add_vehicle(
     ``ctrl`` are the scenario's ``robots`` and ``controller`` sections;
     ``values`` the robots' numbers; with ``filtered`` the plant's and the
     heading controller's force inputs are left for a safety filter's
-    output. Returns (plant, heading controller, wheel torque map or
-    None)."""
+    output; ``noise_width`` is each robot's measurement noise size
+    (sensors.noise_size). Returns (plant, heading controller, wheel torque
+    map or None)."""
     heading = builder.AddNamedSystem(
         "heading_controller",
         HeadingController(
@@ -148,6 +150,7 @@ def _add_vehicle(
             target=ctrl.heading_target,
             velocity_deadband=ctrl.heading_velocity_deadband,
             drawn_gains=drawn_gains,
+            noise_size=noise_width,
         ),
     )
     wheels = None
@@ -258,16 +261,19 @@ def make_robot(
     drawn: bool = False,
     drawn_gains: bool = False,
     filtered: bool = False,
+    graph=None,
 ) -> Diagram:
     """Returns robot i's Diagram ``robot_<i>``: plant and its two controllers.
 
     ``robots``, ``controller`` and ``network`` are the scenario's sections;
     ``values`` robot i's numbers (:meth:`RobotValues.row`); ``initial_state``
-    its plant's default state (6,).
+    its plant's default state (6,); ``graph`` the robots' law.Graph (None:
+    the controller section's ring or chain).
 
-    Exported inputs: ``reference``, ``neighbor_reference_prev``,
-    ``neighbor_reference_next``, ``neighbor_state_prev``,
-    ``neighbor_state_next``, ``measurement_noise``, with ``drawn`` the
+    Exported inputs: ``reference``, per neighbour slot
+    ``neighbor_reference_<name>`` and ``neighbor_state_<name>`` (the ring's
+    ``prev`` and ``next``, a graph's neighbour indices; see
+    :func:`neighbor_slots`), ``measurement_noise``, with ``drawn`` the
     plant's ``draws`` (systems.uncertainty; with ``drawn_gains`` the
     controllers' too), and ``external_force`` (N, on the plant).
     Exported outputs: ``state`` and ``telemetry`` (state, commands,
@@ -275,13 +281,16 @@ def make_robot(
     synchronous controller's ``force_command`` is exported and the plant's
     ``force`` input too, for a safety filter between them.
     """
-    links = law.ring_links(robots.count, controller.topology)
+    if graph is None:
+        graph = law.neighbor_graph(robots.count, controller.topology, controller.edges)
+    slots = neighbor_slots(graph, i, controller.topology)
+    noise_width = noise_size(graph.neighbor.shape[1])
     builder = DiagramBuilder()
     sync = builder.AddNamedSystem(
         "sync_controller",
         SyncController(
-            link_next=links[i],
-            link_prev=links[i - 1],
+            neighbors=[(name, link, mine) for name, _, link, mine in slots],
+            noise_size=noise_width,
             **_sync_options(controller, network, values, robots=[i]),
             drawn_gains=drawn_gains,
             filtered=filtered,
@@ -297,6 +306,7 @@ def make_robot(
         drawn=drawn,
         drawn_gains=drawn_gains,
         filtered=filtered,
+        noise_width=noise_width,
     )
     if filtered:
         builder.ExportOutput(sync.get_force_output_port(), "force_command")
@@ -305,18 +315,10 @@ def make_robot(
         builder.ConnectInput(force, heading.get_force_input_port())
     reference = builder.ExportInput(sync.get_reference_input_port(), "reference")
     builder.ConnectInput(reference, heading.get_reference_input_port())
-    builder.ExportInput(
-        sync.get_neighbor_reference_prev_input_port(), "neighbor_reference_prev"
-    )
-    builder.ExportInput(
-        sync.get_neighbor_reference_next_input_port(), "neighbor_reference_next"
-    )
-    builder.ExportInput(
-        sync.get_neighbor_state_prev_input_port(), "neighbor_state_prev"
-    )
-    builder.ExportInput(
-        sync.get_neighbor_state_next_input_port(), "neighbor_state_next"
-    )
+    for kind in ("reference", "state"):
+        for name, _, _, _ in slots:
+            port = getattr(sync, f"get_neighbor_{kind}_input_port")(name)
+            builder.ExportInput(port, port.get_name())
     noise = builder.ExportInput(
         sync.get_measurement_noise_input_port(), "measurement_noise"
     )
@@ -335,6 +337,15 @@ def make_robot(
     diagram = builder.Build()
     diagram.set_name(f"robot_{i}")
     return diagram
+
+
+def neighbor_slots(graph, i: int, topology: str) -> list:
+    """Robot i's neighbour slots in ``graph`` (law.Graph of ``topology``):
+    (name, neighbour, link, owned) each, in slot order. A ring's or chain's
+    are named ``prev`` and ``next``, a graph's by the neighbour's index."""
+    row = graph.row(i)
+    names = ("prev", "next") if topology != "graph" else [str(j) for j, _, _ in row]
+    return [(name, *slot) for name, slot in zip(names, row, strict=True)]
 
 
 @dataclasses.dataclass
@@ -560,9 +571,17 @@ def _delayed(
 
 
 def _sensors(
-    measurement, *, count: int, period: float, seed: int, drawn=False, copies=1
+    measurement,
+    *,
+    count: int,
+    period: float,
+    seed: int,
+    drawn=False,
+    copies=1,
+    slots=2,
 ) -> MeasurementNoise:
-    """The measurement noise of a scenario's ``measurement`` section."""
+    """The measurement noise of a scenario's ``measurement`` section
+    (``slots`` neighbour slots per robot)."""
     return MeasurementNoise(
         count=count,
         period=period,
@@ -571,6 +590,7 @@ def _sensors(
         seed=seed,
         drawn=drawn,
         copies=copies,
+        slots=slots,
     )
 
 
@@ -623,6 +643,7 @@ def _add_shared(builder, scenario, copies=1):
             seed=scenario.random_seed,
             drawn=drawn,
             copies=copies,
+            slots=scenario.graph().neighbor.shape[1],
         ),
     )
     uncertainty = None
@@ -747,6 +768,7 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
     x0 = initial_state(scenario, references)
     drawn = uncertainty is not None
     drawn_gains = drawn and _draws_gains(scenario)
+    graph = scenario.graph()
     robots = [
         builder.AddSystem(
             make_robot(
@@ -759,6 +781,7 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
                 drawn=drawn,
                 drawn_gains=drawn_gains,
                 filtered=scenario.safety.min_distance > 0,
+                graph=graph,
             )
         )
         for i in range(n)
@@ -798,15 +821,14 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
             states.get_output_port(0), planner.get_robot_states_input_port()
         )
     for i, robot in enumerate(robots):
-        prev, next_ = (i - 1) % n, (i + 1) % n
-        for port, source in (
-            ("reference", planner.get_reference_output_port(i)),
-            ("neighbor_reference_prev", received_reference[prev]),
-            ("neighbor_reference_next", received_reference[next_]),
-            ("neighbor_state_prev", received[prev]),
-            ("neighbor_state_next", received[next_]),
-            ("measurement_noise", sensors.get_noise_output_port(i)),
-        ):
+        wires = [("reference", planner.get_reference_output_port(i))]
+        for name, j, _, _ in neighbor_slots(graph, i, scenario.controller.topology):
+            wires += [
+                (f"neighbor_reference_{name}", received_reference[j]),
+                (f"neighbor_state_{name}", received[j]),
+            ]
+        wires.append(("measurement_noise", sensors.get_noise_output_port(i)))
+        for port, source in wires:
             builder.Connect(source, robot.GetInputPort(port))
     telemetry = [r.GetOutputPort("telemetry") for r in robots]
     logger = None
@@ -944,8 +966,7 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
         "sync_controller",
         FleetSyncController(
             count=count,
-            link_next=np.tile(law.ring_links(n, ctrl.topology), copies),
-            block=n if copies > 1 else None,
+            graph=scenario.graph().tile(copies, n),
             **options,
             drawn_gains=drawn_gains,
             filtered=scenario.safety.min_distance > 0,
@@ -962,6 +983,7 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
         drawn=uncertainty is not None,
         drawn_gains=drawn_gains,
         filtered=scenario.safety.min_distance > 0,
+        noise_width=noise_size(scenario.graph().neighbor.shape[1]),
     )
     if uncertainty is not None:
         consumers = (plant, sync, heading) if drawn_gains else (plant,)

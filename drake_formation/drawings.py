@@ -467,7 +467,10 @@ def overview_dot(scenario) -> str:
     """Returns the DOT text of the per-robot build with every robot
     collapsed to one box: the ring drawing of :func:`ring_dot`."""
     built = build_diagram(_built_as(scenario, "per_robot"))
-    links = law.ring_links(scenario.robots.count, scenario.controller.topology)
+    n, topology = scenario.robots.count, scenario.controller.topology
+    # A graph's robots sit on the closed ring too; its chords are wires
+    # between robots like the ring's.
+    links = [1.0] * n if topology == "graph" else law.ring_links(n, topology)
     return ring_dot(built, links)
 
 
@@ -496,8 +499,10 @@ def three_robot_variant(scenario):
     ``robot``: faults, abandonments, link drops) of the robots cut off are
     dropped. An empty ``formation.phase_deg`` becomes
     :data:`VARIANT_PHASES_DEG`, since the default spacing of 3 robots puts
-    one on an axis. Everything else (topology, build, gains) is kept, so the
-    structure of the diagram is that of the scenario with a shorter ring.
+    one on an axis. A graph keeps its edges among the robots kept, with the
+    three robots' ring edges added while fewer than two join them (two
+    connect three). Everything else (topology, build, gains) is kept, so
+    the structure of the diagram is that of the scenario with a shorter ring.
 
     Raises:
         ScenarioError: the cut scenario is not valid.
@@ -513,6 +518,13 @@ def three_robot_variant(scenario):
             setattr(part, name, value[:n])
     if not variant.formation.phase_deg:
         variant.formation.phase_deg = [Schedule(initial=p) for p in VARIANT_PHASES_DEG]
+    if variant.controller.topology == "graph":
+        edges = [e for e in variant.controller.edges if max(e) < n]
+        for i in range(n):
+            pair = [i, (i + 1) % n]
+            if len(edges) < 2 and set(pair) not in [set(e) for e in edges]:
+                edges.append(pair)
+        variant.controller.edges = edges
     for section in dataclasses.fields(variant):
         part = getattr(variant, section.name)
         if not dataclasses.is_dataclass(part):

@@ -33,9 +33,11 @@ RESULT_ARRAYS = {
     "q_desired": "(T, n, 2) m",
     "v_desired": "(T, n, 2) m/s",
     "position_error": "(T, n, 2) m, q_desired - q",
-    "sync_error": "(T, n, 2) m, eps_i of eq. 7 from the true states",
+    "sync_error": "(T, m, 2) m, eps of eq. 7 from the true states, per edge "
+    "of the graph (the ring: m = n, edge i from robot i to i+1; see edges)",
     "measured_sync_error": "(T, n, 2) m, eps_i as the synchronous controller "
-    "computed it, from its readings (noise, delays, held links)",
+    "computed it, from its readings (noise, delays, held links): the sum over "
+    "the edges robot i is the first robot of (the ring: its one edge)",
     "force": "(T, n, 2) N, applied",
     "force_command": "(T, n, 2) N, the synchronous controller's command "
     "(times the actuator gain; a differential drive applies its part along "
@@ -56,6 +58,7 @@ RESULT_ARRAYS = {
     "command (0 without one; force is the command plus this)",
     "safety_status": "(T,) the safety filter's sample: 0 unchanged, 1 adjusted, "
     "2 force limits relaxed to keep the distance (0 without a filter)",
+    "edges": "(m, 2) the robots (i, j) of each sync error's edge: eps = z_i - z_j",
 }
 
 
@@ -92,11 +95,17 @@ class Result:
     theorem1_margin: np.ndarray
     safety_correction: np.ndarray
     safety_status: np.ndarray
+    edges: np.ndarray
     scenario: str = ""
     # False when the run stopped early (a non-finite state or a runaway);
     # ``stop_reason`` then says when, which robot and which quantity.
     complete: bool = True
     stop_reason: str = ""
+
+    def sync_active(self) -> np.ndarray:
+        """(T, m): whether each sync error counts in the metrics, that is,
+        whether its edge's first robot is active (the ring: robot i's)."""
+        return self.active[:, self.edges[:, 0]]
 
     def save(self, path) -> None:
         """Writes the result as .npz atomically (a temporary file renamed)."""
@@ -112,13 +121,17 @@ class Result:
     @staticmethod
     def load(path) -> "Result":
         with np.load(path) as data:
-            # Files written before the safety filter existed lack its two.
-            newer = ("safety_correction", "safety_status")
+            # Files written before the safety filter and graphs existed lack
+            # these: no filter, the ring's edges.
+            newer = ("safety_correction", "safety_status", "edges")
             fields = {
                 k: data[k] for k in RESULT_ARRAYS if k in data.files or k not in newer
             }
             fields.setdefault("safety_correction", np.zeros_like(fields["q"]))
             fields.setdefault("safety_status", np.zeros_like(fields["t"]))
+            robots = np.arange(fields["q"].shape[1])
+            ring = np.stack([robots, np.roll(robots, -1)], axis=1)
+            fields.setdefault("edges", ring)
             return Result(
                 **fields,
                 scenario=str(data["scenario"]),
@@ -294,10 +307,7 @@ def _batch_metrics(scenario, samples, t, q, band) -> list[dict]:
     )
     e = reference.q_desired - q
     eps = law.fleet_sync_errors(
-        e=e,
-        c=reference.c,
-        active=active,
-        link_next=law.ring_links(n, scenario.controller.topology),
+        e=e, c=reference.c, active=active, graph=scenario.graph()
     )
     margin = law.theorem1_margin(
         reference.c,
@@ -305,7 +315,16 @@ def _batch_metrics(scenario, samples, t, q, band) -> list[dict]:
         np.stack([s.masses() for s in samples])[:, None],
         np.stack([s.K_r_values() for s in samples])[:, None],
     )
-    return metrics.batch_metrics(t, q, e, eps, active, margin.min(axis=(1, 2)), band)
+    return metrics.batch_metrics(
+        t,
+        q,
+        e,
+        eps,
+        active,
+        margin.min(axis=(1, 2)),
+        band,
+        sync_active=active[..., scenario.graph().edges[:, 0]],
+    )
 
 
 def _result(scenario, t, data, stop_reason, detected, record=True) -> Result:
@@ -608,6 +627,7 @@ def analyze(scenario, t, telemetry, detected=None, record=True) -> Result:
         abandon_time=abandon_time,
         safety_correction=correction,
         safety_status=status,
+        edges=computed.graph.edges,
         scenario=scenario_to_yaml(scenario) if record else "",
         **out,
     )
@@ -623,7 +643,7 @@ class _Rows:
         self.formation = make_formation(scenario.formation, n)
         self.mass = scenario.masses()
         self.K_r = scenario.K_r_values()
-        self.links = law.ring_links(n, scenario.controller.topology)
+        self.graph = scenario.graph()
         self.max_force = scenario.max_forces()
 
     def __call__(self, t, telemetry):
@@ -664,7 +684,7 @@ class _Rows:
             c_dot=ref.c_dot,
             w=w,
             active=active,
-            link_next=self.links,
+            graph=self.graph,
             beta=ctrl.beta,
             Lambda=ctrl.Lambda,
         )

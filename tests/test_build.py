@@ -311,7 +311,7 @@ def test_forces_match_the_fleet_law(topology, mode):
         w=np.zeros((n, 2)),
         mass_estimate=np.ones((n, 2)),
         active=refs[:, layout.ACTIVE],
-        link_next=law.ring_links(n, topology),
+        graph=law.neighbor_graph(n, topology),
         beta=scenario.controller.beta,
         Lambda=scenario.controller.Lambda,
         K_eps=scenario.controller.K_eps,

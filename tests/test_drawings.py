@@ -315,6 +315,9 @@ def _list_fields_of_the_schema():
             ]
             if lists and not any(_is_event(typing.get_args(t)[0]) for t in lists):
                 paths.append(f"{section.name}.{name}")
+    # Pairs of robots, not one entry per robot: three_robot_variant keeps
+    # those among the robots it keeps.
+    paths.remove("controller.edges")
     return paths
 
 

@@ -43,7 +43,7 @@ def _control(
         w=w,
         mass_estimate=mass,
         active=np.ones(N) if active is None else active,
-        link_next=law.ring_links(N, topology),
+        graph=law.neighbor_graph(N, topology),
         K_r=K_r,
         adaptation_gain=gamma,
         **GAINS,
@@ -71,7 +71,7 @@ def test_fleet_velocity_terms_are_those_of_the_whole_law_bit_for_bit(topology):
         c_dot=r.c_dot,
         w=w,
         active=active,
-        link_next=law.ring_links(N, topology),
+        graph=law.neighbor_graph(N, topology),
         beta=GAINS["beta"],
         Lambda=GAINS["Lambda"],
     )
@@ -84,7 +84,7 @@ def test_fleet_velocity_terms_are_those_of_the_whole_law_bit_for_bit(topology):
         e=np.stack([e, 2 * e]),
         c=r.c,
         active=np.stack([active, active]),
-        link_next=law.ring_links(N, topology),
+        graph=law.neighbor_graph(N, topology),
     )
     np.testing.assert_array_equal(stacked[0], terms.sync_error)
     np.testing.assert_array_equal(stacked[1], 2 * stacked[0])  # each its own
@@ -106,12 +106,11 @@ def test_sync_errors_ring_sum_to_zero_and_chain_drops_the_last_link():
         eps, s, _ = law.sync_errors(
             z,
             z_dot,
-            np.roll(z, -1, 0),
-            np.roll(z_dot, -1, 0),
-            np.roll(z, 1, 0),
-            np.roll(z_dot, 1, 0),
-            links,
-            np.roll(links, 1),
+            [
+                (np.roll(z, 1, 0), np.roll(z_dot, 1, 0), np.roll(links, 1)),
+                (np.roll(z, -1, 0), np.roll(z_dot, -1, 0), links),
+            ],
+            (False, True),
         )
         np.testing.assert_allclose(eps[0], z[0] - z[1])
         np.testing.assert_allclose(s.sum(axis=0), 0.0, atol=1e-12)
@@ -124,9 +123,9 @@ def test_sync_errors_ring_sum_to_zero_and_chain_drops_the_last_link():
             np.testing.assert_allclose(s[-1], z[-1] - z[-2])
 
 
-def test_ring_links_rejects_unknown_topology():
+def test_neighbor_graph_rejects_unknown_topology():
     with pytest.raises(ValueError, match=r"controller.topology.*'star'"):
-        law.ring_links(3, "star")
+        law.neighbor_graph(3, "star")
 
 
 def _deviated_control(formation, t, w):
@@ -224,12 +223,11 @@ def test_per_robot_control_matches_the_fleet_and_virtual_robots_are_zero():
             c_ddot=r.c_ddot[i],
             w=w[i],
             mass_estimate=np.full(2, 1.3),
-            z_next=active[nxt] * z[nxt],
-            z_dot_next=active[nxt] * z_dot[nxt],
-            z_prev=active[prv] * z[prv],
-            z_dot_prev=active[prv] * z_dot[prv],
-            link_next=links[i],
-            link_prev=links[prv],
+            neighbors=[
+                (active[prv] * z[prv], active[prv] * z_dot[prv], links[prv]),
+                (active[nxt] * z[nxt], active[nxt] * z_dot[nxt], links[i]),
+            ],
+            owned=(False, True),
             K_r=120.0,
             adaptation_gain=0.0,
             **GAINS,
@@ -262,9 +260,11 @@ def test_the_law_on_floats_equals_the_law_on_arrays_bit_for_bit():
         one = law.control_terms(
             *map(_floats, (e[i], e_dot[i], r.v_desired[i], r.a_desired[i], v[i])),
             *map(_floats, (r.c[i], r.c_dot[i], r.c_ddot[i], w[i], mass[i])),
-            *map(_floats, (z[nxt], z_dot[nxt], z[prv], z_dot[prv])),
-            1.0,
-            1.0,
+            [
+                (_floats(z[prv]), _floats(z_dot[prv]), 1.0),
+                (_floats(z[nxt]), _floats(z_dot[nxt]), 1.0),
+            ],
+            (False, True),
             K_r=120.0,
             adaptation_gain=0.2,
             **GAINS,
@@ -315,7 +315,7 @@ def test_non_synchronous_baseline_ignores_the_neighbours():
             w=np.zeros((N, 2)),
             mass_estimate=np.ones((N, 2)),
             active=np.ones(N),
-            link_next=np.ones(N),
+            graph=law.neighbor_graph(N, "ring"),
             K_r=120.0,
             adaptation_gain=0.0,
             **gains,

@@ -54,6 +54,9 @@ class _Result:
         self.active = np.ones((3, 2))
         self.theorem1_margin = np.full((3, 2), 5.0)
 
+    def sync_active(self):
+        return self.active
+
 
 def test_sample_metrics():
     figures = metrics.sample_metrics(_Result(), band=0.001)
@@ -98,6 +101,7 @@ def test_batch_metrics_are_each_samples_own():
         one = One()
         one.t, one.q, one.position_error, one.sync_error = t, q[b], errors[b], sync[b]
         one.active = active[b]
+        one.sync_active = lambda b=b: active[b]
         one.theorem1_margin = np.full((len(t), 4), margin[b])
         alone = metrics.sample_metrics(one, band=0.05)
         assert alone.keys() == together[b].keys()

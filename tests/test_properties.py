@@ -220,7 +220,14 @@ def _relabel(inputs, order):
 
 
 def _control(inputs, gains):
-    return law.fleet_synchronous_control(**inputs, **gains)
+    # A ring whose link from robot i to i+1 is link_next[i].
+    inputs = dict(inputs)
+    link_next = inputs.pop("link_next")
+    graph = law.neighbor_graph(len(link_next), "ring")._replace(
+        link=np.stack([np.roll(link_next, 1), link_next], axis=1),
+        edge_link=link_next,
+    )
+    return law.fleet_synchronous_control(**inputs, graph=graph, **gains)
 
 
 @FAST

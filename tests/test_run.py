@@ -65,7 +65,7 @@ def test_sampled_command_is_computed_from_the_state_at_each_sample(small_scenari
         w=result.integral,
         mass_estimate=mass,
         active=result.active,
-        link_next=np.ones(4),
+        graph=law.neighbor_graph(4, "ring"),
         beta=15.0,
         Lambda=35.0,
         K_eps=10.0,
@@ -93,7 +93,7 @@ def _true_reference_velocity(result):
         c_dot=ref.c_dot,
         w=result.integral,
         active=result.active,
-        link_next=law.ring_links(4, "ring"),
+        graph=law.neighbor_graph(4, "ring"),
         beta=scenario.controller.beta,
         Lambda=scenario.controller.Lambda,
     )

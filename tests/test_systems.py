@@ -102,8 +102,7 @@ def _sync(mode, *, link_next=1.0, link_prev=1.0, adaptation_gain=0.4):
     return SyncController(
         mode=mode,
         period=PERIOD,
-        link_next=link_next,
-        link_prev=link_prev,
+        neighbors=(("prev", link_prev, False), ("next", link_next, True)),
         adaptation_gain=adaptation_gain,
         initial_mass_estimate=1.3,
         **SYNC_GAINS,
@@ -150,12 +149,8 @@ def _expected_terms(x, refs, *, w, mass, i=1, link_next=1.0, link_prev=1.0):
         c_ddot=ref[layout.COUPLING_DDOT].reshape(2, 2),
         w=np.asarray(w, dtype=float),
         mass_estimate=np.asarray(mass, dtype=float),
-        z_next=z_next,
-        z_dot_next=z_dot_next,
-        z_prev=z_prev,
-        z_dot_prev=z_dot_prev,
-        link_next=link_next,
-        link_prev=link_prev,
+        neighbors=[(z_prev, z_dot_prev, link_prev), (z_next, z_dot_next, link_next)],
+        owned=(False, True),
         adaptation_gain=0.4,
         **SYNC_GAINS,
     )
@@ -1063,8 +1058,6 @@ def test_sampled_controllers_reject_a_nonpositive_period(make, period):
             SyncController(
                 mode="sampled",
                 period=period,
-                link_next=1.0,
-                link_prev=1.0,
                 adaptation_gain=0.0,
                 initial_mass_estimate=1.0,
                 **SYNC_GAINS,

@@ -1,7 +1,8 @@
 """Pure functions of a Result: error norms, peaks, RMS values, settling.
 
-Position errors e_i = q_i^d - q_i and synchronization errors
-eps_i = c_i e_i - c_{i+1} e_{i+1} (eq. 7) are both in metres, whichever the
+Position errors e_i = q_i^d - q_i (per robot) and synchronization errors
+eps = c_i e_i - c_j e_j (eq. 7, per edge (i, j) of the graph; the ring's
+edge i joins robots i and i+1) are both in metres, whichever the
 coupling: ``inverse_shape``'s c_i = A_i^{-1} is dimensionless and
 ``curve_frame``'s is orthonormal (docs/equations.md, section 2).
 """
@@ -57,17 +58,18 @@ def settling_time(t, errors, band: float, active=None) -> float:
 def summary(result) -> dict:
     """Returns the headline figures of a run (m for errors, s for times).
 
-    Position errors are q_d - q; synchronization errors are eps_i (eq. 7),
-    also in m. Abandoned robots are left out from their abandonment on.
+    Position errors are q_d - q; synchronization errors are eps (eq. 7),
+    also in m. Abandoned robots (and the sync errors of the edges they are
+    the first robot of) are left out from their abandonment on.
     """
-    active = result.active
+    active, linked = result.active, result.sync_active()
     return {
         "max_position_error": peak(result.position_error, active),
         "final_position_error": peak(result.position_error[-1:], active[-1:]),
         "rms_position_error": rms(result.position_error, active),
-        "max_sync_error": peak(result.sync_error, active),
-        "final_sync_error": peak(result.sync_error[-1:], active[-1:]),
-        "rms_sync_error": rms(result.sync_error, active),
+        "max_sync_error": peak(result.sync_error, linked),
+        "final_sync_error": peak(result.sync_error[-1:], linked[-1:]),
+        "rms_sync_error": rms(result.sync_error, linked),
         "theorem1_margin": float(np.min(result.theorem1_margin)),
         "duration": float(result.t[-1]),
     }
@@ -171,26 +173,39 @@ def sample_metrics(result, band: float) -> dict:
         result.active[None],
         [np.min(result.theorem1_margin)],
         band,
+        sync_active=result.sync_active()[None],
     )
     return figures
 
 
 def batch_metrics(
-    t, q, position_error, sync_error, active, theorem1_margin, band: float
+    t,
+    q,
+    position_error,
+    sync_error,
+    active,
+    theorem1_margin,
+    band: float,
+    sync_active=None,
 ) -> list[dict]:
     """Returns :func:`sample_metrics` of B samples logged at the same times
-    t (T,), s: positions q, position errors q_d - q and sync errors eps
-    (eq. 7), each (B, T, n, 2) in m; active (B, T, n) (1: active); the
-    smallest Theorem 1 margin of each, (B,) in N s/m. Abandoned robots are
-    left out from their abandonment on, as in :func:`summary`."""
+    t (T,), s: positions q and position errors q_d - q, each (B, T, n, 2) in
+    m, and sync errors eps (eq. 7), (B, T, m, 2) per edge; active (B, T, n)
+    (1: active) and ``sync_active`` (B, T, m), whether each sync error
+    counts (None: ``active``, the ring's); the smallest Theorem 1 margin of
+    each, (B,) in N s/m. Abandoned robots are left out from their
+    abandonment on, as in :func:`summary`."""
     t = np.asarray(t)
     on = np.asarray(active) > 0
-    weight = on.astype(float)
-    count = np.maximum(np.sum(weight, axis=(1, 2)), 1.0)
     columns = {}
-    for name, errors in (("position", position_error), ("sync", sync_error)):
+    masks = (("position", position_error, on),)
+    linked = on if sync_active is None else np.asarray(sync_active) > 0
+    masks += (("sync", sync_error, linked),)
+    for name, errors, mask in masks:
+        weight = mask.astype(float)
+        count = np.maximum(np.sum(weight, axis=(1, 2)), 1.0)
         squares = np.sum(np.asarray(errors) ** 2, axis=-1)
-        norms = np.where(on, np.sqrt(squares), 0.0)
+        norms = np.where(mask, np.sqrt(squares), 0.0)
         columns[f"max_{name}_error"] = np.max(norms, axis=(1, 2))
         columns[f"final_{name}_error"] = np.max(norms[:, -1], axis=1)
         columns[f"rms_{name}_error"] = np.sqrt(

@@ -107,7 +107,7 @@ def measured_table(results, *, bands=None) -> list[dict]:
             result.t, result.position_error, band, result.active
         )
         row["sync_settling_time"] = metrics.settling_time(
-            result.t, result.sync_error, band, result.active
+            result.t, result.sync_error, band, result.sync_active()
         )
         rows.append(row)
     by_name = {row["run"]: row for row in rows}

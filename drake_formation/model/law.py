@@ -25,8 +25,9 @@ import numpy as np
 
 # The choices the law offers; the scenario schema and the systems check
 # against these.
-# Neighbour graph: a ring, or an open chain (Remark 2).
-TOPOLOGIES = ("ring", "chain")
+# Neighbour graph: a ring, an open chain (Remark 2), or any connected
+# undirected graph given by its edges (docs/equations.md section 11.13).
+TOPOLOGIES = ("ring", "chain", "graph")
 # When the law is evaluated: at every sample of a zero-order hold, or always.
 MODES = ("sampled", "continuous")
 # What the heading law turns a robot toward (see heading_law and
@@ -106,33 +107,53 @@ def coupled_error(c, c_dot, e, e_dot):
     return join(z), join(z_dot)
 
 
-def sync_error_terms(
-    z, z_dot, z_next, z_dot_next, z_prev, z_dot_prev, link_next=1.0, link_prev=1.0
-):
-    """Returns eps_i, s_i and s_i' (components; see :func:`sync_errors`)."""
-    eps = (link_next * (z[0] - z_next[0]), link_next * (z[1] - z_next[1]))
-    eps_prev = (link_prev * (z_prev[0] - z[0]), link_prev * (z_prev[1] - z[1]))
-    s = (eps[0] - eps_prev[0], eps[1] - eps_prev[1])
-    s_dot = tuple(
-        link_next * (z_dot[k] - z_dot_next[k]) - link_prev * (z_dot_prev[k] - z_dot[k])
-        for k in (0, 1)
-    )
-    return eps, s, s_dot
+def sync_error_terms(z, z_dot, neighbors, owned):
+    """Returns eps_i, s_i and s_i' (components; see :func:`sync_errors`).
+
+    ``neighbors`` holds, per neighbour slot k, (z_k, z_k', link_k): the
+    slot's term is t_k = link_k (z_i - z_k), and s_i = sum_k t_k in slot
+    order, s_i' likewise. ``owned`` says per slot (a bool, or an array of
+    0/1 per robot) whether robot i is the first robot of the slot's edge;
+    eps_i is the sum of those slots' terms (the ring: its one edge to
+    i+1). Zero slots give zeros.
+    """
+    s = s_dot = eps = None
+    for (z_k, z_dot_k, link), mine in zip(neighbors, owned, strict=True):
+        t = (link * (z[0] - z_k[0]), link * (z[1] - z_k[1]))
+        t_dot = (link * (z_dot[0] - z_dot_k[0]), link * (z_dot[1] - z_dot_k[1]))
+        if s is None:
+            s, s_dot = t, t_dot
+        else:
+            s = (s[0] + t[0], s[1] + t[1])
+            s_dot = (s_dot[0] + t_dot[0], s_dot[1] + t_dot[1])
+        if mine is False:
+            continue
+        if mine is not True:
+            t = (mine * t[0], mine * t[1])
+        eps = t if eps is None else (eps[0] + t[0], eps[1] + t[1])
+    zero = (0.0 * z[0], 0.0 * z[1])
+    return eps or zero, s or zero, s_dot or zero
 
 
-def sync_errors(
-    z, z_dot, z_next, z_dot_next, z_prev, z_dot_prev, link_next=1.0, link_prev=1.0
-):
-    """Returns eps_i (eq. 7), s_i = eps_i - eps_{i-1} (eq. 8) and s_i'.
+def sync_errors(z, z_dot, neighbors, owned):
+    """Returns eps_i (eq. 7), s_i (eq. 8) and s_i' of arrays (..., 2).
 
-    eps_i = c_i e_i - c_{i+1} e_{i+1}. ``link_next`` (``link_prev``) is 1 where
-    the link to robot i+1 (from robot i-1) exists and 0 where an open chain
-    removes it (Remark 2: eps_n is held at 0).
+    ``neighbors``: per neighbour slot (z_k, z_k', link_k), the slot's
+    neighbour's coupled error and its rate (zero for a virtual robot) and 1
+    where the link exists (0 where an open chain cuts it, Remark 2, or for
+    a padding slot). s_i = sum_k link_k (z_i - z_k) = (L z)_i for the
+    graph's Laplacian L (the ring: eps_i - eps_{i-1}); eps_i sums the
+    ``owned`` slots' terms (the ring: eps_i = c_i e_i - c_{i+1} e_{i+1}).
+    See :func:`sync_error_terms`, :func:`neighbor_graph`.
     """
     terms = sync_error_terms(
-        *map(split, (z, z_dot, z_next, z_dot_next, z_prev, z_dot_prev)),
-        np.asarray(link_next, dtype=float),
-        np.asarray(link_prev, dtype=float),
+        split(z),
+        split(z_dot),
+        [
+            (split(z_k), split(z_dot_k), np.asarray(link, dtype=float))
+            for z_k, z_dot_k, link in neighbors
+        ],
+        owned,
     )
     return tuple(join(v) for v in terms)
 
@@ -614,22 +635,6 @@ def body_wrench(wheel_torque, theta, *, wheel_radius, half_wheel_base):
     return force, torque
 
 
-def ring_links(count: int, topology: str):
-    """Returns link_next (count,): 1 where robot i is linked to robot i+1.
-
-    A ring links every robot to the next modulo n; an open chain (Remark 2)
-    drops the link from robot n-1 back to robot 0.
-    """
-    if topology not in TOPOLOGIES:
-        raise ValueError(
-            f"controller.topology must be one of {TOPOLOGIES}, got {topology!r}"
-        )
-    links = np.ones(count)
-    if topology == "chain":
-        links[-1] = 0.0
-    return links
-
-
 def lyapunov(
     *,
     rho,
@@ -645,22 +650,30 @@ def lyapunov(
 ):
     """Returns V of Theorem 1 as corrected in docs/equations.md section 4.
 
-    V = sum_i [1/2 rho_i^T M_i rho_i + 1/2 eps_i^T K_eps eps_i
-               + 1/2 w_i^T (Lambda beta K_eps) w_i]
+    V = sum_i [1/2 rho_i^T M_i rho_i + 1/2 w_i^T (Lambda beta K_eps) w_i]
+        + sum_e 1/2 eps_e^T K_eps eps_e
     plus, when adaptive, sum_i 1/2 M tilde_i^T Gamma^{-1} M tilde_i (eq. 29's
-    argument). Arrays (..., n, 2); mass (..., n, 2) is the diagonal of M.
-    Inactive robots contribute no rho or w term. Units: J (kg m^2 / s^2) when
-    the coupling is dimensionless.
+    argument). Arrays (..., n, 2) per robot; eps (..., m, 2) per edge of the
+    graph (the ring: m = n, edge i from robot i to i+1; section 11.13 for
+    any graph); mass (..., n, 2) is the diagonal of M. Inactive robots
+    contribute no rho or w term. Units: J (kg m^2 / s^2) when the coupling
+    is dimensionless.
     """
     weight = 1.0 if active is None else np.asarray(active, dtype=float)
-    per_robot = 0.5 * (
-        weight * np.sum(mass * rho * rho, axis=-1)
-        + K_eps * np.sum(eps * eps, axis=-1)
-        + weight * Lambda * beta * K_eps * np.sum(w * w, axis=-1)
-    )
+    edge_terms = K_eps * np.sum(eps * eps, axis=-1)
+    robot_terms = weight * np.sum(mass * rho * rho, axis=-1)
+    integral_terms = weight * Lambda * beta * K_eps * np.sum(w * w, axis=-1)
+    # One edge per robot (the ring, the chain) is summed robot by robot, as
+    # it always was; any other graph's edges apart (the same V).
+    paired = edge_terms.shape[-1] == robot_terms.shape[-1]
+    if paired:
+        per_robot = 0.5 * (robot_terms + edge_terms + integral_terms)
+    else:
+        per_robot = 0.5 * (robot_terms + integral_terms)
     if adaptation_gain > 0.0 and mass_error is not None:
         per_robot = per_robot + 0.5 * np.sum(mass_error**2, axis=-1) / adaptation_gain
-    return np.sum(per_robot, axis=-1)
+    total = np.sum(per_robot, axis=-1)
+    return total if paired else total + 0.5 * np.sum(edge_terms, axis=-1)
 
 
 def theorem1_margin(c, c_dot, mass, K_r):
@@ -714,12 +727,8 @@ def control_terms(
     c_ddot,
     w,
     mass_estimate,
-    z_next,
-    z_dot_next,
-    z_prev,
-    z_dot_prev,
-    link_next,
-    link_prev,
+    neighbors,
+    owned,
     beta,
     Lambda,
     K_eps,
@@ -728,13 +737,12 @@ def control_terms(
     z=None,
     z_dot=None,
 ) -> ControlTerms:
-    """:func:`synchronous_control` by components (pairs, 4-tuples, scalars);
-    returns ControlTerms of pairs."""
+    """:func:`synchronous_control` by components (pairs, 4-tuples, scalars;
+    ``neighbors`` and ``owned`` as :func:`sync_error_terms`'); returns
+    ControlTerms of pairs."""
     if z is None:
         z, z_dot = coupled_error_terms(c, c_dot, e, e_dot)
-    eps, s, s_dot = sync_error_terms(
-        z, z_dot, z_next, z_dot_next, z_prev, z_dot_prev, link_next, link_prev
-    )
+    eps, s, s_dot = sync_error_terms(z, z_dot, neighbors, owned)
     terms = law_terms(
         e,
         e_dot,
@@ -782,12 +790,8 @@ def synchronous_control(
     c_ddot,
     w,
     mass_estimate,
-    z_next,
-    z_dot_next,
-    z_prev,
-    z_dot_prev,
-    link_next,
-    link_prev,
+    neighbors,
+    owned,
     beta,
     Lambda,
     K_eps,
@@ -799,11 +803,14 @@ def synchronous_control(
     """Evaluates robot i's synchronous controller given its neighbours' c e.
 
     Robot i's own data (errors e = q^d - q and e', desired q^d' and q^d'',
-    velocity v, coupling c, c', c'', integral w, mass estimate) and the coupled
-    errors z = c e, z' of robots i+1 and i-1 (zero for a virtual robot) give
-    the force of eq. 12 (eq. 28), eps_i, s_i and M hat' (eq. 29).
-    The non-synchronous baseline is beta = K_eps = 0. ``z``, ``z_dot``: the
-    robot's own c e and its rate, when the caller has them already.
+    velocity v, coupling c, c', c'', integral w, mass estimate) and, per
+    neighbour slot, (z_k, z_k', link_k): the neighbour's coupled error
+    z = c e and its rate (zero for a virtual robot) and whether the link
+    exists (:func:`sync_errors`; the ring: robots i-1 then i+1, ``owned``
+    (False, True)) give the force of eq. 12 (eq. 28), eps_i, s_i and
+    M hat' (eq. 29). The non-synchronous baseline is beta = K_eps = 0.
+    ``z``, ``z_dot``: the robot's own c e and its rate, when the caller has
+    them already.
     """
     vectors = dict(
         e=e,
@@ -813,10 +820,6 @@ def synchronous_control(
         v=v,
         w=w,
         mass_estimate=mass_estimate,
-        z_next=z_next,
-        z_dot_next=z_dot_next,
-        z_prev=z_prev,
-        z_dot_prev=z_dot_prev,
     )
     if z is not None:
         vectors.update(z=z, z_dot=z_dot)
@@ -825,8 +828,15 @@ def synchronous_control(
         c=split_matrix(c),
         c_dot=split_matrix(c_dot),
         c_ddot=split_matrix(c_ddot),
-        link_next=np.asarray(link_next, dtype=float),
-        link_prev=np.asarray(link_prev, dtype=float),
+        neighbors=[
+            (
+                split(np.asarray(z_k, dtype=float)),
+                split(np.asarray(z_dot_k, dtype=float)),
+                np.asarray(link, dtype=float),
+            )
+            for z_k, z_dot_k, link in neighbors
+        ],
+        owned=owned,
         beta=beta,
         Lambda=Lambda,
         K_eps=K_eps,
@@ -849,7 +859,7 @@ def fleet_synchronous_control(
     w,
     mass_estimate,
     active,
-    link_next,
+    graph,
     beta,
     Lambda,
     K_eps,
@@ -858,13 +868,16 @@ def fleet_synchronous_control(
 ) -> ControlTerms:
     """Evaluates every robot's controller at once; arrays (..., n, 2 [, 2]).
 
-    Robot i's neighbours are i-1 and i+1 modulo n along the robot axis (-2 for
-    vectors). Inactive robots are virtual: their c e and its rate are zero in
-    their neighbours' laws (Remark 3); their own rows are computed as if their
-    own c e were zero, too. Matches :func:`synchronous_control` robot by robot.
+    Robot i's neighbours are those of ``graph`` (:func:`neighbor_graph`;
+    the ring: i-1 and i+1 modulo n) along the robot axis (-2 for vectors).
+    Inactive robots are virtual: their c e and its rate are zero in their
+    neighbours' laws (Remark 3); their own rows are computed as if their own
+    c e were zero, too. Matches :func:`synchronous_control` robot by robot;
+    ``sync_error`` is each robot's eps_i (the sum over the edges it is the
+    first robot of; :func:`fleet_sync_errors` gives them edge by edge).
     """
     return synchronous_control(
-        **_ring_inputs(e, e_dot, c, c_dot, active, link_next),
+        **_graph_inputs(e, e_dot, c, c_dot, active, graph),
         v_desired=v_desired,
         a_desired=a_desired,
         v=v,
@@ -882,19 +895,26 @@ def fleet_synchronous_control(
 
 
 def fleet_velocity_terms(
-    *, e, e_dot, v_desired, v, c, c_dot, w, active, link_next, beta, Lambda
+    *, e, e_dot, v_desired, v, c, c_dot, w, active, graph, beta, Lambda
 ):
-    """Returns (eps, velocity, rho), arrays (..., n, 2): the sync errors
-    (eq. 7), the reference velocity c^{-1} u (eq. 10) and rho (Theorem 1)
-    of :func:`fleet_synchronous_control`, the same to the last bit, without
+    """Returns (eps, velocity, rho): the sync errors of the graph's edges
+    (eq. 7, (..., m, 2), :func:`fleet_sync_errors`), the reference
+    velocity c^{-1} u (eq. 10) and rho (Theorem 1), (..., n, 2), of
+    :func:`fleet_synchronous_control`, the same to the last bit, without
     the rest of the law (forces, rates), for analysis."""
-    ring = _ring_inputs(e, e_dot, c, c_dot, active, link_next)
-    links = (np.asarray(ring.pop("link_next"), dtype=float), ring.pop("link_prev"))
-    pairs = {name: split(np.asarray(x, dtype=float)) for name, x in ring.items()}
-    eps, s, _ = sync_error_terms(
-        *(pairs[name] for name in ("z", "z_dot", "z_next", "z_dot_next")),
-        *(pairs[name] for name in ("z_prev", "z_dot_prev")),
-        *links,
+    inputs = _graph_inputs(e, e_dot, c, c_dot, active, graph)
+    pairs = {
+        name: split(np.asarray(inputs[name], dtype=float))
+        for name in ("e", "z", "z_dot")
+    }
+    _, s, _ = sync_error_terms(
+        pairs["z"],
+        pairs["z_dot"],
+        [
+            (split(z_k), split(z_dot_k), np.asarray(link, dtype=float))
+            for z_k, z_dot_k, link in inputs["neighbors"]
+        ],
+        inputs["owned"],
     )
     velocity, rho, _ = velocity_terms(
         pairs["e"],
@@ -908,45 +928,172 @@ def fleet_velocity_terms(
         beta,
         Lambda,
     )
-    return join(eps), join(velocity), join(rho)
+    eps = _edge_errors(inputs["z"], graph)
+    return eps, join(velocity), join(rho)
 
 
-def fleet_sync_errors(*, e, c, active, link_next):
-    """Returns eps_i = c_i e_i - c_{i+1} e_{i+1} (eq. 7), (..., n, 2) in m,
-    with inactive robots' z = c e held at 0 (virtual) and eps_i = 0 where
-    the link to robot i+1 is down: the sync errors of
-    :func:`fleet_velocity_terms`, the same to the last bit, from the
-    errors e (..., n, 2) and couplings c (..., n, 2, 2) alone."""
+def fleet_sync_errors(*, e, c, active, graph):
+    """Returns eps_e = link_e (c_i e_i - c_j e_j) (eq. 7) of every edge
+    (i, j) of ``graph``, (..., m, 2) in m (the ring: edge i joins i and
+    i+1), with inactive robots' z = c e held at 0 (virtual) and eps_e = 0
+    where the link is cut: the sync errors of :func:`fleet_velocity_terms`,
+    the same to the last bit, from the errors e (..., n, 2) and couplings
+    c (..., n, 2, 2) alone."""
     mask = np.asarray(active, dtype=float)[..., None]
-    z = join(mv(split_matrix(c), split(e))) * mask
-    return np.asarray(link_next, dtype=float)[..., None] * (z - ring_shift(z, -1))
+    return _edge_errors(join(mv(split_matrix(c), split(e))) * mask, graph)
 
 
-def _ring_inputs(e, e_dot, c, c_dot, active, link_next) -> dict:
+def _edge_errors(z, graph):
+    first, second = graph.edges[:, 0], graph.edges[:, 1]
+    return graph.edge_link[:, None] * (z[..., first, :] - z[..., second, :])
+
+
+def _graph_inputs(e, e_dot, c, c_dot, active, graph) -> dict:
     """The fleet's own and neighbour terms of :func:`synchronous_control`:
     e, e' and z = c e, z' masked by ``active`` (inactive robots are
-    virtual), the neighbours' z and z' along the ring, and both links."""
+    virtual), and per neighbour slot of ``graph`` the neighbours' z, z' and
+    the links, with which slots each robot owns."""
     mask = np.asarray(active, dtype=float)[..., None]
     z, z_dot = coupled_error(c, c_dot, e, e_dot)
     z, z_dot = z * mask, z_dot * mask
-    link_prev = ring_shift(np.asarray(link_next, dtype=float)[..., None], 1)[..., 0]
+    neighbors = [
+        (z[..., index, :], z_dot[..., index, :], link)
+        for index, link in zip(graph.neighbor.T, graph.link.T, strict=True)
+    ]
     return dict(
         e=e * mask,
         e_dot=e_dot * mask,
         z=z,
         z_dot=z_dot,
-        z_next=ring_shift(z, -1),
-        z_dot_next=ring_shift(z_dot, -1),
-        z_prev=ring_shift(z, 1),
-        z_dot_prev=ring_shift(z_dot, 1),
-        link_next=link_next,
-        link_prev=link_prev,
+        neighbors=neighbors,
+        owned=graph.slot_owned(),
     )
 
 
-def ring_shift(x, k):
-    """np.roll(x, k, axis=-2) for k = +-1 (robot i gets robot i-k's row),
-    without np.roll's overhead."""
-    if k == 1:
-        return np.concatenate([x[..., -1:, :], x[..., :-1, :]], axis=-2)
-    return np.concatenate([x[..., 1:, :], x[..., :1, :]], axis=-2)
+class Graph(typing.NamedTuple):
+    """Who reads whom (docs/equations.md section 11.13), for n robots.
+
+    neighbor: (n, D) int, the robot robot i's k-th neighbour slot reads
+        (padding slots: robot i itself, with link 0).
+    link: (n, D) 1 where the slot's link exists, 0 where it is cut (the
+        chain's ends, Remark 2) or the slot pads robot i's row to D.
+    owned: (n, D) bool, whether robot i is the first robot of the slot's
+        edge (its eps is z_i - z_j).
+    edges: (m, 2) int, each edge's (first, second) robot, sorted by the
+        first (stably): the order of :func:`fleet_sync_errors`.
+    edge_link: (m,) the edges' links.
+    edge_slot: (m,) int, the edge's slot in its first robot's row.
+
+    A robot's slots hold the edges it is the second robot of, then those it
+    is the first of, each in edge order: the ring's are robot i-1, then
+    i+1, and a ring given as the edges [i, i+1] gets the same slots.
+    """
+
+    neighbor: np.ndarray
+    link: np.ndarray
+    owned: np.ndarray
+    edges: np.ndarray
+    edge_link: np.ndarray
+    edge_slot: np.ndarray
+
+    def slot_owned(self):
+        """``owned`` as :func:`sync_error_terms` takes it: a bool per slot
+        where every robot agrees, else the slot's (n,) 0/1 floats."""
+        out = []
+        for column in self.owned.T:
+            if column.all() or not column.any():
+                out.append(bool(column.all()))
+            else:
+                out.append(column.astype(float))
+        return tuple(out)
+
+    def row(self, i: int):
+        """Robot i's real slots (padding dropped): (neighbour, link, owned)
+        per slot, in slot order."""
+        return [
+            (int(j), float(link), bool(mine))
+            for j, link, mine in zip(
+                self.neighbor[i], self.link[i], self.owned[i], strict=True
+            )
+            if not (j == i and link == 0.0 and not mine)
+        ]
+
+    def tile(self, copies: int, block: int) -> "Graph":
+        """Returns ``copies`` copies of this graph of ``block`` robots side
+        by side (robots copy after copy; no edge across copies)."""
+        offsets = block * np.arange(copies)
+        return Graph(
+            neighbor=(self.neighbor[None] + offsets[:, None, None]).reshape(
+                -1, self.neighbor.shape[1]
+            ),
+            link=np.tile(self.link, (copies, 1)),
+            owned=np.tile(self.owned, (copies, 1)),
+            edges=(self.edges[None] + offsets[:, None, None]).reshape(-1, 2),
+            edge_link=np.tile(self.edge_link, copies),
+            edge_slot=np.tile(self.edge_slot, copies),
+        )
+
+
+def ring_links(count: int, topology: str):
+    """Returns link_next (count,): 1 where robot i is linked to robot i+1.
+
+    A ring links every robot to the next modulo n; an open chain (Remark 2)
+    drops the link from robot n-1 back to robot 0.
+    """
+    if topology not in ("ring", "chain"):
+        raise ValueError(
+            f"controller.topology must be ring or chain here, got {topology!r}"
+        )
+    links = np.ones(count)
+    if topology == "chain":
+        links[-1] = 0.0
+    return links
+
+
+def neighbor_graph(count: int, topology: str, edges=()) -> Graph:
+    """Returns the :class:`Graph` of ``count`` robots linked by
+    ``topology``: ``ring`` (robot i to i+1 modulo n), ``chain`` (the ring
+    with the link from robot n-1 to robot 0 cut, Remark 2: its eps held at
+    0) or ``graph``, whose ``edges`` [[i, j], ...] (undirected, each once,
+    i != j; validated by the scenario) are oriented as given: the edge's
+    eps is z_i - z_j."""
+    if topology not in TOPOLOGIES:
+        raise ValueError(
+            f"controller.topology must be one of {TOPOLOGIES}, got {topology!r}"
+        )
+    if topology != "graph":
+        robots = np.arange(count)
+        after = (robots + 1) % count
+        links = ring_links(count, topology)
+        return Graph(
+            neighbor=np.stack([(robots - 1) % count, after], axis=1),
+            link=np.stack([np.roll(links, 1), links], axis=1),
+            owned=np.stack([np.zeros(count, bool), np.ones(count, bool)], axis=1),
+            edges=np.stack([robots, after], axis=1),
+            edge_link=links,
+            edge_slot=np.ones(count, dtype=int),
+        )
+    edges = np.asarray(edges, dtype=int).reshape(-1, 2)
+    edges = edges[np.argsort(edges[:, 0], kind="stable")]
+    slots = [[] for _ in range(count)]
+    for first, second in edges:
+        slots[second].append((first, False))
+    edge_slot = []
+    for first, second in edges:
+        edge_slot.append(len(slots[first]))
+        slots[first].append((second, True))
+    width = max(len(row) for row in slots)
+    neighbor = np.tile(np.arange(count)[:, None], (1, width))
+    link = np.zeros((count, width))
+    owned = np.zeros((count, width), dtype=bool)
+    for i, row in enumerate(slots):
+        for k, (j, mine) in enumerate(row):
+            neighbor[i, k], link[i, k], owned[i, k] = j, 1.0, mine
+    return Graph(
+        neighbor=neighbor,
+        link=link,
+        owned=owned,
+        edges=edges,
+        edge_link=np.ones(len(edges)),
+        edge_slot=np.asarray(edge_slot, dtype=int),
+    )

@@ -235,7 +235,7 @@ def error_limits(*results) -> tuple[float, float]:
     """Returns (position, sync) axis limits (m) covering every run given."""
     return (
         _limit(*(active_only(r.position_error, r.active) for r in results)),
-        _limit(*(active_only(r.sync_error, r.active) for r in results)),
+        _limit(*(active_only(r.sync_error, r.sync_active()) for r in results)),
     )
 
 
@@ -319,7 +319,7 @@ def error_figure(
             "(a) position errors",
         ),
         (
-            active_only(result.sync_error, result.active),
+            active_only(result.sync_error, result.sync_active()),
             _sync_components(scenario),
             prefix[1] + "$\\varepsilon_{%s}$ (m)",
             "(b) sync. errors",

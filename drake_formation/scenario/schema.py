@@ -19,6 +19,8 @@ from drake_formation.model.law import (
     HEADING_TARGETS,
     MODES,
     TOPOLOGIES,
+    Graph,
+    neighbor_graph,
 )
 from drake_formation.model.schedules import Schedule
 from drake_formation.scenario._common import (
@@ -157,8 +159,13 @@ class Controller:
     mode: str = "sampled"
     # Sampling period, s (sampled).
     period: float = 0.005
-    # Neighbour graph: ring, or chain (Remark 2: eps_n = 0).
+    # Neighbour graph: ring, chain (Remark 2: eps_n = 0), or graph (the
+    # edges below).
     topology: str = "ring"
+    # The graph's undirected edges [[i, j], ...] (robot indices, each pair
+    # once; connected), read with topology graph only; edge [i, j]'s sync
+    # error is z_i - z_j (docs/equations.md section 11.13).
+    edges: list[list[int]] = dataclasses.field(default_factory=list)
     # Synchronization integral gain beta, 1/s.
     beta: float = 15.0
     # Lambda, 1/s.
@@ -393,6 +400,12 @@ class Scenario:
             plain(getattr(self, field.name)) == plain(getattr(other, field.name))
             for field in dataclasses.fields(self)
         )
+
+    def graph(self) -> Graph:
+        """Returns who reads whom: the law.Graph of ``controller.topology``
+        (and ``controller.edges``) for ``robots.count`` robots."""
+        ctrl = self.controller
+        return neighbor_graph(self.robots.count, ctrl.topology, ctrl.edges)
 
     def masses(self) -> np.ndarray:
         """Returns each robot's mass m_i (kg), shape (n,); M_i = m_i I."""

@@ -186,6 +186,7 @@ def _validate_controller(controller: Controller, count: int, duration) -> None:
             f">= {least} for controller.topology = {controller.topology}",
             count,
         )
+    _validate_edges(controller, count)
     _check_nonnegative("controller.beta", controller.beta)
     _check_positive("controller.Lambda", controller.Lambda)
     _check_nonnegative("controller.K_eps", controller.K_eps)
@@ -267,6 +268,52 @@ def _validate_safety(scenario) -> None:
             )
 
 
+def _validate_edges(controller: Controller, count: int) -> None:
+    """controller.edges: with topology graph, pairs of distinct robot
+    indices, each pair once, joining every robot; otherwise empty."""
+    edges = controller.edges
+    if controller.topology != "graph":
+        if edges:
+            raise ScenarioError(
+                "controller.edges is read only with controller.topology: graph, "
+                f"got topology {controller.topology!r} and edges {show(edges)}"
+            )
+        return
+    if not edges:
+        _fail("controller.edges", "a list of [i, j] for topology graph", edges)
+    seen = {}
+    for k, edge in enumerate(edges):
+        path = f"controller.edges[{k}]"
+        if len(edge) != 2:
+            _fail(path, "a pair [i, j] of robot indices", edge)
+        for m, robot in enumerate(edge):
+            _check_integer(f"{path}[{m}]", robot, 0, count)
+        if edge[0] == edge[1]:
+            _fail(path, "two different robots", edge)
+        key = frozenset(edge)
+        if key in seen:
+            _fail(
+                path, f"a pair not already given (controller.edges[{seen[key]}])", edge
+            )
+        seen[key] = k
+    # Connected: a breadth-first search from robot 0 reaches every robot.
+    reached, frontier = {0}, [0]
+    while frontier:
+        i = frontier.pop()
+        for edge in edges:
+            for a, b in (edge, edge[::-1]):
+                if a == i and b not in reached:
+                    reached.add(b)
+                    frontier.append(b)
+    if len(reached) < count:
+        missing = sorted(set(range(count)) - reached)
+        raise ScenarioError(
+            "controller.edges must connect every robot (Theorem 1 needs a "
+            f"connected graph), got robots {show(missing)} not reached from "
+            "robot 0"
+        )
+
+
 def _validate_network(scenario) -> None:
     network, n = scenario.network, scenario.robots.count
     _check_integer("network.delay_steps", network.delay_steps, 0)
@@ -279,6 +326,11 @@ def _validate_network(scenario) -> None:
         _check_time(f"{path}.start", drop.start, scenario.duration)
         if not (_finite(drop.end) and drop.end > drop.start):
             _fail(f"{path}.end", f"> start = {drop.start!r}", drop.end)
+    if network.drops and scenario.controller.topology == "graph":
+        raise ScenarioError(
+            "network.drops name the ring's neighbours (prev, next): they need "
+            "controller.topology ring or chain, got graph"
+        )
     uses_network = network.delay_steps > 0 or network.drops
     if uses_network and scenario.controller.mode != "sampled":
         raise ScenarioError(

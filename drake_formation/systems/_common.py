@@ -326,19 +326,6 @@ class FleetObjects(Fleet):
         return np.where(positive, a / np.where(positive, b, 1.0), 0.0)
 
 
-def shift(fields, k, block=None):
-    """Robot i gets robot i-k's fields (k = +-1) of a (size, n) array, in a
-    ring of all n robots, or of each ``block`` of robots (copies side by
-    side: a ring within each, never across)."""
-    size, n = fields.shape
-    rings = fields.reshape(size, -1, block or n)
-    if k == 1:
-        out = np.concatenate([rings[..., -1:], rings[..., :-1]], axis=-1)
-    else:
-        out = np.concatenate([rings[..., 1:], rings[..., :1]], axis=-1)
-    return out.reshape(size, n)
-
-
 _X, _Y = layout.POSITION.start, layout.POSITION.start + 1
 _VX, _VY = layout.VELOCITY.start, layout.VELOCITY.start + 1
 _QD, _VD, _AD = layout.Q_DESIRED.start, layout.V_DESIRED.start, layout.A_DESIRED.start

@@ -1,8 +1,9 @@
 """Synchronous translational controllers and heading controllers.
 
 :class:`SyncController` is robot i's controller in the per-robot build; it
-reads its two ring neighbours. :class:`FleetSyncController` evaluates every
-robot's law at once for the ``fleet`` build. Both call the same NumPy law
+reads its neighbours (the ring's two, or a graph's).
+:class:`FleetSyncController` evaluates every robot's law at once for the
+``fleet`` build. Both call the same NumPy law
 (:func:`drake_formation.model.law.synchronous_control`) and share the timing
 mechanism of :class:`_SyncControllerBase`. :class:`HeadingController`
 (in :mod:`drake_formation.systems.heading_controller`) serves one robot or,
@@ -50,17 +51,20 @@ def _neighbor_error(ref, x):
     return [active * v for v in z], [active * v for v in z_dot]
 
 
-def _control(ref, x, ref_prev, x_prev, ref_next, x_next, w, mass_estimate, gains):
-    """The law at one robot's (or every robot's) readings of itself and of
-    its neighbours i-1 and i+1: field-indexed references (20) and state
-    readings (6), each field a float or an (n,) array.
+def _control(ref, x, neighbors, links, owned, w, mass_estimate, gains):
+    """The law at one robot's (or every robot's) readings of itself and,
+    per neighbour slot, (reference, state reading) of the neighbour:
+    field-indexed references (20) and state readings (6), each field a float
+    or an (n,) array; ``links`` and ``owned`` per slot (law.sync_error_terms).
 
     A neighbour whose reference says inactive is virtual (c e = 0, Remark 3);
     an inactive robot computes its own law with its own c e = 0.
     """
     e, e_dot = _common.errors(ref, x, ref[layout.ACTIVE])
-    z_prev, z_dot_prev = _neighbor_error(ref_prev, x_prev)
-    z_next, z_dot_next = _neighbor_error(ref_next, x_next)
+    slots = [
+        (*_neighbor_error(ref_k, x_k), link)
+        for (ref_k, x_k), link in zip(neighbors, links, strict=True)
+    ]
     return law.control_terms(
         e,
         e_dot,
@@ -72,10 +76,8 @@ def _control(ref, x, ref_prev, x_prev, ref_next, x_next, w, mass_estimate, gains
         _matrix(ref, layout.COUPLING_DDOT),
         w,
         mass_estimate,
-        z_next,
-        z_dot_next,
-        z_prev,
-        z_dot_prev,
+        slots,
+        owned,
         **gains,
     )
 
@@ -91,9 +93,9 @@ class _SyncControllerBase(_common.Parameterized):
     state is that sample, in six groups: force, w_k, M hat_k (2 per robot
     each), the reference velocity (4 per robot), then [s_k, M hat'_k (2 per
     robot each), the network's hold: the last neighbour readings received
-    (i-1, then i+1; 6 per robot each) and how long ago (2 per robot, s;
-    inf: never)], then eps_k (2 per robot). The first four and the last are
-    the outputs of the same names.
+    (slot by slot, the ring's i-1 then i+1; 6 per robot each) and how long
+    ago (one per robot and slot, s; inf: never)], then eps_k (2 per robot).
+    The first four and the last are the outputs of the same names.
 
     ``reference_velocity`` is [v, v'] per robot: the velocity c^{-1} u the
     law steers the robot to (eq. 10), m/s, and its rate, m/s^2
@@ -114,6 +116,10 @@ class _SyncControllerBase(_common.Parameterized):
     anti-windup and dropped links cannot be evaluated symbolically (their
     branches), and a diagram with a safety filter is double only.
 
+    Neighbour slots: ``links`` (n, D) and ``owned`` (a bool or an (n,) 0/1
+    array per slot) of law.Graph; slot k's readings get noise fields
+    4 (k + 1) .. 4 (k + 2) - 1 (sensors.neighbor_slice).
+
     Subclasses declare the inputs and implement ``_readings``.
     """
 
@@ -131,8 +137,8 @@ class _SyncControllerBase(_common.Parameterized):
         K_r,
         adaptation_gain,
         initial_mass_estimate,
-        link_next,
-        link_prev,
+        links,
+        owned,
         max_force=np.inf,
         links_down=(),
         link_timeout=None,
@@ -148,13 +154,14 @@ class _SyncControllerBase(_common.Parameterized):
         self._count = n = count
         # One robot's law runs on floats, a fleet's on (n,) arrays.
         self._as = _common.ops(self._T, self._one_robot)
-        self._links = [
-            self._as.fields(np.broadcast_to(np.asarray(v, dtype=float), (n,)), 1)[0]
-            for v in (link_next, link_prev)
-        ]
+        links = np.asarray(links, dtype=float).reshape(n, -1)
+        self._slots = slots = links.shape[1]
+        self._links = [self._as.fields(column, 1)[0] for column in links.T]
+        self._owned = tuple(owned)
         self._mode = mode
         self._period = period
-        # (robot row, 0 for i-1 or 1 for i+1, start s, end s) of each drop.
+        # (robot row, slot (the ring: 0 for i-1, 1 for i+1), start s, end s)
+        # of each drop.
         self._links_down = tuple(links_down)
         timeout = np.inf if link_timeout is None else float(link_timeout)
         self._declare_parameters(
@@ -170,10 +177,13 @@ class _SyncControllerBase(_common.Parameterized):
             anti_windup_gain=anti_windup_gain,
         )
         # The last group of the sampled state: s_k, M hat'_k, the held
-        # readings of i-1 and i+1 (6 per robot each) and their ages.
+        # readings slot by slot (6 per robot each) and their ages.
         self._rates = (slice(0, 2 * n), slice(2 * n, 4 * n))
-        self._held = (slice(4 * n, 10 * n), slice(10 * n, 16 * n))
-        self._age = slice(16 * n, 18 * n)
+        self._held = tuple(
+            slice((4 + 6 * k) * n, (10 + 6 * k) * n) for k in range(slots)
+        )
+        held_end = (4 + 6 * slots) * n
+        self._age = slice(held_end, held_end + slots * n)
         mass0 = np.repeat(
             np.broadcast_to(np.asarray(initial_mass_estimate, dtype=float), (n,)), 2
         )
@@ -223,7 +233,7 @@ class _SyncControllerBase(_common.Parameterized):
                     np.zeros(2 * n),
                     mass0,
                     np.zeros(4 * n),
-                    np.concatenate([np.zeros(16 * n), np.full(2 * n, np.inf)]),
+                    np.concatenate([np.zeros(held_end), np.full(slots * n, np.inf)]),
                     np.zeros(2 * n),
                     # With anti-windup: [H_k, H'_k] (2 per robot each).
                     *[np.zeros(4 * n) for _ in held],
@@ -285,14 +295,10 @@ class _SyncControllerBase(_common.Parameterized):
         gain (fields, 1/s; read only with anti-windup) in ``context``."""
         p = self._with_drawn_gains(context, self._as.parameters(context))
         part, fields = self._slices, self._as.fields
-        gains = dict(
-            link_next=self._links[0],
-            link_prev=self._links[1],
-            **{
-                name: fields(p[part[name]], 1)[0]
-                for name in ("beta", "Lambda", "K_eps", "K_r", "adaptation_gain")
-            },
-        )
+        gains = {
+            name: fields(p[part[name]], 1)[0]
+            for name in ("beta", "Lambda", "K_eps", "K_r", "adaptation_gain")
+        }
         limit = p[part["max_force"]]
         limit = fields(limit, 1)[0] if self._as.any_finite(limit) else None
         timeout = None
@@ -304,9 +310,9 @@ class _SyncControllerBase(_common.Parameterized):
         return gains, limit, timeout, anti_windup_gain
 
     def _readings(self, context):
-        """Returns (ref, x, ref_prev, x_prev, ref_next, x_next): the robots'
-        references (20 fields) and state readings (6 fields), noise
-        included, of themselves and of their neighbours i-1 and i+1."""
+        """Returns (ref, x, neighbors): the robots' references (20 fields)
+        and state readings (6 fields), noise included, and per neighbour
+        slot the neighbour's (reference, state reading)."""
         raise NotImplementedError
 
     def _evaluate(self, context, w, mass_estimate, previous=None, held=None):
@@ -317,27 +323,15 @@ class _SyncControllerBase(_common.Parameterized):
         mode), whose hold the links update; ``held`` is H (pairs) with
         anti-windup, whose rate is then H' and the terms' integral rate
         w' (law.integral_rate_terms)."""
-        ref, x, ref_prev, x_prev, ref_next, x_next = self._readings(context)
+        ref, x, neighbors = self._readings(context)
         gains, limit, timeout, anti_windup_gain = self._parameters(context)
         hold = None
         if previous is not None and self._links_down:
-            (x_prev, x_next), (ref_prev, ref_next), hold = self._hold(
-                _common.time(context),
-                previous,
-                (x_prev, x_next),
-                (ref_prev, ref_next),
-                timeout,
+            neighbors, hold = self._hold(
+                _common.time(context), previous, neighbors, timeout
             )
         terms = _control(
-            ref,
-            x,
-            ref_prev,
-            x_prev,
-            ref_next,
-            x_next,
-            w,
-            mass_estimate,
-            gains,
+            ref, x, neighbors, self._links, self._owned, w, mass_estimate, gains
         )
         gain = ref[layout.ACTUATOR_GAIN]
         commanded = (gain * terms.force[0], gain * terms.force[1])
@@ -370,27 +364,29 @@ class _SyncControllerBase(_common.Parameterized):
             terms = terms._replace(integral_rate=rate)
         return terms, delivered, hold, held_rate
 
-    def _hold(self, t, previous, readings, references, timeout):
-        """Applies dropped links at t: held readings, virtual neighbours."""
-        n, rows = self._count, self._as.rows
-        up = np.ones((n, 2), dtype=bool)
-        for row, side, start, end in self._links_down:
+    def _hold(self, t, previous, neighbors, timeout):
+        """Applies dropped links at t: held readings, virtual neighbours.
+        Returns the slots' (reference, reading) used and the new hold."""
+        n, rows, slots = self._count, self._as.rows, self._slots
+        up = np.ones((n, slots), dtype=bool)
+        for row, slot, start, end in self._links_down:
             if start - TIME_SLACK <= t < end - TIME_SLACK:
-                up[row, side] = False
+                up[row, slot] = False
         age = np.where(
-            up, 0.0, _common.as_float(previous[self._age]).reshape(n, 2) + self._period
+            up,
+            0.0,
+            _common.as_float(previous[self._age]).reshape(n, slots) + self._period,
         )
         virtual = (age > timeout) | np.isinf(age)
-        used, refs, held = [], [], []
-        for side in (0, 1):
-            last = previous[self._held[side]].reshape(n, 6)
-            reading = np.where(up[:, side, None], rows(readings[side]), last)
-            used.append(self._as.unrows(reading))
+        used, held = [], []
+        for slot, (reference, reading) in enumerate(neighbors):
+            last = previous[self._held[slot]].reshape(n, 6)
+            reading = np.where(up[:, slot, None], rows(reading), last)
             held.append(reading.ravel())
-            ref = rows(references[side])
-            ref[:, layout.ACTIVE] *= ~virtual[:, side]
-            refs.append(self._as.unrows(ref))
-        return used, refs, np.concatenate([*held, age.ravel()])
+            ref = rows(reference)
+            ref[:, layout.ACTIVE] *= ~virtual[:, slot]
+            used.append((self._as.unrows(ref), self._as.unrows(reading)))
+        return used, np.concatenate([*held, age.ravel()])
 
     def _velocity(self, terms):
         return self._as.pack(*terms.velocity, *terms.velocity_rate)
@@ -464,9 +460,9 @@ class _SyncController(_SyncControllerBase):
         input_ports:
         - state
         - reference
-        - neighbor_state_prev
+        - neighbor_state_prev (per neighbour slot)
         - neighbor_state_next
-        - neighbor_reference_prev
+        - neighbor_reference_prev (per neighbour slot)
         - neighbor_reference_next
         - measurement_noise
         - draws (with drawn_gains)
@@ -478,11 +474,16 @@ class _SyncController(_SyncControllerBase):
         - reference_velocity
         - sync_error
 
-    Reads its own and its ring neighbours' (i-1, i+1) states and references
-    (layouts in :mod:`drake_formation.systems.layout`), each reading plus
-    its ``measurement_noise`` (:mod:`drake_formation.systems.sensors`), and
+    Reads its own and its neighbours' states and references (layouts in
+    :mod:`drake_formation.systems.layout`), each reading plus its
+    ``measurement_noise`` (:mod:`drake_formation.systems.sensors`), and
     outputs the force applied to the robot: the law's tau_q times the
-    reference's actuator gain, saturated at ``max_force``.
+    reference's actuator gain, saturated at ``max_force``. Each neighbour
+    slot has the inputs ``neighbor_state_<name>`` and
+    ``neighbor_reference_<name>``: the ring's ``prev`` (robot i-1) and
+    ``next`` (robot i+1), a graph's the neighbours' indices (``3``, ...).
+    ``sync_error`` is eps_i: the sum of the sync errors of the edges robot i
+    is the first robot of (the ring: its edge to i+1, eq. 7).
     A neighbour whose reference says inactive is virtual (c e = 0, Remark 3);
     an inactive robot computes its own law with its own c e = 0.
     Timing (``continuous`` or ``sampled``): see :class:`_SyncControllerBase`.
@@ -490,8 +491,10 @@ class _SyncController(_SyncControllerBase):
     Args:
         mode: ``continuous`` or ``sampled``.
         period: h, s (sampled mode).
-        link_next, link_prev: 1 if the ring link to robot i+1 (from i-1)
-            exists, 0 where an open chain cuts it (Remark 2).
+        neighbors: per neighbour slot (name, link, owned), in slot order
+            (``law.Graph.row``): link 1 if it exists, 0 where an open chain
+            cuts it (Remark 2); owned if robot i is the first robot of the
+            edge. Default: the ring's (prev, 1, False), (next, 1, True).
         beta, Lambda, K_eps, K_r: gains (1/s, 1/s, N/m, N s/m).
         adaptation_gain: Gamma of eq. 29; 0 keeps M hat fixed.
         initial_mass_estimate: M hat(0) (one number, kg, both axes).
@@ -519,33 +522,31 @@ class _SyncController(_SyncControllerBase):
     def _declare(
         self,
         *,
-        link_next: float,
-        link_prev: float,
+        neighbors=(("prev", 1.0, False), ("next", 1.0, True)),
+        noise_size=sensors.NOISE_SIZE,
         drawn_gains=False,
         filtered=False,
         **options,
     ):
+        names = [str(name) for name, _, _ in neighbors]
         self._declare_base(
-            count=1, link_next=[link_next], link_prev=[link_prev], **options
+            count=1,
+            links=[[float(link) for _, link, _ in neighbors]],
+            owned=[bool(mine) for _, _, mine in neighbors],
+            **options,
         )
         state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
         self._state_port = self.DeclareVectorInputPort("state", state)
         self._reference_port = self.DeclareVectorInputPort("reference", reference)
-        self._prev_state_port = self.DeclareVectorInputPort(
-            "neighbor_state_prev", state
-        )
-        self._next_state_port = self.DeclareVectorInputPort(
-            "neighbor_state_next", state
-        )
-        self._prev_reference_port = self.DeclareVectorInputPort(
-            "neighbor_reference_prev", reference
-        )
-        self._next_reference_port = self.DeclareVectorInputPort(
-            "neighbor_reference_next", reference
-        )
-        self._noise_port = self.DeclareVectorInputPort(
-            "measurement_noise", sensors.NOISE_SIZE
-        )
+        self._neighbor_state_ports = {
+            name: self.DeclareVectorInputPort(f"neighbor_state_{name}", state)
+            for name in names
+        }
+        self._neighbor_reference_ports = {
+            name: self.DeclareVectorInputPort(f"neighbor_reference_{name}", reference)
+            for name in names
+        }
+        self._noise_port = self.DeclareVectorInputPort("measurement_noise", noise_size)
         if drawn_gains:
             self._declare_draws(self._count)
         if filtered:
@@ -560,30 +561,54 @@ class _SyncController(_SyncControllerBase):
     def get_measurement_noise_input_port(self):
         return self._noise_port
 
+    def neighbor_names(self):
+        """The neighbour slots' names, in slot order."""
+        return list(self._neighbor_state_ports)
+
+    def get_neighbor_state_input_port(self, name):
+        """Slot ``name``'s ``neighbor_state_<name>`` input."""
+        return self._neighbor_state_ports[str(name)]
+
+    def get_neighbor_reference_input_port(self, name):
+        """Slot ``name``'s ``neighbor_reference_<name>`` input."""
+        return self._neighbor_reference_ports[str(name)]
+
     def get_neighbor_state_prev_input_port(self):
-        return self._prev_state_port
+        return self.get_neighbor_state_input_port("prev")
 
     def get_neighbor_state_next_input_port(self):
-        return self._next_state_port
+        return self.get_neighbor_state_input_port("next")
 
     def get_neighbor_reference_prev_input_port(self):
-        return self._prev_reference_port
+        return self.get_neighbor_reference_input_port("prev")
 
     def get_neighbor_reference_next_input_port(self):
-        return self._next_reference_port
+        return self.get_neighbor_reference_input_port("next")
 
     def _readings(self, context):
         noise = self._noise_port.Eval(context).tolist()
         state = self._state_port.Eval(context).tolist()
-        prev = self._prev_state_port.Eval(context).tolist()
-        next_ = self._next_state_port.Eval(context).tolist()
+        neighbors = [
+            (
+                reference.Eval(context).tolist(),
+                _common.read(
+                    state_port.Eval(context).tolist(),
+                    noise,
+                    sensors.neighbor_slice(k).start,
+                ),
+            )
+            for k, (state_port, reference) in enumerate(
+                zip(
+                    self._neighbor_state_ports.values(),
+                    self._neighbor_reference_ports.values(),
+                    strict=True,
+                )
+            )
+        ]
         return (
             self._reference_port.Eval(context).tolist(),
             _common.read(state, noise, sensors.SELF.start),
-            self._prev_reference_port.Eval(context).tolist(),
-            _common.read(prev, noise, sensors.PREV.start),
-            self._next_reference_port.Eval(context).tolist(),
-            _common.read(next_, noise, sensors.NEXT.start),
+            neighbors,
         )
 
 
@@ -611,18 +636,16 @@ class _FleetSyncController(_SyncControllerBase):
     ``state`` and ``reference`` are all robots' vectors one after the other
     (n x 6 and n x 20); ``neighbor_state`` and ``neighbor_reference`` are
     what the robots know of each other (the same, or delayed); robot i's
-    neighbours are i-1 and i+1 modulo n. The
+    neighbours are ``graph``'s (the ring: i-1 and i+1 modulo n). The
     law and its timing are those of :class:`SyncController`, robot by robot
     (:func:`drake_formation.model.law.fleet_synchronous_control`).
 
     Args:
         count: n robots.
-        link_next: (n,) 1 where robot i is linked to i+1 (``law.ring_links``).
+        graph: their ``law.Graph`` (``law.neighbor_graph``; for the Monte
+            Carlo batch, copies side by side, ``law.Graph.tile``).
         K_r, initial_mass_estimate, max_force: one number or one per robot.
-        links_down: (robot, side, start, end) per dropped link.
-        block: robots per ring (the Monte Carlo batch: copies of a ring of
-            ``block`` robots side by side, linked within each); None: one
-            ring of all ``count``.
+        links_down: (robot, slot, start, end) per dropped link.
         Others: as for :class:`SyncController`.
     """
 
@@ -630,20 +653,14 @@ class _FleetSyncController(_SyncControllerBase):
         self,
         *,
         count: int,
-        link_next,
+        graph,
         drawn_gains=False,
-        block=None,
         filtered=False,
         **options,
     ):
-        link_next = np.asarray(link_next, dtype=float)
-        self._block = block
-        rings = link_next.reshape(-1, block or count)
+        self._neighbor_index = graph.neighbor.T
         self._declare_base(
-            count=count,
-            link_next=link_next,
-            link_prev=np.roll(rings, 1, axis=1).ravel(),
-            **options,
+            count=count, links=graph.link, owned=graph.slot_owned(), **options
         )
         self._state_port = self.DeclareVectorInputPort(
             "state", layout.STATE_SIZE * count
@@ -657,8 +674,9 @@ class _FleetSyncController(_SyncControllerBase):
         self._neighbor_reference_port = self.DeclareVectorInputPort(
             "neighbor_reference", layout.REFERENCE_SIZE * count
         )
+        self._noise_size = sensors.noise_size(graph.neighbor.shape[1])
         self._noise_port = self.DeclareVectorInputPort(
-            "measurement_noise", sensors.NOISE_SIZE * count
+            "measurement_noise", self._noise_size * count
         )
         if drawn_gains:
             self._declare_draws(self._count)
@@ -687,19 +705,18 @@ class _FleetSyncController(_SyncControllerBase):
         neighbors = fields(self._neighbor_state_port.Eval(context), state)
         ref = fields(self._reference_port.Eval(context), reference)
         heard = fields(self._neighbor_reference_port.Eval(context), reference)
-        noise = fields(self._noise_port.Eval(context), sensors.NOISE_SIZE)
-        read, block = _common.read, self._block
-
-        def shift(fields, k):
-            return _common.shift(fields, k, block)
-
+        noise = fields(self._noise_port.Eval(context), self._noise_size)
+        read = _common.read
         return (
             ref,
             read(x, noise, sensors.SELF.start),
-            shift(heard, 1),
-            read(shift(neighbors, 1), noise, sensors.PREV.start),
-            shift(heard, -1),
-            read(shift(neighbors, -1), noise, sensors.NEXT.start),
+            [
+                (
+                    heard[:, index],
+                    read(neighbors[:, index], noise, sensors.neighbor_slice(k).start),
+                )
+                for k, index in enumerate(self._neighbor_index)
+            ],
         )
 
 

@@ -58,6 +58,8 @@ class _HeadingController(_common.Parameterized):
         target: "goal" or "velocity" (see above). velocity_deadband: m/s.
         drawn_gains: whether a ``draws`` input (systems.uncertainty)
             replaces k_p and k_v where it draws them.
+        noise_size: each robot's ``measurement_noise`` size
+            (sensors.noise_size; the ring's 12).
 
     Scalar types: double, AutoDiffXd, Expression (a symbolic Expression
     cannot be evaluated: the dead band and atan2's branch).
@@ -77,6 +79,7 @@ class _HeadingController(_common.Parameterized):
         target: str = "goal",
         velocity_deadband: float = 0.001,
         drawn_gains: bool = False,
+        noise_size: int = sensors.NOISE_SIZE,
     ):
         _common.check_timing(mode, period)
         if target not in law.HEADING_TARGETS:
@@ -108,8 +111,9 @@ class _HeadingController(_common.Parameterized):
         self._force_port = self.DeclareVectorInputPort("force", 2 * n)
         self._mass_port = self.DeclareVectorInputPort("mass_estimate", 2 * n)
         self._velocity_port = self.DeclareVectorInputPort("reference_velocity", 4 * n)
+        self._noise_size = noise_size
         self._noise_port = self.DeclareVectorInputPort(
-            "measurement_noise", sensors.NOISE_SIZE * n
+            "measurement_noise", noise_size * n
         )
         if drawn_gains:
             self._declare_draws(n)
@@ -163,7 +167,7 @@ class _HeadingController(_common.Parameterized):
             fields(p[part[name]], 1)[0] for name in ("k_p", "k_v", "rotational_inertia")
         )
         deadband = p[part["deadband"]].tolist()[0]
-        noise = fields(self._noise_port.Eval(context), sensors.NOISE_SIZE)
+        noise = fields(self._noise_port.Eval(context), self._noise_size)
         x = _common.read(
             fields(self._state_port.Eval(context), layout.STATE_SIZE),
             noise,

@@ -5,9 +5,21 @@ import numpy as np
 from drake_formation.systems import _common
 
 # Each robot's noise vector: own position (2, m) and velocity (2, m/s), then
-# those it reads of robot i-1, then of robot i+1.
+# those it reads of each neighbour slot (the ring's: robot i-1, then i+1).
 NOISE_SIZE = 12
 SELF, PREV, NEXT = slice(0, 4), slice(4, 8), slice(8, 12)
+
+
+def neighbor_slice(slot: int) -> slice:
+    """Where neighbour slot ``slot``'s noise sits in a robot's noise vector."""
+    return slice(4 * (slot + 1), 4 * (slot + 2))
+
+
+def noise_size(slots: int = 2) -> int:
+    """A robot's noise vector's size with ``slots`` neighbour slots."""
+    return 4 * (slots + 1)
+
+
 # Control samples whose noise is drawn together.
 NOISE_BLOCK = 256
 
@@ -26,8 +38,9 @@ class _MeasurementNoise:
         - noise_{n-1}
         - fleet_noise
 
-    ``noise_i`` (12) is what robot i adds to its own position and velocity
-    and to those of robots i-1 and i+1 when it reads them at the sample
+    ``noise_i`` (12; 4 (1 + slots) in general) is what robot i adds to its
+    own position and velocity and to those of its neighbours (the ring's
+    i-1 and i+1; a graph's slot by slot) when it reads them at the sample
     t_k = k h; ``fleet_noise`` is all of them (n x 12). The noise is a pure
     function of k and ``seed``: samples are drawn NOISE_BLOCK at a time from
     ``numpy.random.default_rng([seed, block])`` and memoized in each Context
@@ -46,6 +59,7 @@ class _MeasurementNoise:
         copies: B copies of the robots side by side (the Monte Carlo batch),
             each with its own stream (``sample_seed`` holds B seeds);
             ``fleet_noise`` holds B n robots, copy after copy.
+        slots: neighbour slots per robot (law.Graph; the ring's 2).
 
     Scalar types: double, AutoDiffXd, Expression; the draws are the same
     numbers in every type (constants: a derivative does not see them).
@@ -61,11 +75,13 @@ class _MeasurementNoise:
         seed: int,
         drawn: bool = False,
         copies: int = 1,
+        slots: int = 2,
     ):
         self._count, self._period, self._seed = count, period, int(seed)
         self._copies = int(copies)
+        self._size = size = noise_size(slots)
         scale = np.array([position_noise] * 2 + [velocity_noise] * 2)
-        self._scale = np.tile(scale, 3)
+        self._scale = np.tile(scale, slots + 1)
         self._silent = not np.any(self._scale > 0)
         if self._silent:
             # Zeros that never change: computed once per Context (nothing
@@ -79,8 +95,8 @@ class _MeasurementNoise:
                     prerequisites_of_calc={self.nothing_ticket()},
                 )
 
-            self._ports = [zeros(NOISE_SIZE, f"noise_{i}") for i in range(count)]
-            self._fleet_port = zeros(NOISE_SIZE * count * copies, "fleet_noise")
+            self._ports = [zeros(size, f"noise_{i}") for i in range(count)]
+            self._fleet_port = zeros(size * count * copies, "fleet_noise")
             return
         # [seed, block index, its draws]
         self._memo = _common.declare_memo(self, lambda: [None, None, None])
@@ -92,7 +108,7 @@ class _MeasurementNoise:
         self._ports = [
             self.DeclareVectorOutputPort(
                 f"noise_{i}",
-                NOISE_SIZE,
+                size,
                 lambda context, output, i=i: output.SetFromVector(
                     self.noise(_common.time(context), context)[i]
                 ),
@@ -102,7 +118,7 @@ class _MeasurementNoise:
         ]
         self._fleet_port = self.DeclareVectorOutputPort(
             "fleet_noise",
-            NOISE_SIZE * count * copies,
+            size * count * copies,
             lambda context, output: output.SetFromVector(
                 self.noise(_common.time(context), context).ravel()
             ),
@@ -120,13 +136,13 @@ class _MeasurementNoise:
         return getattr(self, "_seed_port", None)
 
     def noise(self, t: float, context=None) -> np.ndarray:
-        """Returns (B n, 12): every robot's reading noise at the sample of
+        """Returns (B n, 4 (1 + slots)): every robot's reading noise at the sample of
         t, copy after copy, through the memo of ``context`` (this system's
         Context) if given; without one, every call draws the whole
         NOISE_BLOCK of samples that holds t (the stream is drawn a block at
         a time)."""
         if self._silent:
-            return np.zeros((self._count * self._copies, NOISE_SIZE))
+            return np.zeros((self._count * self._copies, self._size))
         k = int(np.floor(t / self._period + 1e-9))
         block, offset = divmod(k, NOISE_BLOCK)
         seeds = (self._seed,) * self._copies
@@ -135,19 +151,28 @@ class _MeasurementNoise:
             seeds = tuple(int(s) if s >= 0 else self._seed for s in drawn)
         memo = [None] * 3 if context is None else self._memo.Eval(context)
         if memo[0] != seeds or memo[1] != block:
-            draws = np.concatenate(
-                [
-                    np.random.default_rng([seed, block]).standard_normal(
-                        (NOISE_BLOCK, self._count, NOISE_SIZE)
-                    )
-                    for seed in seeds
-                ],
-                axis=1,
-            )
+            draws = np.concatenate([self._draw(seed, block) for seed in seeds], axis=1)
             draws *= self._scale
             draws.flags.writeable = False
             memo[:] = seeds, block, draws
         return memo[2][offset]
+
+    def _draw(self, seed: int, block: int) -> np.ndarray:
+        """One copy's standard normal draws of a block of samples,
+        (NOISE_BLOCK, n, size): the ring's 12 per robot from the stream
+        [seed, block], more slots' from the stream [seed, block, 1], so
+        that extra slots (a graph's, a repair's) leave the first two
+        slots' numbers as the ring has them."""
+        shape = (NOISE_BLOCK, self._count)
+        draws = np.random.default_rng([seed, block]).standard_normal(
+            (*shape, NOISE_SIZE)
+        )
+        if self._size > NOISE_SIZE:
+            extra = np.random.default_rng([seed, block, 1]).standard_normal(
+                (*shape, self._size - NOISE_SIZE)
+            )
+            draws = np.concatenate([draws, extra], axis=-1)
+        return draws
 
 
 MeasurementNoise_ = _common.scalar_template(_MeasurementNoise)

@@ -1,0 +1,225 @@
+"""Any connected undirected graph (controller.topology: graph), with the ring
+and the chain as special cases (docs/equations.md section 11.13)."""
+
+import numpy as np
+import pytest
+
+from drake_formation import cli
+from drake_formation import montecarlo as mc
+from drake_formation.build import build_diagram
+from drake_formation.model import law
+from drake_formation.run import simulate
+from drake_formation.scenario import ScenarioError, load_scenario
+
+RING4 = [[0, 1], [1, 2], [2, 3], [3, 0]]
+# The ring with a chord: robots 0 and 2 have three neighbours, 1 and 3 two.
+CHORD4 = [*RING4, [0, 2]]
+COMPARED = ("q", "v", "theta", "force", "sync_error", "measured_sync_error", "lyapunov")
+
+
+def _graph(small_scenario, edges, *overrides):
+    return small_scenario(
+        "controller.topology=graph", f"controller.edges={edges}", *overrides
+    )
+
+
+def _incidence(n, edges):
+    """B (n, m): +1 at an edge's first robot, -1 at its second."""
+    B = np.zeros((n, len(edges)))
+    for k, (i, j) in enumerate(edges):
+        B[i, k], B[j, k] = 1.0, -1.0
+    return B
+
+
+def test_a_ring_given_as_edges_gets_the_rings_slots():
+    ring = law.neighbor_graph(5, "ring")
+    given = law.neighbor_graph(5, "graph", [[i, (i + 1) % 5] for i in range(5)])
+    for a, b in zip(ring, given, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_graph_sync_errors_are_the_incidence_and_laplacian_products():
+    # s = B eps = L z with eps = B^T z (eq. 8 on any graph), from an
+    # incidence matrix built here, independently of the slots.
+    rng = np.random.default_rng(4)
+    n = 6
+    edges = [[0, 1], [2, 1], [1, 3], [3, 4], [4, 5], [5, 0], [2, 5], [0, 3]]
+    graph = law.neighbor_graph(n, "graph", edges)
+    z, z_dot = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+    neighbors = [
+        (z[index], z_dot[index], link)
+        for index, link in zip(graph.neighbor.T, graph.link.T, strict=True)
+    ]
+    eps, s, s_dot = law.sync_errors(z, z_dot, neighbors, graph.slot_owned())
+    ordered = [list(edge) for edge in graph.edges]
+    B = _incidence(n, ordered)
+    laplacian = B @ B.T
+    np.testing.assert_allclose(s, laplacian @ z, atol=1e-12)
+    np.testing.assert_allclose(s_dot, laplacian @ z_dot, atol=1e-12)
+    edge_eps = B.T @ z
+    # Per robot: the sum of the edges it is the first robot of.
+    np.testing.assert_allclose(eps, np.maximum(B, 0.0) @ edge_eps, atol=1e-12)
+    per_edge = law.fleet_sync_errors(
+        e=z, c=np.tile(np.eye(2), (n, 1, 1)), active=np.ones(n), graph=graph
+    )
+    np.testing.assert_allclose(per_edge, edge_eps, atol=1e-15)
+    assert sorted(map(sorted, ordered)) == sorted(map(sorted, edges))
+
+
+@pytest.mark.parametrize("build", ["fleet", "per_robot"])
+def test_a_ring_given_as_edges_reproduces_the_ring_exactly(small_scenario, build):
+    noise = ["measurement.position_noise=0.002", "measurement.velocity_noise=0.01"]
+    ring = simulate(small_scenario(f"build={build}", *noise))
+    given = simulate(_graph(small_scenario, RING4, f"build={build}", *noise))
+    for name in COMPARED:
+        np.testing.assert_array_equal(getattr(given, name), getattr(ring, name), name)
+    np.testing.assert_array_equal(given.edges, ring.edges)
+
+
+def test_both_builds_agree_on_a_graph_with_noise_and_a_virtual_robot(small_scenario):
+    extra = [
+        "measurement.position_noise=0.002",
+        "measurement.velocity_noise=0.01",
+        "planner.abandon=[{robot: 2, time: 0.2}]",
+    ]
+    fleet = simulate(_graph(small_scenario, CHORD4, "build=fleet", *extra))
+    per_robot = simulate(_graph(small_scenario, CHORD4, "build=per_robot", *extra))
+    for name in COMPARED:
+        np.testing.assert_array_equal(
+            getattr(per_robot, name), getattr(fleet, name), name
+        )
+    assert fleet.sync_error.shape[1] == 5
+    np.testing.assert_array_equal(fleet.edges, [[0, 1], [0, 2], [1, 2], [2, 3], [3, 0]])
+    # Robot 0 reads robots 3 (its edge [3, 0]), then 1 and 2 (its own).
+    robot = build_diagram(_graph(small_scenario, CHORD4, "build=per_robot")).robots[0]
+    names = [robot.get_input_port(k).get_name() for k in range(robot.num_input_ports())]
+    assert [name for name in names if name.startswith("neighbor_state")] == [
+        "neighbor_state_3",
+        "neighbor_state_1",
+        "neighbor_state_2",
+    ]
+
+
+def test_the_chord_changes_the_run(small_scenario):
+    # A weak robot 0 lags; the chord [0, 2] couples it to robot 2 too (the
+    # symmetric start alone gives every robot the same c e, so s = 0 on any
+    # graph).
+    weak = "planner.faults=[{robot: 0, time: 0.0, actuator_gain: 0.3}]"
+    ring = simulate(small_scenario(weak))
+    chord = simulate(_graph(small_scenario, CHORD4, weak))
+    assert not np.allclose(ring.force, chord.force)
+    assert np.linalg.norm(chord.position_error[-1], axis=-1).max() < 0.5 * (
+        np.linalg.norm(chord.position_error, axis=-1).max()
+    )
+
+
+def test_lyapunov_function_is_non_increasing_on_a_graph_in_continuous_mode(
+    small_scenario,
+):
+    # Theorem 1 on any connected graph (section 11.13): V with one eps term
+    # per edge does not increase under the continuous law.
+    # Unequal masses (known to the law) make the robots' errors differ.
+    scenario = _graph(
+        small_scenario,
+        CHORD4,
+        "robots.mass=[1.0, 3.0, 1.5, 2.0]",
+        "controller.mode=continuous",
+        "controller.heading_deadband=1",
+        "simulator_config.accuracy=1e-7",
+        "log_period=0.01",
+    )
+    result = simulate(scenario)
+    V = result.lyapunov
+    assert np.abs(result.sync_error).max() > 1e-3  # the edges' terms matter
+    assert np.max(np.diff(V)) <= 1e-9 * V[0]
+    assert V[-1] < 0.5 * V[0]
+
+
+def test_a_batched_graph_study_gives_the_rows_of_one_sample_per_simulator(tmp_path):
+    study_text = """
+small:
+  duration: 0.3
+  robots: {count: 4, mass: [1.0, 1.2, 1.4, 1.6]}
+  controller: {topology: graph, edges: [[0, 1], [1, 2], [2, 3], [3, 0], [0, 2]]}
+  measurement: {position_noise: 0.001}
+  random_seed: 7
+  uncertainty:
+    mass_scale: !Uniform {min: 0.8, max: 1.2}
+    initial_position_offset: !Gaussian {mean: 0.0, stddev: 0.01}
+"""
+    study = mc.make_study(load_scenario(data=study_text), samples=3)
+    mc.run_serial(study, str(tmp_path / "batched"), batch=3)
+    mc.run_serial(study, str(tmp_path / "single"), batch=1)
+    rows = [mc.read_results(str(tmp_path / kind)) for kind in ("batched", "single")]
+    metrics = list(mc.METRICS)
+    columns = ["sample", "status", *metrics]
+    batched, single = (
+        r.sort_values("sample")[columns].reset_index(drop=True) for r in rows
+    )
+    assert (batched["status"] == "ok").all()
+    np.testing.assert_allclose(
+        batched[metrics].to_numpy(float),
+        single[metrics].to_numpy(float),
+        rtol=1e-9,
+    )
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (
+            ["controller.edges=[[0, 1], [1, 4], [2, 3], [3, 0]]"],
+            "controller.edges[1][1]",
+        ),
+        (["controller.edges=[[0, 1], [1, 1], [2, 3], [3, 0]]"], "two different robots"),
+        (["controller.edges=[[0, 1], [1, 0], [2, 3], [3, 0]]"], "not already given"),
+        (["controller.edges=[[0, 1], [2, 3]]"], "must connect every robot"),
+        (["controller.edges=[[0, 1, 2]]"], "controller.edges[0]"),
+        (["controller.edges=[]"], "controller.edges"),
+    ],
+)
+def test_bad_graphs_are_refused(small_scenario, overrides, message):
+    with pytest.raises(ScenarioError, match=message.replace("[", r"\[")):
+        small_scenario("controller.topology=graph", *overrides)
+
+
+def test_edges_without_the_graph_topology_are_refused(small_scenario):
+    with pytest.raises(ScenarioError, match=r"controller\.edges is read only"):
+        small_scenario(f"controller.edges={RING4}")
+
+
+def test_a_graph_with_dropped_ring_links_is_refused(small_scenario):
+    with pytest.raises(ScenarioError, match=r"network\.drops"):
+        _graph(
+            small_scenario,
+            RING4,
+            "network.drops=[{robot: 0, neighbor: next, start: 0.1, end: 0.2}]",
+        )
+
+
+def test_a_disconnected_graph_exits_2_with_one_line(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    settings = ["robots.count=4", "robots.mass=1.0", "controller.topology=graph"]
+    settings.append("controller.edges=[[0, 1], [2, 3]]")
+    argv = ["simulate", "--scenario", "paper_sync"]
+    for setting in settings:
+        argv += ["--set", setting]
+    code = cli.main(argv)
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1, err
+    assert "controller.edges must connect every robot" in err
+    assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_graph_diagrams_draw_the_chords_and_cut_to_three_robots(small_scenario):
+    from drake_formation import drawings
+
+    scenario = _graph(small_scenario, CHORD4)
+    overview = drawings.overview_dot(scenario)
+    # The chord robot_0 - robot_2 is drawn like the ring's edges.
+    assert '"robot_0" -> "robot_2"' in overview or '"robot_2" -> "robot_0"' in overview
+    variant = drawings.three_robot_variant(scenario)
+    assert variant.controller.edges == [[0, 1], [1, 2], [0, 2]]
+    drawings.full_depth_dot(scenario)  # the 3-robot variant builds
