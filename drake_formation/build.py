@@ -291,6 +291,7 @@ def make_robot(
         SyncController(
             neighbors=[(name, link, mine) for name, _, link, mine in slots],
             noise_size=noise_width,
+            repair=(graph, i) if graph.repair else None,
             **_sync_options(controller, network, values, robots=[i]),
             drawn_gains=drawn_gains,
             filtered=filtered,
@@ -344,7 +345,9 @@ def neighbor_slots(graph, i: int, topology: str) -> list:
     (name, neighbour, link, owned) each, in slot order. A ring's or chain's
     are named ``prev`` and ``next``, a graph's by the neighbour's index."""
     row = graph.row(i)
-    names = ("prev", "next") if topology != "graph" else [str(j) for j, _, _ in row]
+    names = [str(j) for j, _, _ in row]
+    if topology != "graph":
+        names[:2] = ("prev", "next")  # then a repair's slots, by index
     return [(name, *slot) for name, slot in zip(names, row, strict=True)]
 
 

@@ -59,6 +59,8 @@ RESULT_ARRAYS = {
     "safety_status": "(T,) the safety filter's sample: 0 unchanged, 1 adjusted, "
     "2 force limits relaxed to keep the distance (0 without a filter)",
     "edges": "(m, 2) the robots (i, j) of each sync error's edge: eps = z_i - z_j",
+    "edge_active": "(T, m) 1 where a sync error counts in the metrics: its edge's "
+    "first robot is active (with planner.repair, and the edge is linked)",
 }
 
 
@@ -96,6 +98,7 @@ class Result:
     safety_correction: np.ndarray
     safety_status: np.ndarray
     edges: np.ndarray
+    edge_active: np.ndarray
     scenario: str = ""
     # False when the run stopped early (a non-finite state or a runaway);
     # ``stop_reason`` then says when, which robot and which quantity.
@@ -103,9 +106,9 @@ class Result:
     stop_reason: str = ""
 
     def sync_active(self) -> np.ndarray:
-        """(T, m): whether each sync error counts in the metrics, that is,
-        whether its edge's first robot is active (the ring: robot i's)."""
-        return self.active[:, self.edges[:, 0]]
+        """(T, m): whether each sync error counts in the metrics
+        (``edge_active``; the ring: whether robot i is active)."""
+        return self.edge_active
 
     def save(self, path) -> None:
         """Writes the result as .npz atomically (a temporary file renamed)."""
@@ -123,7 +126,7 @@ class Result:
         with np.load(path) as data:
             # Files written before the safety filter and graphs existed lack
             # these: no filter, the ring's edges.
-            newer = ("safety_correction", "safety_status", "edges")
+            newer = ("safety_correction", "safety_status", "edges", "edge_active")
             fields = {
                 k: data[k] for k in RESULT_ARRAYS if k in data.files or k not in newer
             }
@@ -132,6 +135,7 @@ class Result:
             robots = np.arange(fields["q"].shape[1])
             ring = np.stack([robots, np.roll(robots, -1)], axis=1)
             fields.setdefault("edges", ring)
+            fields.setdefault("edge_active", fields["active"][:, fields["edges"][:, 0]])
             return Result(
                 **fields,
                 scenario=str(data["scenario"]),
@@ -306,9 +310,10 @@ def _batch_metrics(scenario, samples, t, q, band) -> list[dict]:
         [fleet_status(t, n, s.planner.faults, s.planner.abandon)[0] for s in samples]
     )
     e = reference.q_desired - q
-    eps = law.fleet_sync_errors(
-        e=e, c=reference.c, active=active, graph=scenario.graph()
-    )
+    graph = scenario.graph()
+    if graph.repair:
+        graph = graph.repaired(active)
+    eps = law.fleet_sync_errors(e=e, c=reference.c, active=active, graph=graph)
     margin = law.theorem1_margin(
         reference.c,
         reference.c_dot,
@@ -323,8 +328,15 @@ def _batch_metrics(scenario, samples, t, q, band) -> list[dict]:
         active,
         margin.min(axis=(1, 2)),
         band,
-        sync_active=active[..., scenario.graph().edges[:, 0]],
+        sync_active=_edge_active(active, graph),
     )
+
+
+def _edge_active(active, graph):
+    """Whether each sync error counts (..., m): its edge's first robot is
+    active and, for a repaired graph, the edge is linked."""
+    first = np.asarray(active, dtype=float)[..., graph.edges[:, 0]]
+    return first * (graph.edge_link > 0) if graph.repair else first
 
 
 def _result(scenario, t, data, stop_reason, detected, record=True) -> Result:
@@ -675,6 +687,7 @@ class _Rows:
                 wheels, theta, **geometry
             )
         e = ref.q_desired - q
+        graph = self.graph.repaired(active) if self.graph.repair else self.graph
         sync_error, _, rho = law.fleet_velocity_terms(
             e=e,
             e_dot=ref.v_desired - v,
@@ -684,7 +697,7 @@ class _Rows:
             c_dot=ref.c_dot,
             w=w,
             active=active,
-            graph=self.graph,
+            graph=graph,
             beta=ctrl.beta,
             Lambda=ctrl.Lambda,
         )
@@ -707,6 +720,7 @@ class _Rows:
             v_desired=ref.v_desired,
             position_error=e,
             sync_error=sync_error,
+            edge_active=_edge_active(active, graph),
             active=active,
             actuator_gain=gain,
             theorem1_margin=law.theorem1_margin(ref.c, ref.c_dot, self.mass, self.K_r),

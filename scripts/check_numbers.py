@@ -22,6 +22,13 @@ import numpy as np
 
 from drake_formation.scenario import list_bundled_scenarios
 
+# The paper's 20 robots on their ring with four chords (a graph run).
+GRAPH_EDGES = [[i, (i + 1) % 20] for i in range(20)] + [
+    [0, 10],
+    [5, 15],
+    [3, 12],
+    [4, 8],
+]
 # (run name, scenario, overrides); every bundled scenario in both builds,
 # then short variants of the features no bundled scenario turns on.
 RUNS = [
@@ -50,6 +57,15 @@ RUNS = [
         ("saturation", ["robots.max_force=5", "robots.initial_heading_deg=30"]),
         ("chain", ["controller.topology=chain", "planner.detect_position_error=0.001"]),
         ("continuous", ["controller.mode=continuous", "duration=0.05"]),
+        (
+            "graph",
+            [
+                "controller.topology=graph",
+                "controller.edges=" + str(GRAPH_EDGES),
+                "measurement.position_noise=0.002",
+                "planner.abandon=[{robot: 4, time: 0.3}]",
+            ],
+        ),
     )
     for build in ("per_robot", "fleet")
 ]

@@ -223,3 +223,103 @@ def test_graph_diagrams_draw_the_chords_and_cut_to_three_robots(small_scenario):
     variant = drawings.three_robot_variant(scenario)
     assert variant.controller.edges == [[0, 1], [1, 2], [0, 2]]
     drawings.full_depth_dot(scenario)  # the 3-robot variant builds
+
+
+# planner.repair (docs/equations.md section 11.14).
+
+
+def test_repaired_links_close_the_ring_around_abandoned_robots():
+    graph = law.neighbor_graph(6, "ring", repairable=[2, 3])
+    active = np.ones(6)
+    np.testing.assert_array_equal(graph.repaired(active).edge_link, graph.edge_link)
+    active[[2, 3]] = 0.0
+    repaired = graph.repaired(active)
+    linked = {
+        tuple(e)
+        for e, link in zip(graph.edges, repaired.edge_link, strict=True)
+        if link
+    }
+    assert linked == {(0, 1), (4, 5), (5, 0), (1, 4)}
+    # Robot 1 reads robot 4 now, through the two abandoned robots.
+    row = dict(zip(graph.neighbor[1], repaired.link[1], strict=True))
+    assert row[4] == 1.0 and row[2] == 0.0 and row[0] == 1.0
+    # Without the repair the topology stays as it is.
+    assert not law.neighbor_graph(6, "ring").repair
+
+
+def test_a_repaired_graph_links_every_pair_of_neighbours_of_the_gap():
+    # The star's centre abandoned: its three leaves link to each other.
+    graph = law.neighbor_graph(4, "graph", [[0, 1], [0, 2], [0, 3]], repairable=[0])
+    active = np.array([0.0, 1.0, 1.0, 1.0])
+    repaired = graph.repaired(active)
+    linked = {
+        tuple(e)
+        for e, link in zip(graph.edges, repaired.edge_link, strict=True)
+        if link
+    }
+    assert linked == {(1, 2), (1, 3), (2, 3)}
+
+
+def test_repair_without_an_abandonment_changes_nothing(small_scenario):
+    # Detection that never triggers: every robot may be abandoned, so every
+    # robot has slots for all the others, all of them unlinked.
+    extra = [
+        "planner.detect_position_error=100",
+        "measurement.position_noise=0.002",
+        "measurement.velocity_noise=0.01",
+    ]
+    plain = simulate(small_scenario(*extra))
+    repaired = simulate(small_scenario(*extra, "planner.repair=true"))
+    # w is the sum of the links' integrals now: the same to rounding.
+    for name in ("q", "v", "theta", "force", "integral", "lyapunov"):
+        a, b = getattr(repaired, name), getattr(plain, name)
+        np.testing.assert_allclose(
+            a, b, rtol=0, atol=1e-12 * np.abs(b).max(), err_msg=name
+        )
+    ring = [list(e) for e in plain.edges]
+    assert [list(e) for e in repaired.edges[: len(ring)]] == ring
+    assert len(repaired.edges) == len(ring) + 2  # [0, 2] and [1, 3]
+    np.testing.assert_array_equal(repaired.sync_error[:, len(ring) :], 0.0)
+    assert not repaired.edge_active[:, len(ring) :].any()
+
+
+@pytest.mark.parametrize("build", ["fleet", "per_robot"])
+def test_repair_keeps_the_others_converging_after_an_abandonment(small_scenario, build):
+    # Robot 1 fails at 0.05 s and is abandoned at 0.2 s; robots 0 and 2
+    # link to each other from then on.
+    events = [
+        "duration=1.5",
+        f"build={build}",
+        "planner.faults=[{robot: 1, time: 0.05, actuator_gain: 0.0}]",
+        "planner.abandon=[{robot: 1, time: 0.2}]",
+        "planner.repair=true",
+    ]
+    result = simulate(small_scenario(*events))
+    edges = [tuple(e) for e in result.edges]
+    assert edges[-1] == (0, 2)  # the repair's edge, after the ring's
+    late = result.t > 0.2
+    assert result.edge_active[late][:, edges.index((0, 2))].all()
+    assert not result.edge_active[late][:, edges.index((1, 2))].any()
+    others = np.linalg.norm(result.position_error[:, [0, 2, 3]], axis=-1).max(axis=1)
+    assert others[-1] < 0.1 * others[late].max()
+    sync = np.linalg.norm(result.sync_error, axis=-1) * result.edge_active
+    assert sync[-1].max() < 0.1 * sync[late].max()
+    if build == "per_robot":
+        fleet = simulate(small_scenario(*events[:1], *events[2:]))
+        for name in COMPARED:
+            np.testing.assert_array_equal(getattr(result, name), getattr(fleet, name))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["controller.mode=continuous"], "planner.repair needs controller.mode"),
+        (
+            ["controller.anti_windup=conditional", "robots.max_force=50"],
+            "planner.repair cannot be combined with controller.anti_windup",
+        ),
+    ],
+)
+def test_repair_refuses_what_it_cannot_do(small_scenario, overrides, message):
+    with pytest.raises(ScenarioError, match=message):
+        small_scenario("planner.repair=true", *overrides)

@@ -49,8 +49,13 @@ def _synthetic(base, *, scale, seed, abandon_robot=None, abandon_index=None):
         norm = scale * np.exp(-10 * base.t)[:, None] * rng.uniform(0.5, 1.0, (T, n))
         return np.stack([norm * np.cos(angle), norm * np.sin(angle)], axis=-1)
 
+    # The ring's edge i counts while robot i is active.
     return dataclasses.replace(
-        base, position_error=errors(), sync_error=errors(), active=active
+        base,
+        position_error=errors(),
+        sync_error=errors(),
+        active=active,
+        edge_active=active,
     )
 
 

@@ -219,6 +219,10 @@ class Planner:
     # (Remark 3) from the next control sample on; 0 turns detection off.
     detect_position_error: float = 0.0
     detect_dwell: float = 0.1
+    # When a robot is abandoned, its neighbours link to each other (the
+    # ring closes around the gap) instead of keeping it as a virtual robot
+    # (docs/equations.md section 11.14).
+    repair: bool = False
 
 
 # A number, or a pydrake schema distribution written with its YAML tag:
@@ -404,8 +408,13 @@ class Scenario:
     def graph(self) -> Graph:
         """Returns who reads whom: the law.Graph of ``controller.topology``
         (and ``controller.edges``) for ``robots.count`` robots."""
-        ctrl = self.controller
-        return neighbor_graph(self.robots.count, ctrl.topology, ctrl.edges)
+        ctrl, planner, n = self.controller, self.planner, self.robots.count
+        repairable = None
+        if planner.repair:
+            # Detection may abandon any robot; otherwise only the listed.
+            detected = planner.detect_position_error > 0
+            repairable = range(n) if detected else [a.robot for a in planner.abandon]
+        return neighbor_graph(n, ctrl.topology, ctrl.edges, repairable)
 
     def masses(self) -> np.ndarray:
         """Returns each robot's mass m_i (kg), shape (n,); M_i = m_i I."""

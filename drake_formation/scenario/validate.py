@@ -344,6 +344,22 @@ def _check_time(path: str, value, duration) -> None:
         _fail(path, f"in [0, duration = {duration!r}]", value)
 
 
+def _validate_repair(scenario) -> None:
+    """planner.repair keeps per-link integrals, updated at the samples."""
+    if not scenario.planner.repair:
+        return
+    ctrl = scenario.controller
+    if ctrl.mode != "sampled":
+        raise ScenarioError(
+            f"planner.repair needs controller.mode: sampled, got {ctrl.mode!r}"
+        )
+    if ctrl.anti_windup != "none":
+        raise ScenarioError(
+            "planner.repair cannot be combined with controller.anti_windup, got "
+            f"{ctrl.anti_windup!r}"
+        )
+
+
 def _validate_planner(planner: Planner, count: int, duration) -> None:
     scheduled = {}
     for k, fault in enumerate(planner.faults):
@@ -492,6 +508,7 @@ def validate(scenario: Scenario) -> None:
     _validate_network(scenario)
     _validate_safety(scenario)
     _validate_anti_windup(scenario)
+    _validate_repair(scenario)
     _check_nonnegative(
         "measurement.position_noise", scenario.measurement.position_noise
     )

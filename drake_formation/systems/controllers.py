@@ -51,21 +51,30 @@ def _neighbor_error(ref, x):
     return [active * v for v in z], [active * v for v in z_dot]
 
 
-def _control(ref, x, neighbors, links, owned, w, mass_estimate, gains):
+def _control(ref, x, neighbors, links, owned, w, mass_estimate, gains, slot_w=None):
     """The law at one robot's (or every robot's) readings of itself and,
     per neighbour slot, (reference, state reading) of the neighbour:
     field-indexed references (20) and state readings (6), each field a float
     or an (n,) array; ``links`` and ``owned`` per slot (law.sync_error_terms).
+    Returns law.ControlTerms of pairs, and with ``slot_w`` (the slots'
+    integrals, 2 fields per slot; planner.repair) (w, the slots' terms):
+    then w = sum_k link_k W_k replaces ``w``.
 
     A neighbour whose reference says inactive is virtual (c e = 0, Remark 3);
     an inactive robot computes its own law with its own c e = 0.
     """
     e, e_dot = _common.errors(ref, x, ref[layout.ACTIVE])
+    c, c_dot = _matrix(ref, layout.COUPLING), _matrix(ref, layout.COUPLING_DOT)
+    z, z_dot = law.coupled_error_terms(c, c_dot, e, e_dot)
     slots = [
         (*_neighbor_error(ref_k, x_k), link)
         for (ref_k, x_k), link in zip(neighbors, links, strict=True)
     ]
-    return law.control_terms(
+    repaired = None
+    if slot_w is not None:
+        w = law.slot_weighted_sum(slot_w, links)
+        repaired = (w, law.slot_terms(z, slots))
+    terms = law.control_terms(
         e,
         e_dot,
         _pair(ref, layout.V_DESIRED),
@@ -79,7 +88,10 @@ def _control(ref, x, neighbors, links, owned, w, mass_estimate, gains):
         slots,
         owned,
         **gains,
+        z=z,
+        z_dot=z_dot,
     )
+    return terms if repaired is None else (terms, repaired)
 
 
 class _SyncControllerBase(_common.Parameterized):
@@ -110,6 +122,10 @@ class _SyncControllerBase(_common.Parameterized):
     With ``anti_windup``, a seventh group [H_k, H'_k] (2 per robot each)
     holds what the integral held back (law.integral_rate_terms), and the
     fifth group's first slot holds the rate w'_k actually integrated.
+    With ``repair`` (sampled mode, no anti-windup), a seventh group holds
+    [W_k, W'_k] (2 per slot and robot each): each slot's integral of its
+    term link (z_i - z_j), and w = sum_k link_k W_k, so that a link that
+    goes takes its share of w with it (docs/equations.md section 11.14).
 
     Scalar types: double, AutoDiffXd, Expression. The link drops' timing
     uses the float values of the hold ages; saturation (``max_force``),
@@ -139,6 +155,7 @@ class _SyncControllerBase(_common.Parameterized):
         initial_mass_estimate,
         links,
         owned,
+        repair=None,
         max_force=np.inf,
         links_down=(),
         link_timeout=None,
@@ -158,6 +175,14 @@ class _SyncControllerBase(_common.Parameterized):
         self._slots = slots = links.shape[1]
         self._links = [self._as.fields(column, 1)[0] for column in links.T]
         self._owned = tuple(owned)
+        # (law.Graph, the graph's rows of the robots served): the links
+        # follow the active flags (planner.repair), memoized by flags.
+        self._repair = repair
+        self._repaired = {}
+        if repair is not None and (mode != "sampled" or anti_windup != "none"):
+            raise ValueError(
+                "planner.repair needs controller.mode sampled and no anti-windup"
+            )
         self._mode = mode
         self._period = period
         # (robot row, slot (the ring: 0 for i-1, 1 for i+1), start s, end s)
@@ -237,6 +262,8 @@ class _SyncControllerBase(_common.Parameterized):
                     np.zeros(2 * n),
                     # With anti-windup: [H_k, H'_k] (2 per robot each).
                     *[np.zeros(4 * n) for _ in held],
+                    # With a repair: [W_k, W'_k] (2 per slot and robot each).
+                    *([np.zeros(4 * slots * n)] if repair is not None else []),
                 )
             ]
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -315,24 +342,33 @@ class _SyncControllerBase(_common.Parameterized):
         slot the neighbour's (reference, state reading)."""
         raise NotImplementedError
 
-    def _evaluate(self, context, w, mass_estimate, previous=None, held=None):
+    def _evaluate(
+        self, context, w, mass_estimate, previous=None, held=None, slot_w=None
+    ):
         """Returns (law.ControlTerms of pairs, the force the actuators
         deliver (a pair: the law's times the actuator gain, saturated at
         the force limits), the network's new hold state or None, H' (pairs)
-        or None). ``previous`` is the last sample's fifth state group (sampled
-        mode), whose hold the links update; ``held`` is H (pairs) with
-        anti-windup, whose rate is then H' and the terms' integral rate
-        w' (law.integral_rate_terms)."""
+        or None, and with ``slot_w`` (the slots' integrals W_k; a repair)
+        (w, the slots' terms W'_k) else None). ``previous`` is the last
+        sample's fifth state group (sampled mode), whose hold the links
+        update; ``held`` is H (pairs) with anti-windup, whose rate is then
+        H' and the terms' integral rate w' (law.integral_rate_terms)."""
         ref, x, neighbors = self._readings(context)
         gains, limit, timeout, anti_windup_gain = self._parameters(context)
+        links = (
+            self._links if self._repair is None else self._repair_links(ref, neighbors)
+        )
         hold = None
         if previous is not None and self._links_down:
             neighbors, hold = self._hold(
                 _common.time(context), previous, neighbors, timeout
             )
         terms = _control(
-            ref, x, neighbors, self._links, self._owned, w, mass_estimate, gains
+            ref, x, neighbors, links, self._owned, w, mass_estimate, gains, slot_w
         )
+        repaired = None
+        if slot_w is not None:
+            terms, repaired = terms
         gain = ref[layout.ACTUATOR_GAIN]
         commanded = (gain * terms.force[0], gain * terms.force[1])
         delivered = commanded
@@ -362,7 +398,33 @@ class _SyncControllerBase(_common.Parameterized):
                 Lambda=gains["Lambda"],
             )
             terms = terms._replace(integral_rate=rate)
-        return terms, delivered, hold, held_rate
+        return terms, delivered, hold, held_rate, repaired
+
+    def _repair_links(self, ref, neighbors):
+        """The slots' links (fields) after the repairs that the active flags
+        of the robots' own references and of their neighbours' (as heard)
+        imply (law.Graph.repaired_row, per robot)."""
+        own = _common.as_float(np.atleast_1d(ref[layout.ACTIVE]))
+        heard = [
+            _common.as_float(np.atleast_1d(reference[layout.ACTIVE]))
+            for reference, _ in neighbors
+        ]
+        key = own.tobytes() + b"".join(flags.tobytes() for flags in heard)
+        links = self._repaired.get(key)
+        if links is None:
+            graph, rows = self._repair
+            table = []
+            for row, i in enumerate(rows):
+                view = np.ones(len(graph.adjacency))
+                # A robot's padding slots (on its own index) come last.
+                for j, flags in zip(graph.neighbor[i], heard, strict=False):
+                    view[j] = flags[row]
+                view[i] = own[row]
+                table.append(graph.repaired_row(i, view))
+            table = np.array(table)[:, : self._slots]
+            links = [self._as.fields(column, 1)[0] for column in table.T]
+            self._repaired[key] = links
+        return links
 
     def _hold(self, t, previous, neighbors, timeout):
         """Applies dropped links at t: held readings, virtual neighbours.
@@ -396,7 +458,7 @@ class _SyncControllerBase(_common.Parameterized):
         xc = context.get_continuous_state_vector().CopyToVector()
         n, fields = self._count, self._as.fields
         held = fields(xc[4 * n :], 2) if self._anti_windup != "none" else None
-        terms, delivered, _, held_rate = self._evaluate(
+        terms, delivered, _, held_rate, _ = self._evaluate(
             context, fields(xc[0 : 2 * n], 2), fields(xc[2 * n : 4 * n], 2), held=held
         )
         value.set_value((terms, delivered, held_rate))
@@ -430,12 +492,24 @@ class _SyncControllerBase(_common.Parameterized):
             last = group(values, 6)
             held, held_rate = fields(last[: 2 * n], 2), fields(last[2 * n :], 2)
             held = [held[0] + h * held_rate[0], held[1] + h * held_rate[1]]
-        terms, delivered, hold, held_rate = self._evaluate(context, w, mass, rest, held)
+        slot_w = None
+        if self._repair is not None:
+            width, last = 2 * self._slots, group(values, 6)
+            half = width * self._count
+            slot_w, slot_rate = fields(last[:half], width), fields(last[half:], width)
+            slot_w = [slot_w[j] + h * slot_rate[j] for j in range(width)]
+        terms, delivered, hold, held_rate, repaired = self._evaluate(
+            context, w, mass, rest, held, slot_w
+        )
         if hold is None:
             hold = rest[self._held[0].start :]
         pack = self._as.pack
         if held is not None:
             discrete_state.set_value(6, np.concatenate([pack(*held), pack(*held_rate)]))
+        if repaired is not None:
+            w, slot_rates = repaired
+            rates = [v for term in slot_rates for v in term]
+            discrete_state.set_value(6, np.concatenate([pack(*slot_w), pack(*rates)]))
         for k, value in enumerate(
             (
                 pack(*delivered),
@@ -512,6 +586,9 @@ class _SyncController(_SyncControllerBase):
             replaces the gains it draws.
         filtered: whether an ``applied_force`` input (a safety filter's
             output) tells the anti-windup what reached the robots.
+        repair: None, or (law.Graph, i): robot i of that graph, whose slots
+            (``neighbors``, the graph's row i) relink as robots are
+            abandoned (planner.repair, docs/equations.md section 11.14).
 
     Every argument is keyword-only; ``options`` are those of
     :class:`_SyncControllerBase` (unknown names raise TypeError).
@@ -526,6 +603,7 @@ class _SyncController(_SyncControllerBase):
         noise_size=sensors.NOISE_SIZE,
         drawn_gains=False,
         filtered=False,
+        repair=None,
         **options,
     ):
         names = [str(name) for name, _, _ in neighbors]
@@ -533,6 +611,7 @@ class _SyncController(_SyncControllerBase):
             count=1,
             links=[[float(link) for _, link, _ in neighbors]],
             owned=[bool(mine) for _, _, mine in neighbors],
+            repair=None if repair is None else (repair[0], [repair[1]]),
             **options,
         )
         state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
@@ -660,7 +739,11 @@ class _FleetSyncController(_SyncControllerBase):
     ):
         self._neighbor_index = graph.neighbor.T
         self._declare_base(
-            count=count, links=graph.link, owned=graph.slot_owned(), **options
+            count=count,
+            links=graph.link,
+            owned=graph.slot_owned(),
+            repair=(graph, range(count)) if graph.repair else None,
+            **options,
         )
         self._state_port = self.DeclareVectorInputPort(
             "state", layout.STATE_SIZE * count
