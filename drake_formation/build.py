@@ -267,8 +267,9 @@ def make_robot(
 
     ``robots``, ``controller`` and ``network`` are the scenario's sections;
     ``values`` robot i's numbers (:meth:`RobotValues.row`); ``initial_state``
-    its plant's default state (6,); ``graph`` the robots' law.Graph (None:
-    the controller section's ring or chain).
+    its plant's default state (6,); ``graph`` the robots' law.Graph
+    (``Scenario.graph``; None: the controller section's topology, without
+    a repair).
 
     Exported inputs: ``reference``, per neighbour slot
     ``neighbor_reference_<name>`` and ``neighbor_state_<name>`` (the ring's

@@ -259,7 +259,9 @@ def _ports(group: list[Wire], side: str) -> str:
     names: dict[str, None] = {}
     for wire in sorted(group, key=lambda w: w.input_index):
         mark = " (delayed)" if wire.delayed and side == "input" else ""
-        names[getattr(wire, side) + mark] = None
+        # A graph's slots are named after the neighbour: one name for all.
+        name = re.sub(r"^(neighbor_\w+?)_\d+$", r"\1_<j>", getattr(wire, side))
+        names[name + mark] = None
     return ", ".join(names)
 
 

@@ -334,9 +334,12 @@ def _batch_metrics(scenario, samples, t, q, band) -> list[dict]:
 
 def _edge_active(active, graph):
     """Whether each sync error counts (..., m): its edge's first robot is
-    active and, for a repaired graph, the edge is linked."""
+    active and, for a repaired graph, the edge is linked or cut by the
+    topology (the chain's, counted as without a repair)."""
     first = np.asarray(active, dtype=float)[..., graph.edges[:, 0]]
-    return first * (graph.edge_link > 0) if graph.repair else first
+    if not graph.repair:
+        return first
+    return first * ((graph.edge_link > 0) | graph.edge_cut)
 
 
 def _result(scenario, t, data, stop_reason, detected, record=True) -> Result:

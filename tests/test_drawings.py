@@ -97,15 +97,18 @@ def test_bundled_scenarios_with_the_same_structure_share_their_files(
     bundled_files,
 ):
     files, shared = bundled_files
-    # Gains and schedules do not show in a diagram: only the 20-robot point
-    # masses, the same with drawn masses, the 3-robot differential drives,
-    # the 4-robot crossing and the same with the safety filter differ in
-    # structure.
+    # Gains, limits and schedules do not show in a diagram: only the 20-robot
+    # point masses, the same with drawn masses, on a graph with chords and
+    # with a repair's wires, the 3-robot differential drives, the 4-robot
+    # crossing and the same with the safety filter differ in structure.
     assert shared == {
         "paper_nonsync": "paper_sync",
         "paper_malfunction": "paper_sync",
         "paper_triangle_nonsync": "paper_triangle",
         "paper_ellipse_adaptive": "paper_triangle",
+        "saturated": "paper_sync",
+        "saturated_nonsync": "paper_sync",
+        "saturated_anti_windup": "paper_sync",
     }
     assert sorted(f.stem for f in files) == sorted(
         f"{name}{suffix}"
@@ -115,6 +118,8 @@ def test_bundled_scenarios_with_the_same_structure_share_their_files(
             "paper_triangle",
             "crossing",
             "crossing_safe",
+            "chords",
+            "malfunction_repaired",
         )
         for suffix in ("", "_robot", "_full", "_fleet")
     )

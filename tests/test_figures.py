@@ -45,26 +45,33 @@ def test_generate_writes_every_figure_once_per_scenario(tmp_path, monkeypatch):
     out = tmp_path / "new" / "figures"  # created by generate
     paths = figures.generate(out, progress=progress, overrides=QUICK)
     # Every scenario simulated once, although several figures share them.
-    assert [name for name, _ in calls] == list(tables.TABLE_RUNS)
+    needed = [run for spec in figures.SPECS.values() for run in spec.scenarios]
+    assert [name for name, _ in calls] == list(dict.fromkeys(needed))
     assert all(duration == 0.8 for _, duration in calls)
-    assert len(simulated) == len(tables.TABLE_RUNS)
-    expected = [
-        out / f"{name}.{fmt}"
-        for name in figures.FIGURES
-        if name != "table"
-        for fmt in ("png", "svg")
-    ] + [out / name for name in tables.TABLE_FILES]
+    assert len(simulated) == len(calls)
+    files = {"table": tables.TABLE_FILES, "beyond_table": tables.BEYOND_FILES}
+    expected = []
+    for name in figures.FIGURES:
+        names = files.get(name, [f"{name}.{fmt}" for fmt in ("png", "svg")])
+        expected += [out / file for file in names]
     assert paths == expected
     # Nothing else written: no temporary files left behind.
     assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in expected)
-    for path in paths[:-2]:
-        _check_image(path)
+    for path in paths:
+        if path.suffix in (".png", ".svg"):
+            _check_image(path)
     markdown = (out / "measured.md").read_text(encoding="utf-8")
     for run in tables.TABLE_RUNS:
         assert f"| {run} |" in markdown
     rows = list(csv.DictReader(io.StringIO((out / "measured.csv").read_text())))
     assert [row["run"] for row in rows][: len(tables.TABLE_RUNS)] == list(
         tables.TABLE_RUNS
+    )
+    rows = list(csv.DictReader(io.StringIO((out / "beyond.csv").read_text())))
+    assert [row["run"] for row in rows] == [name for name, _ in tables.BEYOND_RUNS]
+    # The time below the radius belongs to the crossing's runs only.
+    assert {row["run"] for row in rows if row["time_below"]} == set(
+        tables.CROSSING_RUNS
     )
 
 
@@ -106,9 +113,13 @@ def test_figures_lists_descriptions():
 def test_every_spec_is_a_known_kind_of_bundled_runs():
     bundled = set(list_bundled_scenarios())
     for name, spec in figures.SPECS.items():
-        assert spec.kind in ("formation", "errors", "series", "table"), name
+        kinds_known = ("formation", "errors", "series", "compare", "table")
+        assert spec.kind in (*kinds_known, "beyond_table"), name
         assert set(spec.scenarios) <= bundled, name
-        if spec.kind == "table":
+        if spec.kind in ("table", "beyond_table"):
+            continue
+        if spec.kind == "compare":
+            assert spec.title and spec.runs and spec.quantity in kinds.COMPARED
             continue
         assert spec.title and spec.run in spec.scenarios, name
         if spec.limits_from:
@@ -123,9 +134,13 @@ def test_every_spec_is_a_known_kind_of_bundled_runs():
         "paper_nonsync",
     )
     assert figures.SPECS["table"].scenarios == tables.TABLE_RUNS
-    # Simulating what all figures need, in order, is simulating the table's runs.
+    # Simulating what all figures need, in order, is simulating the table's
+    # runs, then those of the table beyond the paper.
     needed = [run for spec in figures.SPECS.values() for run in spec.scenarios]
-    assert list(dict.fromkeys(needed)) == list(tables.TABLE_RUNS)
+    beyond = [name for name, _ in tables.BEYOND_RUNS]
+    assert list(dict.fromkeys(needed)) == list(
+        dict.fromkeys([*tables.TABLE_RUNS, *beyond])
+    )
 
 
 def test_a_spec_of_an_unknown_kind_is_refused():

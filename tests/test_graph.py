@@ -6,6 +6,7 @@ import pytest
 
 from drake_formation import cli
 from drake_formation import montecarlo as mc
+from drake_formation.analysis import metrics
 from drake_formation.build import build_diagram
 from drake_formation.model import law
 from drake_formation.run import simulate
@@ -323,3 +324,47 @@ def test_repair_keeps_the_others_converging_after_an_abandonment(small_scenario,
 def test_repair_refuses_what_it_cannot_do(small_scenario, overrides, message):
     with pytest.raises(ScenarioError, match=message):
         small_scenario("planner.repair=true", *overrides)
+
+
+def test_a_two_robot_graph_reads_its_one_neighbour_with_noise(small_scenario):
+    extra = [
+        "robots.count=2",
+        "controller.topology=graph",
+        "controller.edges=[[0, 1]]",
+        "measurement.position_noise=0.001",
+        "formation.coupling=curve_frame",
+    ]
+    fleet = simulate(small_scenario(*extra))
+    per_robot = simulate(small_scenario(*extra, "build=per_robot"))
+    for name in COMPARED:
+        np.testing.assert_array_equal(getattr(per_robot, name), getattr(fleet, name))
+    assert fleet.complete
+
+
+def test_a_repair_links_the_ends_of_a_chain_through_abandoned_robots():
+    graph = law.neighbor_graph(5, "chain", repairable=[1, 2, 3])
+    repaired = graph.repaired(np.array([1.0, 0.0, 0.0, 0.0, 1.0]))
+    linked = {
+        tuple(e)
+        for e, link in zip(graph.edges, repaired.edge_link, strict=True)
+        if link
+    }
+    assert linked == {(4, 0)}  # the chain's cut link, now linked
+
+
+def test_repair_without_an_abandonment_keeps_a_chains_metrics(small_scenario):
+    extra = ["controller.topology=chain", "planner.detect_position_error=100"]
+    plain = metrics.summary(simulate(small_scenario(*extra)))
+    repaired = metrics.summary(simulate(small_scenario(*extra, "planner.repair=true")))
+    for name, value in plain.items():
+        assert repaired[name] == pytest.approx(value, rel=1e-12, abs=1e-15), name
+
+
+@pytest.mark.parametrize("edges", [[[0, 1], [0, 2], [0, 3]], CHORD4])
+def test_the_error_figure_draws_one_sync_line_per_edge(small_scenario, edges):
+    from drake_formation.plots import kinds
+
+    result = simulate(_graph(small_scenario, edges, "duration=0.1"))
+    fig = kinds.error_figure(result, "a graph")
+    sync_axes = fig.axes[2]  # row (b), x
+    assert len(sync_axes.get_lines()) == len(edges)

@@ -131,6 +131,21 @@ def _closest_squares(q, active) -> np.ndarray:
     return out
 
 
+def closest_distances(q, active=None) -> np.ndarray:
+    """Returns (T,) the smallest distance (m) between two (active) robots of
+    q (T, n, 2) at each time (inf: fewer than two)."""
+    q = np.asarray(q)
+    active = None if active is None else np.asarray(active)[None]
+    return np.sqrt(_closest_squares(q[None], active)[0])
+
+
+def largest_errors(errors, active) -> np.ndarray:
+    """Returns (T,) the largest |x| (m) of errors (T, k, 2) over the
+    entries ``active`` (T, k) marks at each time (0 if none)."""
+    norms = np.where(np.asarray(active) > 0, error_norms(errors), 0.0)
+    return norms.max(axis=1, initial=0.0)
+
+
 def time_below(t, q, radius: float, active=None) -> float:
     """Returns how long (s) some two (active) robots were closer than
     ``radius`` (m): the log periods (t (T,), s) that begin at a sample of

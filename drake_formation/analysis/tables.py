@@ -5,7 +5,9 @@ One row per run: largest and RMS |e_i| and |eps_i| (m; eps_i of eq. 7 is in
 metres for both couplings), their final values and the times (s) at which
 they settle within a band (m); then, for each comparison the paper makes, a
 row of ratios synchronous over non-synchronous. ``drake-formation figures``
-writes it as ``measured.csv`` and ``measured.md``.
+writes it as ``measured.csv`` and ``measured.md``, and the table of the
+runs beyond the paper (:func:`beyond_table`) as ``beyond.csv`` and
+``beyond.md``.
 """
 
 import csv
@@ -58,6 +60,54 @@ RATIO_COLUMNS = (
 )
 
 TABLE_FILES = ("measured.csv", "measured.md")
+TABLE_NOTE = (
+    "Errors are the largest and RMS |e_i| (position) and |eps_i| "
+    "(synchronization, eq. 7) over all times and active robots; "
+    "'settles' is the first time after which every active robot stays "
+    "within the band ('never': not within the run); rows 'run / baseline' "
+    "are ratios, synchronous over non-synchronous. Bands: "
+    f"{SIMULATION_BAND:g} m for the simulations (Section IV), "
+    f"{EXPERIMENT_BAND:g} m for the experiments (Section V)."
+)
+
+# Beyond the paper (docs/equations.md section 11): (run, what it shows), in
+# the order of notebook 08; the crossing's runs also get the time below
+# the safety filter's radius, m.
+BEYOND_RUNS = (
+    ("saturated", "5-N force limit, the paper's law"),
+    ("saturated_nonsync", "5-N force limit, non-synchronous"),
+    ("saturated_anti_windup", "5-N force limit, conditional anti-windup"),
+    ("crossing", "two halves swap sides, no filter"),
+    ("crossing_safe", "the same, safety filter 0.3 m"),
+    ("paper_sync", "the paper's ring"),
+    ("chords", "the ring with four chords"),
+    ("paper_malfunction", "robot 17 abandoned, virtual robot"),
+    ("malfunction_repaired", "robot 17 abandoned, ring repaired"),
+)
+BEYOND_RADIUS = 0.3
+CROSSING_RUNS = ("crossing", "crossing_safe")
+BEYOND_COLUMNS = (
+    ("run", "run"),
+    ("what", "what"),
+    ("max_position_error", "max ‖e‖ (m)"),
+    ("final_position_error", "final ‖e‖ (m)"),
+    ("max_sync_error", "max ‖ε‖ (m)"),
+    ("final_sync_error", "final ‖ε‖ (m)"),
+    ("min_distance", "closest robots (m)"),
+    ("time_below", f"below {BEYOND_RADIUS:g} m (s)"),
+    ("safety_active_time", "filter active (s)"),
+    ("complete", "complete"),
+)
+BEYOND_FILES = ("beyond.csv", "beyond.md")
+BEYOND_NOTE = (
+    "Errors as in measured.md (active robots; sync errors per edge of the "
+    "graph, counted while the edge's first robot is active and, repaired, "
+    "linked); 'closest robots' is the smallest distance between two active "
+    f"robots, 'below' how long two were closer than {BEYOND_RADIUS:g} m (the "
+    "crossing's runs), "
+    "'filter active' how long the safety filter changed a force. Runs: "
+    "drake_formation/scenarios (docs/equations.md sections 11.11-11.14)."
+)
 
 
 def default_band(result) -> float:
@@ -124,6 +174,34 @@ def measured_table(results, *, bands=None) -> list[dict]:
     return rows
 
 
+def beyond_table(results) -> list[dict]:
+    """Returns the rows of the runs beyond the paper: one per run of
+    :data:`BEYOND_RUNS` in ``results`` ({name: Result}), with the
+    ``metrics.summary`` errors (m), the closest two robots (m), how long
+    two were closer than :data:`BEYOND_RADIUS` (s; the crossing's runs,
+    :data:`CROSSING_RUNS`), how long the safety
+    filter was active (s) and whether the run completed."""
+    rows = []
+    for name, what in BEYOND_RUNS:
+        if name not in results:
+            continue
+        result = results[name]
+        row = {key: None for key, _ in BEYOND_COLUMNS}
+        row.update(
+            {k: v for k, v in metrics.summary(result).items() if k in row},
+            run=name,
+            what=what,
+            min_distance=metrics.min_distance(result.q, result.active),
+            time_below=None
+            if name not in CROSSING_RUNS
+            else metrics.time_below(result.t, result.q, BEYOND_RADIUS, result.active),
+            safety_active_time=metrics.safety_activity(result)["safety_active_time"],
+            complete="yes" if getattr(result, "complete", True) else "no",
+        )
+        rows.append(row)
+    return rows
+
+
 def _format(value) -> str:
     if value is None:
         return ""
@@ -134,35 +212,25 @@ def _format(value) -> str:
     return f"{value:.3g}"
 
 
-def table_markdown(rows) -> str:
-    """Returns the rows as a Markdown table with a note on the bands."""
+def table_markdown(rows, columns=TABLE_COLUMNS, note=TABLE_NOTE) -> str:
+    """Returns the rows as a Markdown table of ``columns`` ((key, heading)
+    pairs) followed by ``note`` (the measured table's: on the bands)."""
     lines = [
-        "| " + " | ".join(label for _, label in TABLE_COLUMNS) + " |",
-        "| " + " | ".join("---" for _ in TABLE_COLUMNS) + " |",
+        "| " + " | ".join(label for _, label in columns) + " |",
+        "| " + " | ".join("---" for _ in columns) + " |",
     ]
     for row in rows:
-        lines.append(
-            "| " + " | ".join(_format(row[key]) for key, _ in TABLE_COLUMNS) + " |"
-        )
-    lines += [
-        "",
-        "Errors are the largest and RMS |e_i| (position) and |eps_i| "
-        "(synchronization, eq. 7) over all times and active robots; "
-        "'settles' is the first time after which every active robot stays "
-        "within the band ('never': not within the run); rows 'run / baseline' "
-        "are ratios, synchronous over non-synchronous. Bands: "
-        f"{SIMULATION_BAND:g} m for the simulations (Section IV), "
-        f"{EXPERIMENT_BAND:g} m for the experiments (Section V).",
-    ]
+        lines.append("| " + " | ".join(_format(row[key]) for key, _ in columns) + " |")
+    lines += ["", note]
     return "\n".join(lines) + "\n"
 
 
-def table_csv(rows) -> str:
+def table_csv(rows, columns=TABLE_COLUMNS) -> str:
     """Returns the rows as CSV text (header: the column keys; empty cells
     for None, 'nan' for never settling; full float precision)."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow([key for key, _ in TABLE_COLUMNS])
+    writer.writerow([key for key, _ in columns])
     for row in rows:
         writer.writerow(
             [
@@ -171,18 +239,21 @@ def table_csv(rows) -> str:
                 else row[key]
                 if isinstance(row[key], str)
                 else repr(float(row[key]))
-                for key, _ in TABLE_COLUMNS
+                for key, _ in columns
             ]
         )
     return buffer.getvalue()
 
 
-def write_table(rows, output_dir) -> tuple[list[Path], str]:
-    """Writes the rows as ``measured.csv`` and ``measured.md`` in
-    ``output_dir`` atomically; returns (the two paths, the Markdown text)."""
-    markdown = table_markdown(rows)
+def write_table(
+    rows, output_dir, columns=TABLE_COLUMNS, files=TABLE_FILES, note=TABLE_NOTE
+) -> tuple[list[Path], str]:
+    """Writes the rows as ``files`` (CSV, Markdown; the measured table's
+    ``measured.csv`` and ``measured.md``) in ``output_dir`` atomically;
+    returns (the two paths, the Markdown text)."""
+    markdown = table_markdown(rows, columns, note)
     paths = []
-    for name, text in zip(TABLE_FILES, (table_csv(rows), markdown), strict=True):
+    for name, text in zip(files, (table_csv(rows, columns), markdown), strict=True):
         path = Path(output_dir) / name
         write_text(path, text)
         paths.append(path)
@@ -190,6 +261,11 @@ def write_table(rows, output_dir) -> tuple[list[Path], str]:
 
 
 __all__ = [
+    "BEYOND_COLUMNS",
+    "BEYOND_FILES",
+    "BEYOND_RADIUS",
+    "BEYOND_RUNS",
+    "CROSSING_RUNS",
     "EXPERIMENT_BAND",
     "PAIRS",
     "RATIO_COLUMNS",
@@ -197,7 +273,9 @@ __all__ = [
     "SINGLES",
     "TABLE_COLUMNS",
     "TABLE_FILES",
+    "TABLE_NOTE",
     "TABLE_RUNS",
+    "beyond_table",
     "default_band",
     "measured_table",
     "table_csv",

@@ -1005,7 +1005,10 @@ class Graph(typing.NamedTuple):
         the order of :func:`fleet_sync_errors`.
     edge_link: (m,) the edges' links; (..., m) from :meth:`repaired`.
     edge_slot: (m,) int, the edge's slot in its first robot's row.
-    repair_slot: (n, D) bool, whether the slot waits for a repair.
+    repair_slot: (n, D) bool, whether the slot waits for a repair (the
+        repair's, and with a repair the chain's cut link).
+    edge_cut: (m,) bool, whether the topology cuts the edge (the chain's
+        link from robot n-1 to robot 0; a repair may link it).
     adjacency: per robot, the robots its linked edges join it to (the
         topology's, not the repair's).
     repair: whether the links follow :meth:`repaired` (planner.repair).
@@ -1023,6 +1026,7 @@ class Graph(typing.NamedTuple):
     edge_link: np.ndarray
     edge_slot: np.ndarray
     repair_slot: np.ndarray
+    edge_cut: np.ndarray
     adjacency: tuple
     repair: bool = False
 
@@ -1111,6 +1115,7 @@ class Graph(typing.NamedTuple):
             edge_link=np.tile(self.edge_link, copies),
             edge_slot=np.tile(self.edge_slot, copies),
             repair_slot=np.tile(self.repair_slot, (copies, 1)),
+            edge_cut=np.tile(self.edge_cut, copies),
             adjacency=tuple(
                 tuple(j + offset for j in row)
                 for offset in offsets
@@ -1192,8 +1197,11 @@ def neighbor_graph(count: int, topology: str, edges=(), repairable=None) -> Grap
     repair_slot = np.zeros((count, width), dtype=bool)
     for i, row in enumerate(slots):
         for k, (j, mine, later) in enumerate(row):
-            neighbor[i, k], owned[i, k], repair_slot[i, k] = j, mine, later
+            neighbor[i, k], owned[i, k] = j, mine
             link[i, k] = 0.0 if later else link_of[(i, j, mine)]
+            # A cut link (the chain's) may be linked by a repair too.
+            cut = not later and link[i, k] == 0.0 and repairable is not None
+            repair_slot[i, k] = later or cut
     all_edges = np.concatenate([edges, np.asarray(extra, dtype=int).reshape(-1, 2)])
     return Graph(
         neighbor=neighbor,
@@ -1203,6 +1211,7 @@ def neighbor_graph(count: int, topology: str, edges=(), repairable=None) -> Grap
         edge_link=np.concatenate([links, np.zeros(len(extra))]),
         edge_slot=np.asarray(edge_slot, dtype=int),
         repair_slot=repair_slot,
+        edge_cut=np.concatenate([links == 0.0, np.zeros(len(extra), dtype=bool)]),
         adjacency=tuple(tuple(row) for row in adjacency),
         repair=repairable is not None,
     )

@@ -25,6 +25,11 @@ Numbers are the paper's:
 - Section V-B, adaptive control on growing ellipses
   (``paper_ellipse_adaptive``): formation and trajectories (Fig. 15), errors
   and the mass estimates against the true mass (Fig. 16).
+- Beyond the paper (``beyond_*``, notebook 08; docs/equations.md sections
+  11.11-11.14): windup under a force limit and its cure, the crossing with
+  and without the safety filter, the ring with chords, the ring repaired
+  after a failure, each a comparison of runs against time, and their
+  table (``beyond.csv``, ``beyond.md``).
 
 Synchronization errors eps_i = c_i e_i - c_{i+1} e_{i+1} (eq. 7) are in
 metres for both couplings; under ``inverse_shape`` their components are x
@@ -43,6 +48,7 @@ from pathlib import Path
 import matplotlib
 from matplotlib.figure import Figure
 
+from drake_formation.analysis import tables
 from drake_formation.analysis.tables import TABLE_RUNS, measured_table, write_table
 from drake_formation.io import atomic_write
 from drake_formation.plots import kinds
@@ -55,8 +61,9 @@ DPI = 150
 @dataclasses.dataclass(frozen=True)
 class FigureSpec:
     """One figure, as data: what ``drake-formation figures --list`` says of
-    it, its kind (``formation``, ``errors``, ``series``, or ``table`` for the
-    measured table) and the run it shows, and that kind's settings."""
+    it, its kind (``formation``, ``errors``, ``series``, ``compare``, or
+    ``table`` and ``beyond_table`` for the tables) and the run it shows, and
+    that kind's settings."""
 
     description: str
     kind: str
@@ -75,16 +82,32 @@ class FigureSpec:
     mass_estimates: bool = False
     # series: a key of kinds.SERIES.
     series: str = ""
+    # compare: (run, label) pairs, a key of kinds.COMPARED, a radius (m).
+    runs: tuple[tuple[str, str], ...] = ()
+    quantity: str = ""
+    radius: float = 0.0
 
     @property
     def scenarios(self) -> tuple[str, ...]:
         """The bundled scenarios this figure needs simulated."""
         if self.kind == "table":
             return TABLE_RUNS
+        if self.kind == "beyond_table":
+            return tuple(name for name, _ in tables.BEYOND_RUNS)
+        if self.kind == "compare":
+            return tuple(name for name, _ in self.runs)
         return tuple(dict.fromkeys((*self.limits_from, self.run)))
 
     def draw(self, results) -> Figure:
         """Returns the figure, drawn from ``results`` ({name: Result})."""
+        if self.kind == "compare":
+            return kinds.comparison_figure(
+                [(label, results[name]) for name, label in self.runs],
+                self.title,
+                self.quantity,
+                radius=self.radius,
+                height=self.height,
+            )
         result = results[self.run]
         if self.kind == "formation":
             return kinds.formation_figure(
@@ -212,6 +235,46 @@ SPECS = {
         "(measured.csv, measured.md)",
         "table",
     ),
+    "beyond_windup": FigureSpec(
+        "beyond the paper: saturated, 5-N limit, windup and anti-windup",
+        "compare",
+        title="Under a 5-N force limit (section 11.11)",
+        runs=(
+            ("saturated", "synchronous (the paper's law)"),
+            ("saturated_nonsync", "non-synchronous"),
+            ("saturated_anti_windup", "synchronous, conditional anti-windup"),
+        ),
+        quantity="position_error",
+    ),
+    "beyond_crossing": FigureSpec(
+        "beyond the paper: crossing, closest robots without and with the filter",
+        "compare",
+        title="Two halves swap sides (section 11.12)",
+        runs=(("crossing", "no filter"), ("crossing_safe", "safety filter")),
+        quantity="min_distance",
+        radius=tables.BEYOND_RADIUS,
+    ),
+    "beyond_graph": FigureSpec(
+        "beyond the paper: chords, sync errors on the ring and with chords",
+        "compare",
+        title="The paper's ring and the ring with four chords (section 11.13)",
+        runs=(("paper_sync", "ring"), ("chords", "ring and chords")),
+        quantity="sync_error",
+    ),
+    "beyond_repair": FigureSpec(
+        "beyond the paper: malfunction_repaired, virtual robot vs repaired ring",
+        "compare",
+        title="Robot 17 abandoned at 0.75 s (section 11.14)",
+        runs=(
+            ("paper_malfunction", "virtual robot (Remark 3)"),
+            ("malfunction_repaired", "ring repaired"),
+        ),
+        quantity="position_error",
+    ),
+    "beyond_table": FigureSpec(
+        "measured figures of the runs beyond the paper (beyond.csv, beyond.md)",
+        "beyond_table",
+    ),
 }
 
 # What ``only`` (and the command line's ``--only NAME``) accepts.
@@ -296,6 +359,16 @@ def generate(
         if spec.kind == "table":
             rows = measured_table({run: results[run] for run in spec.scenarios})
             paths += write_table(rows, output_dir)[0]
+            continue
+        if spec.kind == "beyond_table":
+            rows = tables.beyond_table(results)
+            paths += write_table(
+                rows,
+                output_dir,
+                tables.BEYOND_COLUMNS,
+                tables.BEYOND_FILES,
+                tables.BEYOND_NOTE,
+            )[0]
             continue
         with matplotlib.rc_context(kinds.STYLE):
             fig = spec.draw(results)

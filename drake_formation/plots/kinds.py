@@ -24,7 +24,7 @@ from matplotlib.colors import BoundaryNorm
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from drake_formation.analysis import experiments
+from drake_formation.analysis import experiments, metrics
 from drake_formation.analysis.metrics import scenario_of
 from drake_formation.plots.common import (
     FEW_ROBOTS,
@@ -311,25 +311,29 @@ def error_figure(
     fig, axes = new_figure(3 if mass_estimates else 2, 2, height=height, sharex=True)
     # Three rows leave too little height for the long axis labels.
     prefix = ("", "") if mass_estimates else ("position error ", "sync. error ")
+    # A sync error per edge of the graph, in its first robot's colour (the
+    # ring's edge i is robot i's).
     rows = (
         (
             active_only(result.position_error, result.active),
+            colors,
             (("x", "x"), ("y", "y")),
             prefix[0] + "$e_{%s}$ (m)",
             "(a) position errors",
         ),
         (
             active_only(result.sync_error, result.sync_active()),
+            colors[result.edges[:, 0]],
             _sync_components(scenario),
             prefix[1] + "$\\varepsilon_{%s}$ (m)",
             "(b) sync. errors",
         ),
     )
-    for r, (values, components, ylabel, heading) in enumerate(rows):
+    for r, (values, line_colors, components, ylabel, heading) in enumerate(rows):
         limit = limits[r] if limits is not None else _limit(values)
         for k, (name, subscript) in enumerate(components):
             ax = axes[r, k]
-            for i, color in enumerate(colors):
+            for i, color in enumerate(line_colors):
                 ax.plot(result.t, values[:, i, k], color=color)
             ax.set_ylabel(ylabel % subscript)
             ax.set_ylim(-limit, limit)
@@ -433,13 +437,61 @@ def series_figure(result, title: str, series: str, *, height: float = 4.6) -> Fi
     return fig
 
 
+# What a comparison figure draws of each run against time: (y label, the
+# (T,) values of a Result, log scale).
+COMPARED = {
+    "position_error": (
+        "largest $|e_i|$, active robots (m)",
+        lambda r: metrics.largest_errors(r.position_error, r.active),
+        True,
+    ),
+    "sync_error": (
+        r"largest $|\varepsilon|$, counted edges (m)",
+        lambda r: metrics.largest_errors(r.sync_error, r.sync_active()),
+        True,
+    ),
+    "min_distance": (
+        "closest two robots (m)",
+        lambda r: metrics.closest_distances(r.q, r.active),
+        False,
+    ),
+}
+
+
+def comparison_figure(
+    runs, title: str, quantity: str, *, radius: float = 0.0, height: float = 3.6
+) -> Figure:
+    """One line per run of ``runs`` ((label, Result) pairs): the
+    :data:`COMPARED` ``[quantity]`` against time (s), on a log axis where it
+    is an error; a dashed line at ``radius`` (m) if given (the safety
+    filter's)."""
+    ylabel, values, log = COMPARED[quantity]
+    fig, axes = new_figure(1, 1, height=height)
+    ax = axes[0, 0]
+    for label, result in runs:
+        y = values(result)
+        start = 1 if log else 0  # the errors are 0 at t = 0 for some runs
+        plot = ax.semilogy if log else ax.plot
+        plot(result.t[start:], y[start:], label=label)
+    if radius > 0:
+        ax.axhline(radius, color="k", ls="--", lw=1, label=f"{radius:g} m")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_xlim(0.0, max(result.t[-1] for _, result in runs))
+    ax.legend()
+    fig.suptitle(title)
+    return fig
+
+
 __all__ = [
+    "COMPARED",
     "CURVE_POINTS",
     "LINEAR_TIME",
     "SERIES",
     "STYLE",
     "WIDTH",
     "Panel",
+    "comparison_figure",
     "error_figure",
     "error_limits",
     "formation_figure",

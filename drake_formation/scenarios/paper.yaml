@@ -13,7 +13,7 @@
 
 _paper: &paper
   duration: 10.0                  # s; the paper's figures span 10 s
-  robots:
+  robots: &paper_robots
     count: 20                     # paper
     drive: point_mass             # paper: eq. (1)
     # paper: M_i = diag(0.5 + 0.075 i, 0.5 + 0.075 i), i = 1..20 (kg)
@@ -123,9 +123,77 @@ paper_malfunction:
     <<: *paper_controller
     beta: 15.0                    # paper (synchronous control)
     K_eps: 10.0                   # paper (synchronous control)
-  planner:
+  planner: &malfunction_planner
     faults:
       # Our choice: robot 17 loses all actuation at 0.05 s.
       - {robot: 17, time: 0.05, actuator_gain: 0.0}
     abandon:
       - {robot: 17, time: 0.75}   # paper: abandoned at 0.75 s
+
+# Beyond the paper, on the paper's run (docs/equations.md section 11; the
+# notebook 08_beyond_the_paper; `drake-formation figures --only beyond_*`).
+# Under a 5-N force limit (robots.max_force) the synchronous law's integral
+# winds up (section 11.11): the paper's law, its non-synchronous baseline
+# and the law with conditional anti-windup, 5 s each.
+saturated:
+  <<: *paper
+  description: "paper_sync under a 5-N force limit: the synchronous integral winds up (7 m off after 5 s)"
+  duration: 5.0
+  robots: &saturated_robots
+    <<: *paper_robots
+    max_force: 5.0                # N
+  controller:
+    <<: *paper_controller
+    beta: 15.0
+    K_eps: 10.0
+
+saturated_nonsync:
+  <<: *paper
+  description: "paper_nonsync under a 5-N force limit: converges (no integral to wind up)"
+  duration: 5.0
+  robots: *saturated_robots
+  controller:
+    <<: *paper_controller
+    beta: 0.0
+    K_eps: 0.0
+
+saturated_anti_windup:
+  <<: *paper
+  description: "saturated with conditional anti-windup (controller.anti_windup): converges"
+  duration: 5.0
+  robots: *saturated_robots
+  controller:
+    <<: *paper_controller
+    beta: 15.0
+    K_eps: 10.0
+    anti_windup: conditional      # section 11.11
+    anti_windup_gain: 10.0        # 1/s
+
+# paper_sync on its ring with four chords (section 11.13): robots 0-10,
+# 5-15, 3-12 and 4-8 also read each other.
+chords:
+  <<: *paper
+  description: "paper_sync on the ring with four chords (controller.topology: graph)"
+  controller:
+    <<: *paper_controller
+    beta: 15.0
+    K_eps: 10.0
+    topology: graph
+    edges: [[0, 1], [1, 2], [2, 3], [3, 4], [4, 5], [5, 6], [6, 7], [7, 8],
+            [8, 9], [9, 10], [10, 11], [11, 12], [12, 13], [13, 14], [14, 15],
+            [15, 16], [16, 17], [17, 18], [18, 19], [19, 0],
+            [0, 10], [5, 15], [3, 12], [4, 8]]
+
+# paper_malfunction with the ring repaired around robot 17 (section 11.14):
+# robots 16 and 18 link to each other at 0.75 s instead of keeping 17 as a
+# virtual robot.
+malfunction_repaired:
+  <<: *paper
+  description: "paper_malfunction with planner.repair: robots 16 and 18 link at 0.75 s"
+  controller:
+    <<: *paper_controller
+    beta: 15.0
+    K_eps: 10.0
+  planner:
+    <<: *malfunction_planner
+    repair: true

@@ -160,9 +160,9 @@ class _MeasurementNoise:
     def _draw(self, seed: int, block: int) -> np.ndarray:
         """One copy's standard normal draws of a block of samples,
         (NOISE_BLOCK, n, size): the ring's 12 per robot from the stream
-        [seed, block], more slots' from the stream [seed, block, 1], so
-        that extra slots (a graph's, a repair's) leave the first two
-        slots' numbers as the ring has them."""
+        [seed, block] (their first ``size`` for fewer slots), more slots'
+        from the stream [seed, block, 1], so that extra slots (a graph's, a
+        repair's) leave the first two slots' numbers as the ring has them."""
         shape = (NOISE_BLOCK, self._count)
         draws = np.random.default_rng([seed, block]).standard_normal(
             (*shape, NOISE_SIZE)
@@ -172,7 +172,8 @@ class _MeasurementNoise:
                 (*shape, self._size - NOISE_SIZE)
             )
             draws = np.concatenate([draws, extra], axis=-1)
-        return draws
+        # One slot (a graph of two robots): the ring's first 8.
+        return draws[..., : self._size]
 
 
 MeasurementNoise_ = _common.scalar_template(_MeasurementNoise)
