@@ -8,7 +8,10 @@ Usage: python benchmarks/run.py [--sections sampled continuous]
 
 Prints, and writes as Markdown to ``--output`` (atomically, after every row
 and at the end, so an interrupted run keeps what it measured), the targets
-of the issue "Fast runs" beside the measured values, then every row.
+of the issue "Fast runs" beside the measured values, then every row. The
+default file is benchmarks/RESULTS.md when every section runs, else
+benchmarks/results-SECTIONS.md (e.g. results-montecarlo.md), so that a
+partial run does not replace the other sections' rows.
 
 sampled: for the bundled paper_sync scenario and for n robots on the same
 law (the paper's gains, 5 ms sampling, ``--duration`` simulated), the wall
@@ -1086,7 +1089,8 @@ def parse(argv):
     )
     parser.add_argument(
         "--output",
-        help=f"Markdown file; default {os.path.relpath(RESULTS)} (none with --quick)",
+        help=f"Markdown file; default {os.path.relpath(RESULTS)} with every section, "
+        "benchmarks/results-SECTIONS.md with some (none with --quick)",
     )
     parser.add_argument(
         "--quick",
@@ -1109,7 +1113,13 @@ def parse(argv):
         if getattr(args, name) is None:
             setattr(args, name, value)
     if args.output is None and not args.quick:
+        # Some sections only: their own file, so that RESULTS.md keeps the
+        # rows of the others.
+        everything = set(args.sections) == {"sampled", "continuous", "montecarlo"}
         args.output = RESULTS
+        if not everything:
+            stem = "-".join(sorted(set(args.sections)))
+            args.output = os.path.join(os.path.dirname(RESULTS), f"results-{stem}.md")
     return parser, args
 
 
