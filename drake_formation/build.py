@@ -427,7 +427,8 @@ class Formation:
     def set_parameter(self, root_context, name: str, value) -> None:
         """Sets Context parameter ``name`` of every controller that has it
         (``SYNC_PARAMETERS`` of controllers.py, ``HEADING_PARAMETERS``,
-        ``WHEEL_PARAMETERS``) to ``value`` (a number, or one per robot) in
+        ``WHEEL_PARAMETERS``, the safety filter's ``SAFETY_PARAMETERS``) to
+        ``value`` (a number, or one per robot) in
         ``root_context``; raises ValueError for an unknown name. In a random
         Context a gain that the uncertainty draws is the drawn one, whatever
         its parameter holds."""
@@ -873,7 +874,8 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
             for i, robot in enumerate(robots)
             for name in _CONTROLLERS
             if robot.HasSubsystemNamed(name)
-        ],
+        ]
+        + ([] if filter_ is None else [(filter_, list(range(n)))]),
         uncertainty=uncertainty,
         copies=1,
         safety=filter_,
@@ -1059,7 +1061,7 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
         delays=delays,
         controllers=[
             (system, list(range(count)))
-            for system in (sync, heading, wheels)
+            for system in (sync, heading, wheels, filter_)
             if system is not None
         ],
         uncertainty=uncertainty,

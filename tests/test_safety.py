@@ -206,3 +206,39 @@ def test_the_plant_gets_the_filtered_force_once_per_sample(monkeypatch):
     rate = np.diff(result.v, axis=0) / h
     np.testing.assert_allclose(rate, result.force[:-1] / mass, rtol=1e-9, atol=1e-6)
     assert np.abs(result.force_command[:-1] / mass - rate).max() > 10.0
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "built_with"),
+    [
+        ("min_distance", 0.25, "safety.min_distance=0.25"),
+        ("safety_gain", 30.0, "safety.gain=30"),
+        ("max_force", 400.0, "robots.max_force=400"),
+    ],
+)
+@pytest.mark.parametrize("build", ["per_robot", "fleet"])
+def test_the_filters_settings_set_in_the_context_run_as_built(
+    build, name, value, built_with
+):
+    # The filter's radius, gain and force limits are Context parameters:
+    # set in a Context, the run is that of the scenario built with them.
+    from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+
+    from drake_formation.build import build_diagram
+    from drake_formation.scenario import load_scenario
+
+    def run(built, scenario, context=None):
+        simulator = Simulator(built.diagram, context)
+        ApplySimulatorConfig(scenario.simulator_config, simulator)
+        simulator.AdvanceTo(scenario.duration)
+        return np.array(built.logger.FindLog(simulator.get_context()).data())
+
+    overrides = [f"build={build}", "duration=2.0"]
+    scenario = load_scenario(name="crossing_safe", overrides=overrides)
+    built = build_diagram(scenario)
+    context = built.diagram.CreateDefaultContext()
+    built.set_parameter(context, name, value)
+    got = run(built, scenario, context)
+    wanted = load_scenario(name="crossing_safe", overrides=[*overrides, built_with])
+    np.testing.assert_array_equal(got, run(build_diagram(wanted), wanted))
+    assert not np.array_equal(got, run(built, scenario))  # the setting matters

@@ -9,9 +9,12 @@ from drake_formation.systems import _common, layout
 
 # The filter's telemetry per robot: [F - F_commanded (2, N), status (1)].
 SAFETY_TELEMETRY_SIZE = 3
+# Its numeric parameter vector, field by field (name, size in robots or 1):
+# D (m), lambda (1/s), the force limits (N; inf: none).
+SAFETY_PARAMETERS = (("min_distance", 1), ("safety_gain", 1), ("max_force", "n"))
 
 
-class SafetyFilter(LeafSystem):
+class SafetyFilter(_common.Parameterized, LeafSystem):
     """The smallest change of the commanded forces that keeps every pair of
     active robots ``min_distance`` apart (docs/equations.md, section 11.12).
 
@@ -39,6 +42,10 @@ class SafetyFilter(LeafSystem):
     the sample's status (model.safety: 0 unchanged, 1 adjusted, 2 force
     limits relaxed). Double only (a QP per sample).
 
+    ``min_distance``, ``gain`` (as ``safety_gain``) and ``max_force`` are
+    Context parameters (``SAFETY_PARAMETERS``; ``FormationDiagram
+    .set_parameter`` sets ``max_force`` here and in the controllers alike).
+
     Args:
         count: robots.
         period: h, s.
@@ -64,10 +71,16 @@ class SafetyFilter(LeafSystem):
         per_robot=False,
     ):
         super().__init__()
+        self._T = float
         self._count = n = int(count)
         self._mass = np.broadcast_to(np.asarray(mass, dtype=float), (n,)).copy()
-        self._limit = np.broadcast_to(np.asarray(max_force, dtype=float), (n,)).copy()
-        self._settings = dict(min_distance=float(min_distance), gain=float(gain))
+        self._declare_parameters(
+            SAFETY_PARAMETERS,
+            n,
+            min_distance=float(min_distance),
+            safety_gain=float(gain),
+            max_force=np.broadcast_to(np.asarray(max_force, dtype=float), (n,)),
+        )
         state, force = layout.STATE_SIZE, 2
         if per_robot:
             self._state_ports = [
@@ -93,7 +106,11 @@ class SafetyFilter(LeafSystem):
             self,
             "filtered_forces",
             self._calc_filtered,
-            {self.xd_ticket(), *(port.ticket() for port in self._command_ports)},
+            {
+                self.xd_ticket(),
+                self.all_parameters_ticket(),
+                *(port.ticket() for port in self._command_ports),
+            },
         )
         ticket = {self._filtered.ticket()}
         if per_robot:
@@ -151,9 +168,10 @@ class SafetyFilter(LeafSystem):
         ).reshape(self._count, 2)
 
     def _calc_filtered(self, context, value):
-        n = self._count
+        n, part = self._count, self._slices
         sample = context.get_discrete_state(0).value()
         x = sample[: layout.STATE_SIZE * n].reshape(n, -1)
+        p = context.get_numeric_parameter(0).value()
         value.set_value(
             safety.safe_forces(
                 x[:, layout.POSITION],
@@ -161,8 +179,9 @@ class SafetyFilter(LeafSystem):
                 self._commands(context),
                 self._mass,
                 sample[layout.STATE_SIZE * n :],
-                max_force=self._limit,
-                **self._settings,
+                max_force=p[part["max_force"]],
+                min_distance=float(p[part["min_distance"]][0]),
+                gain=float(p[part["safety_gain"]][0]),
             )
         )
 
