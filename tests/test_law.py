@@ -649,3 +649,32 @@ def test_back_calculation_without_w_in_the_law_changes_nothing():
         Lambda=35.0,
     )
     assert rate == s and held_rate == (0.0, 0.0)
+
+
+def test_conditional_returns_nothing_held_while_the_limit_clips():
+    # Returning H while the force limit clips moved the command by
+    # h k_a K_r Lambda beta c^-1 H per sample, through zero and out at the
+    # limit on the other side (crossing_safe with robots.max_force=20 ran
+    # away): while the limit clips, w' is 0 or s, never s + k_a H.
+    rng = np.random.default_rng(11)
+    n = 8
+    c = law.split_matrix(rng.normal(size=(n, 2, 2)) + 3 * np.eye(2))
+    s = law.split(rng.normal(size=(n, 2)))
+    commanded = law.split(10 * rng.normal(size=(n, 2)))
+    held = law.split(rng.normal(size=(n, 2)))
+    limited = law.saturate_terms(commanded, 8.0)
+    # A filter's change on top: d is the clip and the filter's change.
+    applied = tuple(limited[k] + 0.5 * rng.normal(size=n) for k in (0, 1))
+    gains = dict(method="conditional", gain=10.0, K_r=120.0, beta=15.0, Lambda=35.0)
+    rate, held_rate = law.integral_rate_terms(
+        s, commanded, applied, c, held, limited=limited, **gains
+    )
+    rate, held_rate, s_ = law.join(rate), law.join(held_rate), law.join(s)
+    np.testing.assert_allclose(rate + held_rate, s_, atol=1e-15)
+    saturated = np.linalg.norm(law.join(limited) - law.join(commanded), axis=1) > 0
+    assert saturated.any() and not saturated.all()
+    stopped = np.all(rate == 0.0, axis=1)
+    np.testing.assert_array_equal(rate[saturated & ~stopped], s_[saturated & ~stopped])
+    # Where the limit does not clip, as without ``limited``.
+    free = law.join(law.integral_rate_terms(s, commanded, applied, c, held, **gains)[0])
+    np.testing.assert_array_equal(rate[~saturated], free[~saturated])

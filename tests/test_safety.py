@@ -242,3 +242,21 @@ def test_the_filters_settings_set_in_the_context_run_as_built(
     wanted = load_scenario(name="crossing_safe", overrides=[*overrides, built_with])
     np.testing.assert_array_equal(got, run(build_diagram(wanted), wanted))
     assert not np.array_equal(got, run(built, scenario))  # the setting matters
+
+
+def test_the_crossing_with_a_force_limit_converges_with_conditional_anti_windup():
+    # The filter and a 20-N limit together: conditional anti-windup returns
+    # nothing held while the limit clips (docs/equations.md 11.11); it ran
+    # away at 11.3 s when it did.
+    from drake_formation.analysis import metrics
+    from drake_formation.run import simulate
+    from drake_formation.scenario import load_scenario
+
+    result = simulate(
+        load_scenario(name="crossing_safe", overrides=["robots.max_force=20"])
+    )
+    assert result.complete
+    assert np.linalg.norm(result.position_error[-1], axis=-1).max() < 1e-6
+    # The QP's cone constraints hold to Clarabel's tolerance.
+    assert np.linalg.norm(result.force, axis=-1).max() <= 20.0 * (1 + 1e-6)
+    assert metrics.min_distance(result.q, result.active) > 0.2999

@@ -391,7 +391,7 @@ ANTI_WINDUP = ("none", "conditional", "back_calculation")
 
 
 def integral_rate_terms(
-    s, commanded, applied, c, held, *, method, gain, K_r, beta, Lambda
+    s, commanded, applied, c, held, *, method, gain, K_r, beta, Lambda, limited=None
 ):
     """Returns (w', H') (pairs, m) for the integral w of eq. 8 and the part
     H of it held back, when the actuators deliver ``applied`` instead of
@@ -402,7 +402,13 @@ def integral_rate_terms(
       command further out, else w' = s + gain H. tau depends on w through
       K_r c^{-1} r, r containing Lambda beta w (eqs. 8, 10, 11), so w' moves
       tau by K_r Lambda beta c^{-1} w', outward where d . c^{-1} w' < 0 for
-      d = applied - commanded (which points inward);
+      d = applied - commanded (which points inward). While the force
+      limit clips the command (``limited``, the command after the limit
+      and before any filter, differs from ``commanded``), H is not
+      returned: w' = 0 or s. (Returned at ``gain`` while clipped, H moved
+      the command by h gain K_r Lambda beta c^{-1} H per sample, beyond
+      zero and out at the limit on the other side: bang-bang against the
+      limit, and w wound up in those steps.);
     - ``back_calculation``: w' = s + gain / (K_r Lambda beta) c d while
       clipped, which makes the clipped excess decay at ``gain`` (1/s)
       through w (at gain times the actuator gain g, which scales the
@@ -422,6 +428,13 @@ def integral_rate_terms(
     d = (applied[0] - commanded[0], applied[1] - commanded[1])
     release = (s[0] + gain * held[0], s[1] + gain * held[1])
     if method == "conditional":
+        if limited is not None:
+            saturated = (limited[0] - commanded[0]) ** 2 + (
+                limited[1] - commanded[1]
+            ) ** 2 > 0.0
+            release = tuple(
+                ops.where(saturated, s[k] + 0.0 * held[k], release[k]) for k in (0, 1)
+            )
         c_inv_rate = mv(inv(c), release)
         outward = d[0] * c_inv_rate[0] + d[1] * c_inv_rate[1] < 0.0
         rate = tuple(ops.where(outward, 0.0 * r, r) for r in release)

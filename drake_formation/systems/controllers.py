@@ -384,7 +384,7 @@ class _SyncControllerBase(_common.Parameterized):
                 fields = self._as.fields
                 filtered = fields(port.Eval(context), 2)
                 last = fields(self._as.group(context.get_discrete_state(), 0), 2)
-                applied = tuple(applied[k] + filtered[k] - last[k] for k in (0, 1))
+                applied = tuple(applied[k] + (filtered[k] - last[k]) for k in (0, 1))
             rate, held_rate = law.integral_rate_terms(
                 terms.integral_rate,
                 commanded,
@@ -396,6 +396,7 @@ class _SyncControllerBase(_common.Parameterized):
                 K_r=gains["K_r"],
                 beta=gains["beta"],
                 Lambda=gains["Lambda"],
+                limited=delivered if limit is not None else None,
             )
             terms = terms._replace(integral_rate=rate)
         return terms, delivered, hold, held_rate, repaired
