@@ -22,6 +22,7 @@ import logging
 import math
 import os
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -290,8 +291,8 @@ def run_batch(jobs: list) -> list:
     copies share no signal). A sample whose draw is invalid gets its failed
     row and stays out of the batch; a batch of one, a scenario that cannot
     be batched (:func:`batch_problem`) or a batch that raises runs sample
-    by sample. ``wall_time`` is the batch's wall time shared equally.
-    Never raises for a failing sample.
+    by sample (the last says so on stderr, one line). ``wall_time`` is the
+    batch's wall time shared equally. Never raises for a failing sample.
     """
     from drake_formation.run import simulate_batch_metrics
 
@@ -324,7 +325,16 @@ def run_batch(jobs: list) -> list:
                 jobs[0]["band"],
                 built=built,
             )
-        except Exception:
+        except Exception as error:
+            # Each sample then reports its own error, if it has one; say
+            # that the batch did not run, or the fallback hides a bug.
+            message = " ".join(str(error).split())[:200]
+            print(
+                f"drake-formation: a batch of {len(jobs)} samples failed "
+                f"({type(error).__name__}: {message}); running them one by one",
+                file=sys.stderr,
+                flush=True,
+            )
             return [run_sample(job) for job in jobs]
         for (row, _), (figures, stop_reason) in zip(ready, measured, strict=True):
             _measured(row, figures, stop_reason)

@@ -426,3 +426,21 @@ def test_a_study_in_which_every_sample_failed_exits_1(tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert code == 1 and "every sample failed" in err
+
+
+def test_a_batch_that_raises_says_so_and_runs_its_samples_one_by_one(
+    capsys, monkeypatch
+):
+    import drake_formation.run as run
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("a bug in the batch")
+
+    monkeypatch.setattr(run, "simulate_batch_metrics", broken)
+    study = mc.make_study(_scenario(), samples=2)
+    (jobs,) = list(study.batches(2))
+    rows = mc.run_batch(jobs)
+    err = capsys.readouterr().err
+    assert "a batch of 2 samples failed (RuntimeError: a bug in the batch)" in err
+    assert len(err.strip().splitlines()) == 1
+    assert [row["status"] for row in rows] == ["ok", "ok"]  # one by one
