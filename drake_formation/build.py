@@ -618,13 +618,14 @@ def _draws_gains(scenario) -> bool:
     return any(getattr(gains, name) is not None for name in GAIN_DRAWS)
 
 
-def _add_shared(builder, scenario, copies=1):
+def _add_shared(builder, scenario, graph, copies=1):
     """Adds what both builds share, the planner, the sensors and, for a
     scenario with an ``uncertainty`` section or a batch of ``copies`` > 1,
     the UncertaintySource ``uncertainty`` (wired into both); returns them
     (the source or None), a function that delays a port as the network does
     (a delayed signal starts as its value at t = 0) and the delays it adds,
-    by kind."""
+    by kind. ``graph`` is the scenario's law.Graph (its slots size the
+    sensors' noise)."""
     n, ctrl = scenario.robots.count, scenario.controller
     drawn = has_uncertainty(scenario.uncertainty) or copies > 1
     planner = builder.AddNamedSystem(
@@ -648,7 +649,7 @@ def _add_shared(builder, scenario, copies=1):
             seed=scenario.random_seed,
             drawn=drawn,
             copies=copies,
-            slots=scenario.graph().neighbor.shape[1],
+            slots=graph.neighbor.shape[1],
         ),
     )
     uncertainty = None
@@ -768,12 +769,14 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
         return _add_fleet(builder, scenario, log=log, copies=copies)
     n = scenario.robots.count
     values = RobotValues.of(scenario)
-    planner, sensors, delayed, delays, uncertainty = _add_shared(builder, scenario)
+    graph = scenario.graph()
+    planner, sensors, delayed, delays, uncertainty = _add_shared(
+        builder, scenario, graph
+    )
     references = planner.fleet_reference(0.0)
     x0 = initial_state(scenario, references)
     drawn = uncertainty is not None
     drawn_gains = drawn and _draws_gains(scenario)
-    graph = scenario.graph()
     robots = [
         builder.AddSystem(
             make_robot(
@@ -956,8 +959,9 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
     count = n * copies
     ctrl, network = scenario.controller, scenario.network
     values = _tile_values(RobotValues.of(scenario), copies)
+    graph = scenario.graph()
     planner, sensors, delayed, delays, uncertainty = _add_shared(
-        builder, scenario, copies
+        builder, scenario, graph, copies
     )
     references = np.tile(planner.fleet_reference(0.0), (copies, 1))
     x0 = np.tile(initial_state(scenario, planner.fleet_reference(0.0)), (copies, 1))
@@ -972,7 +976,7 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
         "sync_controller",
         FleetSyncController(
             count=count,
-            graph=scenario.graph().tile(copies, n),
+            graph=graph.tile(copies, n),
             **options,
             drawn_gains=drawn_gains,
             filtered=scenario.safety.min_distance > 0,
@@ -989,7 +993,7 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
         drawn=uncertainty is not None,
         drawn_gains=drawn_gains,
         filtered=scenario.safety.min_distance > 0,
-        noise_width=noise_size(scenario.graph().neighbor.shape[1]),
+        noise_width=noise_size(graph.neighbor.shape[1]),
     )
     if uncertainty is not None:
         consumers = (plant, sync, heading) if drawn_gains else (plant,)

@@ -1078,15 +1078,8 @@ class Graph(typing.NamedTuple):
         the ring closes around a gap), 0 for the others (section 11.14)."""
         if not active[i]:
             return [0.0] * self.link.shape[1]
-        reached, seen, frontier = set(), {i}, [i]
-        while frontier:
-            for j in self.adjacency[frontier.pop()]:
-                if j not in seen:
-                    seen.add(j)
-                    if active[j]:
-                        reached.add(j)
-                    else:
-                        frontier.append(j)
+        inactive = {j for j, flag in enumerate(active) if not flag}
+        reached = _reachable(i, self.adjacency, inactive) - inactive
         return [
             1.0 if j in reached and (link > 0.0 or later) else 0.0
             for j, link, later in zip(
