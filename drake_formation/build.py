@@ -17,6 +17,7 @@ from drake_formation.model.formation import make_formation
 from drake_formation.scenario import GAIN_DRAWS, has_uncertainty
 from drake_formation.systems import layout
 from drake_formation.systems.controllers import FleetSyncController, SyncController
+from drake_formation.systems.guard import BatchGuard
 from drake_formation.systems.heading_controller import HeadingController
 from drake_formation.systems.network import NetworkDelay
 from drake_formation.systems.planner import FormationPlanner
@@ -126,6 +127,7 @@ def _add_vehicle(
     drawn_gains=False,
     filtered=False,
     noise_width=12,
+    freezable=False,
 ):
     """Adds the plant (true mass and inertia, starting at ``initial_state``,
     (count, 6)) and the heading controller (its inertia estimate) of one
@@ -134,8 +136,9 @@ def _add_vehicle(
     ``values`` the robots' numbers; with ``filtered`` the plant's and the
     heading controller's force inputs are left for a safety filter's
     output; ``noise_width`` is each robot's measurement noise size
-    (sensors.noise_size). Returns (plant, heading controller, wheel torque
-    map or None)."""
+    (sensors.noise_size); with ``freezable`` the plant has a ``frozen``
+    input (a batch's guard). Returns (plant, heading controller, wheel
+    torque map or None)."""
     heading = builder.AddNamedSystem(
         "heading_controller",
         HeadingController(
@@ -166,6 +169,7 @@ def _add_vehicle(
                 no_slip=robots.no_slip,
                 initial_state=initial_state,
                 drawn=drawn,
+                freezable=freezable,
                 **geometry,
             ),
         )
@@ -195,7 +199,8 @@ def _add_vehicle(
             plant = builder.AddNamedSystem("plant", PointMassPlant(**options))
         else:
             plant = builder.AddNamedSystem(
-                "plant", FleetPointMassPlant(**options, drawn=drawn)
+                "plant",
+                FleetPointMassPlant(**options, drawn=drawn, freezable=freezable),
             )
         if not filtered:
             builder.Connect(sync.get_force_output_port(), plant.get_force_input_port())
@@ -378,7 +383,10 @@ class Formation:
     :meth:`set_parameter`. ``uncertainty`` is the UncertaintySource of a
     scenario with an ``uncertainty`` section or of a batch (None without
     either): see :meth:`sample`. ``copies`` is the batch's B (1: no batch;
-    ``count`` is then B n robots, copy after copy). ``safety`` is the
+    ``count`` is then B n robots, copy after copy). ``logged`` says what
+    ``logger`` logs: ``"telemetry"``, ``"state"`` (the fleet's state
+    vector alone: what a Monte Carlo batch measures) or ``""`` (no
+    logger). ``safety`` is the
     SafetyFilter between the synchronous controllers and the plants (with
     ``safety.min_distance`` > 0), whose ``safety_telemetry`` the
     ``safety_logger`` logs.
@@ -397,10 +405,14 @@ class Formation:
     controllers: list
     uncertainty: UncertaintySource | None
     copies: int
+    logged: str
     # The collision-safety filter and its logger (None without
     # safety.min_distance).
     safety: SafetyFilter | None = None
     safety_logger: VectorLogSink | None = None
+    # A batch's BatchGuard, which freezes the copies that diverge (None
+    # without copies).
+    guard: BatchGuard | None = None
 
     def sample(self, root_context) -> tuple:
         """Returns (the generator seed, (n, 6) draws, {gain: value}) of the
@@ -487,6 +499,8 @@ class Formation:
         ``data[rows]`` ((T, width) samples) as (len(rows), n, size)."""
         data = np.asarray(data)
         n = self.count
+        if self.logged == "state" and name != "state":
+            raise ValueError(f"the logger logs the state alone, not {name}")
         if self.build != "fleet":
             picked = data[rows]
             return picked.reshape(len(picked), n, TELEMETRY_SIZE)[
@@ -699,7 +713,7 @@ def _zeros(size: int):
 
 
 def build_diagram(
-    scenario, *, log: bool = True, extend=None, copies: int = 1
+    scenario, *, log: bool | str = True, extend=None, copies: int = 1
 ) -> FormationDiagram:
     """Builds the closed loop of a scenario as one Diagram ``formation``:
     :func:`add_formation`, then ``extend(builder, formation)`` if given
@@ -708,7 +722,8 @@ def build_diagram(
     (``no_external_force``) into the external force inputs left unconnected.
     The Diagram exports the state outputs (``state_<i>`` per robot, or
     ``state``) and the telemetry outputs (``telemetry_<i>``, or
-    ``telemetry``), so it can sit in a user's own Diagram.
+    ``telemetry``), so it can sit in a user's own Diagram. ``log`` as for
+    :func:`add_formation`.
 
     The diagram's default Context is the scenario's start: the robots at
     :func:`initial_state`, network delays full of the start. So
@@ -742,7 +757,9 @@ def build_diagram(
     )
 
 
-def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Formation:
+def add_formation(
+    builder, scenario, *, log: bool | str = True, copies: int = 1
+) -> Formation:
     """Adds the closed loop of a scenario to ``builder`` and returns its
     systems and ports (:class:`Formation`); connect its external force
     inputs before building.
@@ -753,20 +770,27 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
     the planner's references of all three. ``"fleet"``: one ``plant``, one
     ``sync_controller`` and one ``heading_controller`` serve all robots with
     the same law. With ``log``, telemetry goes through a Multiplexer
-    ``telemetry`` into a ``logger`` publishing every :func:`logger_period`.
+    ``telemetry`` into a ``logger`` publishing every :func:`logger_period`;
+    ``log="state"`` (the fleet build) logs the plant's state alone, a
+    third of the telemetry (what a Monte Carlo batch measures).
     The systems' names (``planner``, ``sensors``, ``robot_<i>``, ``logger``,
     ...) must be free in ``builder``.
 
-    ``copies`` > 1 (the fleet build, sampled mode; the Monte Carlo batch)
-    puts B copies of the robots side by side in the fleet's systems, each
-    its own ring with its own draws (``Formation.uncertainty``; set their
-    samples with ``set_sample_seeds``): vectors hold copy after copy, and
-    ``count`` is B n.
+    ``copies`` > 1 (the fleet build; the Monte Carlo batch) puts B copies
+    of the robots side by side in the fleet's systems, each its own ring
+    with its own draws (``Formation.uncertainty``; set their samples with
+    ``set_sample_seeds``): vectors hold copy after copy, and ``count`` is
+    B n. A BatchGuard ``guard`` (``Formation.guard``) freezes each copy
+    that diverges.
     """
     if copies != 1:
         _check_batch(scenario, copies)
+    if log not in (True, False, "state"):
+        raise ValueError(f"log must be True, False or 'state', got {log!r}")
     if scenario.build == "fleet":
         return _add_fleet(builder, scenario, log=log, copies=copies)
+    if log == "state":
+        raise ValueError("log='state' needs build=fleet")
     n = scenario.robots.count
     values = RobotValues.of(scenario)
     graph = scenario.graph()
@@ -881,6 +905,7 @@ def add_formation(builder, scenario, *, log: bool = True, copies: int = 1) -> Fo
         + ([] if filter_ is None else [(filter_, list(range(n)))]),
         uncertainty=uncertainty,
         copies=1,
+        logged="telemetry" if log else "",
         safety=filter_,
         safety_logger=safety_logger,
     )
@@ -934,7 +959,6 @@ def _check_batch(scenario, copies) -> None:
         raise ValueError(f"copies must be an integer >= 1, got {copies!r}")
     for ok, what in (
         (scenario.build == "fleet", f"build={scenario.build}"),
-        (scenario.controller.mode == "sampled", "controller.mode=continuous"),
         (
             scenario.planner.detect_position_error == 0.0,
             "planner.detect_position_error",
@@ -954,7 +978,7 @@ def _tile_values(values: RobotValues, copies: int) -> RobotValues:
     )
 
 
-def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
+def _add_fleet(builder, scenario, *, log: bool | str, copies: int = 1) -> Formation:
     n = scenario.robots.count
     count = n * copies
     ctrl, network = scenario.controller, scenario.network
@@ -994,7 +1018,24 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
         drawn_gains=drawn_gains,
         filtered=scenario.safety.min_distance > 0,
         noise_width=noise_size(graph.neighbor.shape[1]),
+        freezable=copies > 1,
     )
+    guard = None
+    if copies > 1:
+        guard = builder.AddNamedSystem(
+            "guard",
+            BatchGuard(
+                count=n,
+                copies=copies,
+                period=logger_period(ctrl, scenario.log_period),
+                bound=scenario.runaway_position_error,
+            ),
+        )
+        builder.Connect(plant.get_state_output_port(), guard.get_state_input_port())
+        builder.Connect(
+            planner.get_fleet_reference_output_port(), guard.get_reference_input_port()
+        )
+        builder.Connect(guard.get_frozen_output_port(), plant.get_frozen_input_port())
     if uncertainty is not None:
         consumers = (plant, sync, heading) if drawn_gains else (plant,)
         for system in consumers:
@@ -1030,7 +1071,9 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
     logger = None
     if log:
         logger = _add_logger(
-            builder, telemetry, logger_period(ctrl, scenario.log_period)
+            builder,
+            plant.get_state_output_port() if log == "state" else telemetry,
+            logger_period(ctrl, scenario.log_period),
         )
     filter_, safety_logger = _add_safety(
         builder,
@@ -1070,6 +1113,8 @@ def _add_fleet(builder, scenario, *, log: bool, copies: int = 1) -> Formation:
         ],
         uncertainty=uncertainty,
         copies=copies,
+        logged="state" if log == "state" else "telemetry" if log else "",
         safety=filter_,
         safety_logger=safety_logger,
+        guard=guard,
     )

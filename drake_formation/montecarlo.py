@@ -251,8 +251,6 @@ def batch_problem(scenario) -> str:
     sampled mode, and no fault detection or safety filter."""
     if scenario.build != "fleet":
         return f"--build {scenario.build}"
-    if scenario.controller.mode != "sampled":
-        return "controller.mode=continuous (error control would share one step size)"
     if scenario.planner.detect_position_error > 0.0:
         return "planner.detect_position_error"
     if scenario.safety.min_distance > 0.0:
@@ -280,15 +278,16 @@ def _batch_diagram(jobs: list, base):
         if len(_DIAGRAMS) >= _MAX_DIAGRAMS:
             _DIAGRAMS.pop(next(iter(_DIAGRAMS)))
         check_scenario(base)
-        _DIAGRAMS[key] = build_diagram(base, copies=len(jobs))
+        _DIAGRAMS[key] = build_diagram(base, copies=len(jobs), log="state")
     return _DIAGRAMS[key]
 
 
 def run_batch(jobs: list) -> list:
     """Runs samples of one variant side by side in one Drake Simulator
     (:func:`drake_formation.run.simulate_batch`) and returns their rows, in
-    order; each row equals its :func:`run_sample` row (sampled mode: the
-    copies share no signal). A sample whose draw is invalid gets its failed
+    order; each row equals its :func:`run_sample` row (the copies share no
+    signal; in continuous mode they share the integrator's step size, so
+    rows agree to its accuracy). A sample whose draw is invalid gets its failed
     row and stays out of the batch; a batch of one, a scenario that cannot
     be batched (:func:`batch_problem`) or a batch that raises runs sample
     by sample (the last says so on stderr, one line). ``wall_time`` is the
@@ -528,20 +527,25 @@ def _client(Client, LocalCluster, workers, scheduler):
         yield client
 
 
-# The largest batch chosen by default, and the memory a batch's log may
-# take (a fraction of the machine's, per worker).
-MAX_BATCH = 64
+# The largest batch chosen by default (paper_study on the 2-core machine:
+# 124, 96, 79 and 79 ms per run in batches of 25, 50, 100 and 200), and the
+# memory a batch may take (a fraction of the machine's, per worker).
+MAX_BATCH = 100
 MEMORY_FRACTION = 0.25
+# Bytes per robot and logged sample that a batch holds at its peak: the
+# log of the state and the arrays it is measured from (paper_study: peak
+# resident memory 376, 532 and 876 MiB in batches of 25, 50 and 100).
+BATCH_BYTES = 8 * 24
 
 
 def choose_batch(study: Study, pending: int, workers: int) -> int:
     """Returns the default batch size: the pending samples of a variant
     spread over ``workers`` (so that every worker has a batch), at most
     MAX_BATCH, in batches of nearly equal size, and at most what keeps one
-    batch's telemetry log within MEMORY_FRACTION of this machine's memory
-    per worker; 1 when the scenario cannot be batched
-    (:func:`batch_problem`)."""
-    from drake_formation.build import TELEMETRY_SIZE, logger_period
+    batch's memory (BATCH_BYTES per robot and logged sample) within
+    MEMORY_FRACTION of this machine's memory per worker; 1 when the
+    scenario cannot be batched (:func:`batch_problem`)."""
+    from drake_formation.build import logger_period
 
     scenario = load_scenario(data=study.scenario, overrides=[f"build={study.build}"])
     if batch_problem(scenario):
@@ -550,20 +554,18 @@ def choose_batch(study: Study, pending: int, workers: int) -> int:
     size = max(1, min(MAX_BATCH, math.ceil(per_variant / max(1, workers))))
     size = math.ceil(per_variant / math.ceil(per_variant / size))
     period = logger_period(scenario.controller, scenario.log_period)
-    # The log, and the copy of it that each sample's Result is cut from.
-    per_sample = 2 * 8 * TELEMETRY_SIZE * scenario.robots.count
-    per_sample *= scenario.duration / period + 2
+    per_sample = BATCH_BYTES * scenario.robots.count * (scenario.duration / period + 2)
     memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     return max(1, min(size, int(MEMORY_FRACTION * memory / workers // per_sample)))
 
 
 # Seconds per robot per control step of a run (paper_study, 20 robots, on
-# the 2-core machine of the README: batches of 50 and one sample per
-# Simulator), and the serial compute time below which a study runs faster
+# the 2-core machine of the README: batches of 50, 96 ms per 10-s run, and
+# one sample per Simulator), and the serial compute time below which a study runs faster
 # in this process than on a 2-worker local cluster, which takes about 3 s to
 # start and import in its workers (measured: 100 runs of 4 s, 6.4 s of
 # compute, ran in 9.6 s serially and 9.0 s on the cluster).
-COST_PER_ROBOT_STEP = {"batched": 4e-6, "single": 40e-6}
+COST_PER_ROBOT_STEP = {"batched": 2.4e-6, "single": 40e-6}
 SERIAL_BREAK_EVEN = 6.0  # s
 
 

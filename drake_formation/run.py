@@ -22,6 +22,7 @@ from drake_formation.model import law
 from drake_formation.model.events import Abandonment, fleet_status
 from drake_formation.model.formation import make_formation
 from drake_formation.systems import layout
+from drake_formation.systems.guard import runaway
 
 # The arrays a Result holds, with their shapes (T log times, n robots).
 RESULT_ARRAYS = {
@@ -258,8 +259,11 @@ def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None)
     figures to the last bit but for summation order), the others from their
     Results (``{}`` for one that logged nothing)."""
     samples = list(samples)
+    if built is None:
+        check_scenario(scenario)
+        built = build_diagram(scenario, copies=len(seeds), log="state")
     t, data, reasons = _run_batch(
-        scenario, seeds, samples, built, None, read=_positions_or_telemetry
+        scenario, seeds, samples, built, None, read=_logged_positions
     )
     complete = [b for b, reason in enumerate(reasons) if not reason]
     figures = [{} for _ in samples]
@@ -269,9 +273,11 @@ def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None)
         for b, row in zip(complete, measured, strict=True):
             figures[b] = row
     for b, reason in enumerate(reasons):
-        if reason and len(data[1 + b]):
-            result = _result(samples[b], t, data[1 + b], reason, None, record=False)
-            figures[b] = metrics.sample_metrics(result, band)
+        q = data[1 + b]
+        if reason and len(q):
+            (figures[b],) = _batch_metrics(
+                scenario, [samples[b]], t[: len(q)], q[:, None], band
+            )
     return list(zip(figures, reasons, strict=True))
 
 
@@ -314,19 +320,18 @@ def _batch_metrics(scenario, samples, t, q, band) -> list[dict]:
     if graph.repair:
         graph = graph.repaired(active)
     eps = law.fleet_sync_errors(e=e, c=reference.c, active=active, graph=graph)
-    margin = law.theorem1_margin(
-        reference.c,
-        reference.c_dot,
-        np.stack([s.masses() for s in samples])[:, None],
-        np.stack([s.K_r_values() for s in samples])[:, None],
-    )
+    # The smallest eigenvalue of sym(M c^-1 c') is M times that of
+    # sym(c^-1 c') (M > 0): found once for all samples, each then scaled.
+    smallest = law.theorem1_margin(reference.c, reference.c_dot, 1.0, 0.0).min(axis=0)
+    masses = np.stack([s.masses() for s in samples])
+    margin = np.stack([s.K_r_values() for s in samples]) + masses * smallest
     return metrics.batch_metrics(
         t,
         q,
         e,
         eps,
         active,
-        margin.min(axis=(1, 2)),
+        margin.min(axis=1),
         band,
         sync_active=_edge_active(active, graph),
     )
@@ -458,17 +463,21 @@ def _stopped_telemetry(built, log, t, h, sampled, b, stopped_at) -> np.ndarray:
     )
 
 
-def _positions_or_telemetry(built, log, t, h, sampled, stop_times) -> list:
-    """[every copy's logged positions (T, B n, 2), then per copy its logged
-    telemetry if it stopped early (else None)]: what batch metrics read."""
+def _logged_positions(built, log, t, h, sampled, stop_times) -> list:
+    """[every copy's logged positions (T, B n, 2), then per copy its
+    positions (T_b, n, 2) until it stopped, if it stopped early (else
+    None)]: what batch metrics read (a log of the state suffices)."""
     samples, rows = _log_rows(log, t, h, sampled)
-    state = built.telemetry_field(samples, "state", rows)
-    return [state[..., layout.POSITION]] + [
-        None
-        if stopped_at is None
-        else _stopped_telemetry(built, log, t, h, sampled, b, stopped_at)
-        for b, stopped_at in enumerate(stop_times)
-    ]
+    q = built.telemetry_field(samples, "state", rows)[..., layout.POSITION]
+    n = built.count // built.copies
+    stopped = []
+    for b, stopped_at in enumerate(stop_times):
+        if stopped_at is not None:
+            rows = _log_rows(log, t, h, sampled, stopped_at)[1]
+            stopped.append(q[: len(rows), b * n : (b + 1) * n])
+        else:
+            stopped.append(None)
+    return [q, *stopped]
 
 
 def _log_rows(log, t, h, sampled, stopped_at=None):
@@ -547,10 +556,7 @@ class _Watch:
             :, layout.Q_DESIRED
         ]
         # All copies at once; one by one only where something is wrong.
-        finite = np.isfinite(x).all(axis=(1, 2))
-        error = np.linalg.norm(q_desired - x[:, :, layout.POSITION], axis=2)
-        wrong = ~finite | (error.max(axis=1, initial=0.0) > self._bound)
-        for b in np.flatnonzero(wrong):
+        for b in np.flatnonzero(runaway(x, q_desired, self._bound)):
             if not self.stop_reasons[b]:
                 self.stop_reasons[b] = self._check(t, x[b], q_desired)
                 self.stop_times[b] = t

@@ -157,6 +157,26 @@ def test_no_logger_without_log():
     assert built.logger is None
 
 
+def test_a_state_log_holds_the_fleet_state_alone():
+    scenario = _scenario(3, "build=fleet", "duration=0.02")
+    built = build_diagram(scenario, log="state")
+    assert built.logged == "state"
+    assert built.logger.get_input_port().size() == 3 * layout.STATE_SIZE
+    simulator = Simulator(built.diagram)
+    simulator.AdvanceTo(scenario.duration)
+    data = built.logger.FindLog(simulator.get_context()).data().T
+    state = simulator.get_context().get_continuous_state_vector().CopyToVector()
+    np.testing.assert_array_equal(
+        built.telemetry_field(data, "state")[-1].ravel(), state
+    )
+    with pytest.raises(ValueError, match="the logger logs the state alone, not force"):
+        built.telemetry_field(data, "force_command")
+    with pytest.raises(ValueError, match="log='state' needs build=fleet"):
+        build_diagram(_scenario(3, "build=per_robot"), log="state")
+    with pytest.raises(ValueError, match="log must be True, False or 'state', got 'x'"):
+        build_diagram(scenario, log="x")
+
+
 @pytest.mark.parametrize(
     "drive, plant_type",
     [("point_mass", PointMassPlant), ("differential_drive", DifferentialDrivePlant)],

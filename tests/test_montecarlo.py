@@ -374,6 +374,66 @@ def test_a_diverging_sample_leaves_the_rest_of_its_batch_unchanged(tmp_path):
     pd.testing.assert_frame_equal(batched, single, check_exact=False, rtol=1e-9)
 
 
+def test_a_diverged_copy_is_frozen_and_the_others_run_on():
+    """The guard freezes a copy when the monitor stops it: its state holds
+    (finite), the others move on."""
+    from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+
+    from drake_formation.build import build_diagram
+    from drake_formation.run import simulate_batch
+
+    text = STUDY.replace(
+        "mass_scale: !Uniform {min: 0.8, max: 1.2}",
+        "mass_scale: !UniformDiscrete {values: [1.0, 1.0, 0.003]}",
+    )
+    base = load_scenario(data=text, overrides=["duration=0.2"])
+    seeds = [mc.sample_seed(base.random_seed, i) for i in range(6)]
+    built = build_diagram(base, copies=6)
+    context = built.diagram.CreateDefaultContext()
+    built.uncertainty.set_sample_seeds(context, seeds)
+    simulator = Simulator(built.diagram, context)
+    ApplySimulatorConfig(base.simulator_config, simulator)
+    plant = built.plants[0].GetMyContextFromRoot(context)
+    states = []
+    with np.errstate(all="ignore"):
+        for t in (0.1, 0.2):
+            simulator.AdvanceTo(t)
+            x = plant.get_continuous_state_vector().CopyToVector()
+            states.append(x.reshape(6, -1))
+    times = built.guard.frozen_times(built.guard.GetMyContextFromRoot(context))
+    frozen = np.isfinite(times)
+    assert 0 < np.count_nonzero(frozen) < 6
+    moved = np.abs(states[1] - states[0]).max(axis=1)
+    assert np.all(moved[frozen] == 0.0) and np.all(moved[~frozen] > 0.0)
+    assert np.isfinite(states[1]).all()
+    samples = [mc.scenario_of_seed(base, seed)[0] for seed in seeds]
+    results = simulate_batch(base, seeds, samples, record_scenarios=False)
+    stopped = np.array([not result.complete for result in results])
+    np.testing.assert_array_equal(stopped, frozen)
+    for result, time_ in zip(results, times, strict=True):
+        if not result.complete:  # frozen at the sample the monitor stopped it
+            assert f"t = {time_:.6g} s" in result.stop_reason
+
+
+def test_a_continuous_batch_gives_its_rows_to_the_integrators_accuracy(tmp_path):
+    """Error control shares one step size across the batch (the smallest
+    any copy needs), so rows agree to the integrator's accuracy, not bits."""
+    text = STUDY.replace("duration: 0.3", "duration: 0.1")
+    scenario = load_scenario(data=text, overrides=["controller.mode=continuous"])
+    study = mc.make_study(scenario, samples=4)
+    mc.run_serial(study, str(tmp_path / "batched"), batch=4)
+    mc.run_serial(study, str(tmp_path / "single"), batch=1)
+    batched, single = _rows(tmp_path / "batched"), _rows(tmp_path / "single")
+    assert (batched["status"] == "ok").all() and len(batched) == 4
+    for metric in mc.METRICS:
+        np.testing.assert_allclose(
+            batched[metric], single[metric], rtol=1e-4, atol=1e-9, err_msg=metric
+        )
+    assert not np.array_equal(
+        batched["rms_position_error"], single["rms_position_error"]
+    )
+
+
 def test_a_scenario_that_cannot_be_batched_runs_sample_by_sample(tmp_path):
     scenario = _scenario()
     study = mc.make_study(scenario, samples=2, build="per_robot")

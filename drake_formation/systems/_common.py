@@ -210,6 +210,13 @@ class OneRobot:
         return values.value(k)
 
     @staticmethod
+    def evaluate(port, context):
+        """A vector input port's value: a read-only view of the cached
+        vector, valid while ``context`` does not change (``port.Eval``
+        copies it: 24 us for a batch's 40,000 references, against 1 us)."""
+        return port.EvalBasicVector(context).get_value()
+
+    @staticmethod
     def any_finite(vector) -> bool:
         """Whether any entry of a parameter vector is finite (a limit that
         is there); one robot's has one entry."""
@@ -253,6 +260,7 @@ class Fleet:
     dtype = float
     parameters = staticmethod(OneRobot.parameters)
     group = staticmethod(OneRobot.group)
+    evaluate = staticmethod(OneRobot.evaluate)
 
     @staticmethod
     def any_finite(vector) -> bool:
@@ -307,6 +315,10 @@ class OneRobotObjects(OneRobot):
         return values.get_vector(k).CopyToVector()
 
     @staticmethod
+    def evaluate(port, context):
+        return port.Eval(context)
+
+    @staticmethod
     def any_finite(vector) -> bool:
         return bool(np.isfinite(as_float(vector)).any())
 
@@ -317,6 +329,7 @@ class FleetObjects(Fleet):
     dtype = object
     parameters = staticmethod(OneRobotObjects.parameters)
     group = staticmethod(OneRobotObjects.group)
+    evaluate = staticmethod(OneRobotObjects.evaluate)
     any_finite = staticmethod(OneRobotObjects.any_finite)
 
     @staticmethod

@@ -783,13 +783,13 @@ class _FleetSyncController(_SyncControllerBase):
         return self._noise_port
 
     def _readings(self, context):
-        fields = self._as.fields
+        fields, evaluate = self._as.fields, self._as.evaluate
         state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
-        x = fields(self._state_port.Eval(context), state)
-        neighbors = fields(self._neighbor_state_port.Eval(context), state)
-        ref = fields(self._reference_port.Eval(context), reference)
-        heard = fields(self._neighbor_reference_port.Eval(context), reference)
-        noise = fields(self._noise_port.Eval(context), self._noise_size)
+        x = fields(evaluate(self._state_port, context), state)
+        neighbors = fields(evaluate(self._neighbor_state_port, context), state)
+        ref = fields(evaluate(self._reference_port, context), reference)
+        heard = fields(evaluate(self._neighbor_reference_port, context), reference)
+        noise = fields(evaluate(self._noise_port, context), self._noise_size)
         read = _common.read
         return (
             ref,

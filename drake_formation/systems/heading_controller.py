@@ -160,23 +160,23 @@ class _HeadingController(_common.Parameterized):
         return self._torque_port
 
     def _torque(self, context):
-        fields = self._as.fields
+        fields, evaluate = self._as.fields, self._as.evaluate
         p = self._with_drawn_gains(context, self._as.parameters(context))
         part = self._slices
         k_p, k_v, inertia = (
             fields(p[part[name]], 1)[0] for name in ("k_p", "k_v", "rotational_inertia")
         )
         deadband = p[part["deadband"]].tolist()[0]
-        noise = fields(self._noise_port.Eval(context), self._noise_size)
+        noise = fields(evaluate(self._noise_port, context), self._noise_size)
         x = _common.read(
-            fields(self._state_port.Eval(context), layout.STATE_SIZE),
+            fields(evaluate(self._state_port, context), layout.STATE_SIZE),
             noise,
             sensors.SELF.start,
         )
-        ref = fields(self._reference_port.Eval(context), layout.REFERENCE_SIZE)
+        ref = fields(evaluate(self._reference_port, context), layout.REFERENCE_SIZE)
         theta, omega = x[layout.HEADING], x[layout.HEADING_RATE]
         if self._target == "velocity":
-            v = fields(self._velocity_port.Eval(context), 4)
+            v = fields(evaluate(self._velocity_port, context), 4)
             torque = law.velocity_heading_terms(
                 (v[0], v[1]),
                 (v[2], v[3]),
@@ -189,8 +189,8 @@ class _HeadingController(_common.Parameterized):
                 self._band_edge,
             )
         else:
-            force = fields(self._force_port.Eval(context), 2)
-            mass = fields(self._mass_port.Eval(context), 2)
+            force = fields(evaluate(self._force_port, context), 2)
+            mass = fields(evaluate(self._mass_port, context), 2)
             divide = self._as.divide
             acceleration = (divide(force[0], mass[0]), divide(force[1], mass[1]))
             torque = law.heading_terms(

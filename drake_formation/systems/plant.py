@@ -54,11 +54,20 @@ class _Plant:
     robot, from systems.uncertainty) scales the masses and inertias, and an
     initialization event adds its offsets to the positions and headings when
     a Simulator is initialized (so a random Context starts where it drew).
+    With ``freezable``, a ``frozen`` input (one per robot, from
+    systems.guard) holds still the robots it marks with 1: their state
+    derivatives are zero (a Monte Carlo batch's diverged copies).
     Scalar types: double, AutoDiffXd, Expression.
     """
 
     def _declare_plant(
-        self, mass, rotational_inertia, geometry=(), initial_state=None, drawn=False
+        self,
+        mass,
+        rotational_inertia,
+        geometry=(),
+        initial_state=None,
+        drawn=False,
+        freezable=False,
     ):
         mass = _positive("mass", mass)
         inertia = _positive("rotational_inertia", rotational_inertia)
@@ -68,7 +77,7 @@ class _Plant:
                 f"{mass.size} (one per mass)"
             )
         self._count = n = mass.size
-        self._drawn = bool(drawn)
+        self._drawn, self._freezable = bool(drawn), bool(freezable)
         self._ops = _common.ops(self._T, one_robot=False)
         vector = BasicVector_[self._T]
         self.DeclareNumericParameter(
@@ -110,6 +119,8 @@ class _Plant:
                 self._calc_physical,
                 {self._draws_port.ticket(), self.all_parameters_ticket()},
             )
+        if self._freezable:
+            self._frozen_port = self.DeclareVectorInputPort("frozen", self._count)
         self._external_port = self.DeclareVectorInputPort(
             "external_force", 2 * self._count
         )
@@ -117,6 +128,10 @@ class _Plant:
     def get_draws_input_port(self):
         """The ``draws`` input, or None (not ``drawn``)."""
         return getattr(self, "_draws_port", None)
+
+    def get_frozen_input_port(self):
+        """The ``frozen`` input, or None (not ``freezable``)."""
+        return getattr(self, "_frozen_port", None)
 
     def _draws(self, context):
         return _common.as_float(self._draws_port.Eval(context)).reshape(-1, DRAW_SIZE)
@@ -177,6 +192,10 @@ class _Plant:
         xdot = np.empty((n, STATE_SIZE), dtype=self._ops.dtype)
         xdot[:, 0:3] = x[:, 3:6]
         xdot[:, 3:6] = self._state_accelerations(context, x)
+        if self._freezable:
+            # np.where, not a product: a frozen robot's state may be NaN.
+            frozen = self._frozen_port.Eval(context) > 0.0
+            xdot = np.where(frozen[:, None], 0.0, xdot)
         derivatives.get_mutable_vector().SetFromVector(xdot.ravel())
 
     def _state_accelerations(self, context, x):
@@ -305,6 +324,7 @@ class _FleetPointMassPlant(_Plant):
         - force
         - heading_torque
         - draws (with drawn)
+        - frozen (with freezable)
         - external_force
         output_ports:
         - state
@@ -320,11 +340,25 @@ class _FleetPointMassPlant(_Plant):
         initial_state: the default Context's state, (n, 6); zeros if None.
         drawn: whether a ``draws`` input (before ``external_force``) changes
             masses, inertias and the start (see :class:`_Plant`).
+        freezable: whether a ``frozen`` input holds robots still (see
+            :class:`_Plant`).
     """
 
-    def _declare(self, *, mass, rotational_inertia, initial_state=None, drawn=False):
+    def _declare(
+        self,
+        *,
+        mass,
+        rotational_inertia,
+        initial_state=None,
+        drawn=False,
+        freezable=False,
+    ):
         self._declare_plant(
-            mass, rotational_inertia, initial_state=initial_state, drawn=drawn
+            mass,
+            rotational_inertia,
+            initial_state=initial_state,
+            drawn=drawn,
+            freezable=freezable,
         )
         self._force_port = self.DeclareVectorInputPort("force", 2 * self.count)
         self._torque_port = self.DeclareVectorInputPort("heading_torque", self.count)
@@ -380,6 +414,7 @@ class _DifferentialDrivePlant(_Plant):
         input_ports:
         - wheel_torques
         - draws (with drawn)
+        - frozen (with freezable)
         - external_force
         output_ports:
         - state
@@ -403,7 +438,7 @@ class _DifferentialDrivePlant(_Plant):
         wheel_radius: r, m. half_wheel_base: R, m (shared by all robots).
         no_slip: whether the wheels hold the robot against sliding sideways.
         initial_state: the default Context's state, (n, 6); zeros if None.
-        drawn: as for :class:`FleetPointMassPlant`.
+        drawn, freezable: as for :class:`FleetPointMassPlant`.
     """
 
     def _declare(
@@ -416,6 +451,7 @@ class _DifferentialDrivePlant(_Plant):
         no_slip: bool = False,
         initial_state=None,
         drawn: bool = False,
+        freezable: bool = False,
     ):
         _positive("wheel_radius", wheel_radius)
         _positive("half_wheel_base", half_wheel_base)
@@ -425,6 +461,7 @@ class _DifferentialDrivePlant(_Plant):
             (wheel_radius, half_wheel_base),
             initial_state=initial_state,
             drawn=drawn,
+            freezable=freezable,
         )
         self._no_slip = bool(no_slip)
         self._wheel_port = self.DeclareVectorInputPort("wheel_torques", 2 * self.count)

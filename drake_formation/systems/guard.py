@@ -1,0 +1,91 @@
+"""The guard of a Monte Carlo batch: freezes a copy of the robots that diverged."""
+
+import numpy as np
+
+from drake_formation.systems import _common, layout
+
+
+def runaway(x, q_desired, bound: float) -> np.ndarray:
+    """Returns (B,) whether each of B copies of n robots went wrong: a
+    non-finite state, or a robot farther than ``bound`` (m) from its
+    desired position. x is (B, n, 6) (m, rad, m/s, rad/s), q_desired
+    (n, 2) or (B, n, 2), m."""
+    finite = np.isfinite(x).all(axis=(1, 2))
+    error = np.linalg.norm(q_desired - x[:, :, layout.POSITION], axis=2)
+    return ~finite | (error.max(axis=1, initial=0.0) > bound)
+
+
+class _BatchGuard:
+    """Freezes each copy of a batch (``build_diagram(..., copies=B)``) that
+    diverges, so that it can neither slow nor stop the others.
+
+    .. pydrake_system::
+
+        name: BatchGuard
+        input_ports:
+        - state
+        - reference
+        output_ports:
+        - frozen
+
+    A periodic update every ``period`` (s), at t_k = k h, checks each of
+    the ``copies`` copies of ``count`` robots (``state``: B n x 6,
+    ``reference``: B n x 20, copy after copy) with :func:`runaway`, the
+    check the run's monitor makes: a copy that fails it is frozen from t_k
+    on, for good. Its discrete state holds, per copy, the time it was
+    frozen (inf: running); ``frozen`` is 1 for every robot of a frozen copy
+    and 0 for the others (B n), a state output (no Python per read), into
+    the plant's ``frozen`` input, which holds those robots still. The other
+    copies' numbers do not change. Scalar types: double only (it compares
+    numbers).
+
+    Args:
+        count: n robots per copy. copies: B.
+        period: h, s (the control period; the log period in continuous
+            mode).
+        bound: the largest position error, m (runaway_position_error).
+    """
+
+    def _declare(self, *, count: int, copies: int, period: float, bound: float):
+        self._count, self._copies, self._bound = int(count), int(copies), float(bound)
+        size = self._count * self._copies
+        self._state_port = self.DeclareVectorInputPort(
+            "state", layout.STATE_SIZE * size
+        )
+        self._reference_port = self.DeclareVectorInputPort(
+            "reference", layout.REFERENCE_SIZE * size
+        )
+        self._times = self.DeclareDiscreteState(np.full(self._copies, np.inf))
+        self._robots = self.DeclareDiscreteState(np.zeros(size))
+        self._frozen_port = self.DeclareStateOutputPort("frozen", self._robots)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+
+    def get_state_input_port(self):
+        return self._state_port
+
+    def get_reference_input_port(self):
+        return self._reference_port
+
+    def get_frozen_output_port(self):
+        return self._frozen_port
+
+    def frozen_times(self, context) -> np.ndarray:
+        """Returns (B,): when each copy was frozen, s (inf: never)."""
+        return context.get_discrete_state(0).value().copy()
+
+    def _update(self, context, discrete_state):
+        times = context.get_discrete_state(0).value()
+        shape = (self._copies, self._count, -1)
+        x = _common.Fleet.evaluate(self._state_port, context).reshape(shape)
+        reference = _common.Fleet.evaluate(self._reference_port, context)
+        q_desired = reference.reshape(shape)[:, :, layout.Q_DESIRED]
+        wrong = runaway(x, q_desired, self._bound) & np.isinf(times)
+        if np.any(wrong):
+            times = np.where(wrong, context.get_time(), times)
+            discrete_state.set_value(0, times)
+            frozen = np.repeat(np.isfinite(times), self._count).astype(float)
+            discrete_state.set_value(1, frozen)
+
+
+BatchGuard_ = _common.scalar_template(_BatchGuard)
+BatchGuard = BatchGuard_[None]
