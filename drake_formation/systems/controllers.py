@@ -786,18 +786,24 @@ class _FleetSyncController(_SyncControllerBase):
         fields, evaluate = self._as.fields, self._as.evaluate
         state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
         x = fields(evaluate(self._state_port, context), state)
-        neighbors = fields(evaluate(self._neighbor_state_port, context), state)
+        neighbors = evaluate(self._neighbor_state_port, context).reshape(-1, state)
         ref = fields(evaluate(self._reference_port, context), reference)
-        heard = fields(evaluate(self._neighbor_reference_port, context), reference)
+        heard = evaluate(self._neighbor_reference_port, context).reshape(-1, reference)
         noise = fields(evaluate(self._noise_port, context), self._noise_size)
-        read = _common.read
+        read, take = _common.read, np.take
+        # Whole robots gathered, then their fields (twice as fast as
+        # gathering each field's entries).
         return (
             ref,
             read(x, noise, sensors.SELF.start),
             [
                 (
-                    heard[:, index],
-                    read(neighbors[:, index], noise, sensors.neighbor_slice(k).start),
+                    take(heard, index, axis=0).T,
+                    read(
+                        take(neighbors, index, axis=0).T,
+                        noise,
+                        sensors.neighbor_slice(k).start,
+                    ),
                 )
                 for k, index in enumerate(self._neighbor_index)
             ],

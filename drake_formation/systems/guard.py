@@ -11,8 +11,13 @@ def runaway(x, q_desired, bound: float) -> np.ndarray:
     desired position. x is (B, n, 6) (m, rad, m/s, rad/s), q_desired
     (n, 2) or (B, n, 2), m."""
     finite = np.isfinite(x).all(axis=(1, 2))
-    error = np.linalg.norm(q_desired - x[:, :, layout.POSITION], axis=2)
-    return ~finite | (error.max(axis=1, initial=0.0) > bound)
+    # By components and squared: a norm over an axis of 2 costs 7x more,
+    # and this runs at every step.
+    x_, y_ = layout.POSITION.start, layout.POSITION.start + 1
+    dx, dy = q_desired[..., 0] - x[:, :, x_], q_desired[..., 1] - x[:, :, y_]
+    # Not "> bound ** 2": a NaN error counts as a runaway.
+    near = (dx * dx + dy * dy).max(axis=1, initial=0.0) <= bound * bound
+    return ~finite | ~near
 
 
 class _BatchGuard:

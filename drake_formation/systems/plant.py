@@ -193,9 +193,10 @@ class _Plant:
         xdot[:, 0:3] = x[:, 3:6]
         xdot[:, 3:6] = self._state_accelerations(context, x)
         if self._freezable:
-            # np.where, not a product: a frozen robot's state may be NaN.
-            frozen = self._frozen_port.Eval(context) > 0.0
-            xdot = np.where(frozen[:, None], 0.0, xdot)
+            frozen = self._ops.evaluate(self._frozen_port, context) > 0.0
+            if frozen.any():
+                # np.where, not a product: a frozen robot's state may be NaN.
+                xdot = np.where(frozen[:, None], 0.0, xdot)
         derivatives.get_mutable_vector().SetFromVector(xdot.ravel())
 
     def _state_accelerations(self, context, x):
