@@ -774,7 +774,7 @@ def add_formation(
     ``log="state"`` (the fleet build) logs the plant's state alone, a
     third of the telemetry (what a Monte Carlo batch measures).
     The systems' names (``planner``, ``sensors``, ``robot_<i>``, ``logger``,
-    ...) must be free in ``builder``.
+    ``guard``, ...) must be free in ``builder``.
 
     ``copies`` > 1 (the fleet build; the Monte Carlo batch) puts B copies
     of the robots side by side in the fleet's systems, each its own ring

@@ -247,8 +247,8 @@ def run_sample(job: dict) -> dict:
 
 def batch_problem(scenario) -> str:
     """Returns why ``scenario``'s samples cannot run side by side in one
-    Simulator ("" if they can): the batch needs the fleet build and
-    sampled mode, and no fault detection or safety filter."""
+    Simulator ("" if they can): the batch needs the fleet build, and no
+    fault detection or safety filter."""
     if scenario.build != "fleet":
         return f"--build {scenario.build}"
     if scenario.planner.detect_position_error > 0.0:
@@ -534,8 +534,8 @@ MAX_BATCH = 100
 MEMORY_FRACTION = 0.25
 # Bytes per robot and logged sample that a batch holds at its peak: the
 # log of the state and the arrays it is measured from (paper_study: peak
-# resident memory 376, 532 and 876 MiB in batches of 25, 50 and 100).
-BATCH_BYTES = 8 * 24
+# resident memory 258, 401 and 624 MiB in batches of 25, 50 and 100).
+BATCH_BYTES = 8 * 16
 
 
 def choose_batch(study: Study, pending: int, workers: int) -> int:

@@ -233,12 +233,16 @@ def simulate_batch(
 
     ``seeds`` are the samples' generator seeds (``montecarlo.sample_seed``)
     and ``samples`` their concrete scenarios (``montecarlo.scenario_of_seed``
-    of each seed), from which each Result is analyzed. Each Result equals
-    ``simulate(sample)``: the copies share no signal, and a copy that runs
-    away stops being watched at the step ``simulate`` would have stopped it
-    (its Result then ends there, with ``complete`` False), while the others
-    run on unchanged. ``progress`` as for :func:`simulate`. Without
-    ``record_scenarios`` the Results' ``scenario`` text is left empty (it
+    of each seed), from which each Result is analyzed. In sampled mode each
+    Result equals ``simulate(sample)``: the copies share no signal, and a
+    copy that runs away is frozen (``Formation.guard``) at the sample
+    ``simulate`` would have stopped it (its Result then ends there, with
+    ``complete`` False), while the others run on unchanged. In continuous
+    mode the copies share the integrator's steps, so a Result equals
+    ``simulate(sample)`` to the integrator's accuracy; if the integrator
+    fails, this raises (RuntimeError) rather than fail every copy.
+    ``progress`` as for :func:`simulate`. Without ``record_scenarios`` the
+    Results' ``scenario`` text is left empty (it
     takes a fifth of a study's time to write). ``built``, if given, is the
     ``build_diagram(scenario, copies=B)`` to run (checked already): one
     diagram serves many batches, each from a new Context.
@@ -251,13 +255,18 @@ def simulate_batch(
     ]
 
 
+# Samples measured together by simulate_batch_metrics.
+METRICS_CHUNK = 10
+
+
 def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None):
     """Simulates as :func:`simulate_batch` and returns, per sample, (its
     ``metrics.sample_metrics`` with settling ``band``, m; its stop reason,
     "" if complete), without building the Results: the samples that ran to
     the end are measured together from their logged positions (the same
-    figures to the last bit but for summation order), the others from their
-    Results (``{}`` for one that logged nothing)."""
+    figures but for summation order and the Theorem 1 margin's rounding), the
+    others from their positions until they stopped (``{}`` for one that
+    logged nothing)."""
     samples = list(samples)
     if built is None:
         check_scenario(scenario)
@@ -268,9 +277,15 @@ def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None)
     complete = [b for b, reason in enumerate(reasons) if not reason]
     figures = [{} for _ in samples]
     if complete:
-        q = data[0].reshape(len(t), len(samples), -1, 2)[:, complete]
-        measured = _batch_metrics(scenario, [samples[b] for b in complete], t, q, band)
-        for b, row in zip(complete, measured, strict=True):
+        q = data[0].reshape(len(t), len(samples), -1, 2)
+    # A few samples at a time, so that their arrays stay in the cache: a
+    # batch of 100 was measured in 1.5 s at once, 0.9 s ten at a time.
+    for start in range(0, len(complete), METRICS_CHUNK):
+        part = complete[start : start + METRICS_CHUNK]
+        measured = _batch_metrics(
+            scenario, [samples[b] for b in part], t, q[:, part], band
+        )
+        for b, row in zip(part, measured, strict=True):
             figures[b] = row
     for b, reason in enumerate(reasons):
         q = data[1 + b]
@@ -392,11 +407,19 @@ def _run(scenario, built, context, *, progress=None, realtime_rate=0.0, read=Non
                 simulator.AdvanceTo(float(t))
             except RuntimeError as error:
                 # E.g. error control asking for a step below the minimum: a
-                # stiff run, reported like a runaway.
-                watch.fail(
+                # stiff run, reported like a runaway. In a batch one copy's
+                # stiffness must not fail the others: the caller runs them
+                # one by one.
+                message = (
                     f"t = {context.get_time():.6g} s: the integrator failed: "
                     + " ".join(str(error).split())[:300]
                 )
+                if built.copies > 1:
+                    simulator.clear_monitor()
+                    raise RuntimeError(
+                        f"a batch of {built.copies}: {message}"
+                    ) from None
+                watch.fail(message)
             if watch.done:
                 break
             if progress is not None:
@@ -467,9 +490,12 @@ def _logged_positions(built, log, t, h, sampled, stop_times) -> list:
     """[every copy's logged positions (T, B n, 2), then per copy its
     positions (T_b, n, 2) until it stopped, if it stopped early (else
     None)]: what batch metrics read (a log of the state suffices)."""
-    samples, rows = _log_rows(log, t, h, sampled)
-    q = built.telemetry_field(samples, "state", rows)[..., layout.POSITION]
     n = built.count // built.copies
+    # Read whole only if some copy ran to the end (the rows of the last
+    # times are not in the log of a run that stopped).
+    last = None if None in stop_times else max(stop_times)
+    samples, rows = _log_rows(log, t, h, sampled, last)
+    q = built.telemetry_field(samples, "state", rows)[..., layout.POSITION]
     stopped = []
     for b, stopped_at in enumerate(stop_times):
         if stopped_at is not None:
@@ -575,7 +601,9 @@ class _Watch:
             )
         error = np.linalg.norm(q_desired - x[:, layout.POSITION], axis=1)
         robot = int(np.argmax(error))
-        if error[robot] > self._bound:
+        # runaway's test (squared, by components), so that the reason is
+        # never empty where runaway found one.
+        if runaway(x[None], q_desired, self._bound)[0]:
             return (
                 f"t = {t:.6g} s: robot {robot}'s position error is "
                 f"{error[robot]:.6g} m, beyond runaway_position_error = "

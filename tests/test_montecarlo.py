@@ -420,18 +420,52 @@ def test_a_continuous_batch_gives_its_rows_to_the_integrators_accuracy(tmp_path)
     any copy needs), so rows agree to the integrator's accuracy, not bits."""
     text = STUDY.replace("duration: 0.3", "duration: 0.1")
     scenario = load_scenario(data=text, overrides=["controller.mode=continuous"])
-    study = mc.make_study(scenario, samples=4)
-    mc.run_serial(study, str(tmp_path / "batched"), batch=4)
-    mc.run_serial(study, str(tmp_path / "single"), batch=1)
-    batched, single = _rows(tmp_path / "batched"), _rows(tmp_path / "single")
-    assert (batched["status"] == "ok").all() and len(batched) == 4
+    _assert_continuous_rows_agree(mc.make_study(scenario, samples=4), tmp_path)
+
+
+def _assert_continuous_rows_agree(study, folder):
+    mc.run_serial(study, str(folder / "batched"), batch=study.samples)
+    mc.run_serial(study, str(folder / "single"), batch=1)
+    batched, single = _rows(folder / "batched"), _rows(folder / "single")
+    assert len(batched) == study.samples
+    assert batched["status"].tolist() == single["status"].tolist()
+    ok = batched["status"] == "ok"
+    period = load_scenario(data=study.scenario).log_period
     for metric in mc.METRICS:
+        # A settling time moves by whole log periods.
+        atol = period if metric == "settling_time" else 1e-9
         np.testing.assert_allclose(
-            batched[metric], single[metric], rtol=1e-4, atol=1e-9, err_msg=metric
+            batched[metric][ok], single[metric][ok], rtol=1e-4, atol=atol
         )
-    assert not np.array_equal(
-        batched["rms_position_error"], single["rms_position_error"]
+    return batched
+
+
+def test_a_continuous_batch_freezes_its_runaways(tmp_path, capsys):
+    """Robots that lose their actuators fall behind beyond a 3-cm bound:
+    those samples stop (frozen), the rest agree with their own runs."""
+    text = STUDY.replace("duration: 0.3", "duration: 0.1").replace(
+        "actuator_gain: !Uniform {min: 0.9, max: 1.0}",
+        "actuator_gain: !UniformDiscrete {values: [1.0, 1.0, 1.0, 0.0]}",
     )
+    scenario = load_scenario(
+        data=text,
+        overrides=["controller.mode=continuous", "runaway_position_error=0.03"],
+    )
+    batched = _assert_continuous_rows_agree(
+        mc.make_study(scenario, samples=4), tmp_path
+    )
+    assert set(batched["status"]) == {"ok", "diverged"}
+    # Every copy stopping early is no failure of the batch either.
+    everyone = mc.make_study(
+        load_scenario(
+            data=mc.scenario_to_yaml(scenario),
+            overrides=["runaway_position_error=1e-6"],
+        ),
+        samples=3,
+    )
+    mc.run_serial(everyone, str(tmp_path / "all"), batch=3)
+    assert (_rows(tmp_path / "all")["status"] == "diverged").all()
+    assert "failed" not in capsys.readouterr().err
 
 
 def test_a_scenario_that_cannot_be_batched_runs_sample_by_sample(tmp_path):

@@ -89,6 +89,38 @@ def test_the_diagram_converts_and_autodiff_evaluates_as_double(
     )
 
 
+def test_a_batch_and_its_guard_convert_to_autodiff(small_scenario):
+    """Two copies, the first far off: both types freeze it and zero its
+    plant's derivatives alone."""
+    built = build_diagram(small_scenario("build=fleet"), copies=2)
+    diagram, autodiff = built.diagram, built.diagram.ToAutoDiffXd()
+    context = diagram.CreateDefaultContext()
+    # Moving (a nonzero derivative), and the first copy far off.
+    x = _state(context) + 0.01 * np.sin(np.arange(context.num_continuous_states()))
+    x[: x.size // 2] += 1e3  # beyond runaway_position_error
+    context.SetContinuousState(x)
+    ad_context = autodiff.CreateDefaultContext()
+    ad_context.SetTimeStateAndParametersFrom(context)
+    guard, ad_guard = built.guard, autodiff.GetSubsystemByName("guard")
+    guard_context = guard.GetMyMutableContextFromRoot(context)
+    ad_guard_context = ad_guard.GetMyMutableContextFromRoot(ad_context)
+    update = guard.EvalUniquePeriodicDiscreteUpdate(guard_context)
+    ad_update = ad_guard.EvalUniquePeriodicDiscreteUpdate(ad_guard_context)
+    for k in range(update.num_groups()):
+        np.testing.assert_array_equal(
+            _values(ad_update.get_vector(k).CopyToVector()),
+            update.get_vector(k).CopyToVector(),
+        )
+    guard_context.get_mutable_discrete_state().SetFrom(update)
+    np.testing.assert_array_equal(guard.frozen_times(guard_context), [0.0, np.inf])
+    ad_context.SetTimeStateAndParametersFrom(context)
+    xdot = diagram.EvalTimeDerivatives(context).CopyToVector()
+    ad_xdot = _values(autodiff.EvalTimeDerivatives(ad_context).CopyToVector())
+    np.testing.assert_array_equal(ad_xdot, xdot)
+    half = xdot.size // 2
+    assert not xdot[:half].any() and xdot[half:].any()
+
+
 @pytest.mark.parametrize("build", BUILDS)
 def test_an_autodiff_simulation_agrees_with_the_double_one(small_scenario, build):
     """Sampled, RK2 with fixed steps of h in both: the same steps."""

@@ -41,7 +41,8 @@ class _BatchGuard:
     frozen (inf: running); ``frozen`` is 1 for every robot of a frozen copy
     and 0 for the others (B n), a state output (no Python per read), into
     the plant's ``frozen`` input, which holds those robots still. The other
-    copies' numbers do not change. Scalar types: double only (it compares
+    copies' numbers do not change. Scalar types: double, AutoDiffXd (it
+    compares the values), Expression (it cannot be evaluated: it compares
     numbers).
 
     Args:
@@ -53,6 +54,7 @@ class _BatchGuard:
 
     def _declare(self, *, count: int, copies: int, period: float, bound: float):
         self._count, self._copies, self._bound = int(count), int(copies), float(bound)
+        self._ops = _common.ops(self._T, one_robot=False)
         size = self._count * self._copies
         self._state_port = self.DeclareVectorInputPort(
             "state", layout.STATE_SIZE * size
@@ -76,17 +78,19 @@ class _BatchGuard:
 
     def frozen_times(self, context) -> np.ndarray:
         """Returns (B,): when each copy was frozen, s (inf: never)."""
-        return context.get_discrete_state(0).value().copy()
+        state = self._ops.group(context.get_discrete_state(), 0)
+        return _common.as_float(state).copy()
 
     def _update(self, context, discrete_state):
-        times = context.get_discrete_state(0).value()
+        as_float, evaluate = _common.as_float, self._ops.evaluate
+        times = as_float(self._ops.group(context.get_discrete_state(), 0))
         shape = (self._copies, self._count, -1)
-        x = _common.Fleet.evaluate(self._state_port, context).reshape(shape)
-        reference = _common.Fleet.evaluate(self._reference_port, context)
+        x = as_float(evaluate(self._state_port, context)).reshape(shape)
+        reference = as_float(evaluate(self._reference_port, context))
         q_desired = reference.reshape(shape)[:, :, layout.Q_DESIRED]
         wrong = runaway(x, q_desired, self._bound) & np.isinf(times)
         if np.any(wrong):
-            times = np.where(wrong, context.get_time(), times)
+            times = np.where(wrong, _common.time(context), times)
             discrete_state.set_value(0, times)
             frozen = np.repeat(np.isfinite(times), self._count).astype(float)
             discrete_state.set_value(1, frozen)

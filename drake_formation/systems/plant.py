@@ -193,7 +193,8 @@ class _Plant:
         xdot[:, 0:3] = x[:, 3:6]
         xdot[:, 3:6] = self._state_accelerations(context, x)
         if self._freezable:
-            frozen = self._ops.evaluate(self._frozen_port, context) > 0.0
+            frozen = self._ops.evaluate(self._frozen_port, context)
+            frozen = _common.as_float(frozen) > 0.0
             if frozen.any():
                 # np.where, not a product: a frozen robot's state may be NaN.
                 xdot = np.where(frozen[:, None], 0.0, xdot)
