@@ -468,6 +468,28 @@ def test_a_continuous_batch_freezes_its_runaways(tmp_path, capsys):
     assert "failed" not in capsys.readouterr().err
 
 
+def test_an_integrator_failure_in_a_batch_runs_it_sample_by_sample(capsys):
+    """One stiff copy must not fail the others: the batch says so and
+    every sample reports its own run."""
+    scenario = load_scenario(
+        data=STUDY,
+        overrides=[
+            "controller.mode=continuous",
+            "duration=0.05",
+            "robots.mass=1e-8",
+            "controller.K_r=1e9",
+        ],
+    )
+    (jobs,) = list(mc.make_study(scenario, samples=2).batches(2))
+    rows = mc.run_batch(jobs)
+    err = capsys.readouterr().err
+    assert "a batch of 2 samples failed (RuntimeError: a batch of 2: t = " in err
+    assert "the integrator failed" in err
+    alone = [mc.run_sample(job) for job in jobs]
+    assert [row["status"] for row in rows] == [row["status"] for row in alone]
+    assert [row["error"] for row in rows] == [row["error"] for row in alone]
+
+
 def test_a_scenario_that_cannot_be_batched_runs_sample_by_sample(tmp_path):
     scenario = _scenario()
     study = mc.make_study(scenario, samples=2, build="per_robot")
