@@ -952,21 +952,27 @@ def _add_safety(builder, scenario, planner, x0, wires, log):
     return filter_, logger
 
 
+def batch_problem(scenario) -> str:
+    """Returns why ``scenario``'s samples cannot run side by side as
+    copies in one Simulator ("" if they can): a batch needs the fleet
+    build, and no fault detection or safety filter."""
+    if scenario.build != "fleet":
+        return f"--build {scenario.build}"
+    if scenario.planner.detect_position_error > 0.0:
+        return "planner.detect_position_error"
+    if scenario.safety.min_distance > 0.0:
+        return "safety.min_distance (the filter couples every pair of robots)"
+    return ""
+
+
 def _check_batch(scenario, copies) -> None:
     """Raises ValueError (one line) if ``scenario`` cannot run as a batch
     of ``copies``."""
     if not (isinstance(copies, int) and copies >= 1):
         raise ValueError(f"copies must be an integer >= 1, got {copies!r}")
-    for ok, what in (
-        (scenario.build == "fleet", f"build={scenario.build}"),
-        (
-            scenario.planner.detect_position_error == 0.0,
-            "planner.detect_position_error",
-        ),
-        (scenario.safety.min_distance == 0.0, "safety.min_distance"),
-    ):
-        if not ok:
-            raise ValueError(f"a batch of copies cannot run with {what}")
+    problem = batch_problem(scenario)
+    if problem:
+        raise ValueError(f"a batch of copies cannot run with {problem}")
 
 
 def _tile_values(values: RobotValues, copies: int) -> RobotValues:

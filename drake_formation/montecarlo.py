@@ -247,15 +247,10 @@ def run_sample(job: dict) -> dict:
 
 def batch_problem(scenario) -> str:
     """Returns why ``scenario``'s samples cannot run side by side in one
-    Simulator ("" if they can): the batch needs the fleet build, and no
-    fault detection or safety filter."""
-    if scenario.build != "fleet":
-        return f"--build {scenario.build}"
-    if scenario.planner.detect_position_error > 0.0:
-        return "planner.detect_position_error"
-    if scenario.safety.min_distance > 0.0:
-        return "safety.min_distance (the filter couples every pair of robots)"
-    return ""
+    Simulator ("" if they can): :func:`drake_formation.build.batch_problem`."""
+    from drake_formation.build import batch_problem
+
+    return batch_problem(scenario)
 
 
 # The diagrams this process built for batches, by (scenario, overrides,

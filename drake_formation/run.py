@@ -268,11 +268,8 @@ def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None)
     others from their positions until they stopped (``{}`` for one that
     logged nothing)."""
     samples = list(samples)
-    if built is None:
-        check_scenario(scenario)
-        built = build_diagram(scenario, copies=len(seeds), log="state")
     t, data, reasons = _run_batch(
-        scenario, seeds, samples, built, None, read=_logged_positions
+        scenario, seeds, samples, built, None, read=_logged_positions, log="state"
     )
     complete = [b for b, reason in enumerate(reasons) if not reason]
     figures = [{} for _ in samples]
@@ -296,7 +293,7 @@ def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None)
     return list(zip(figures, reasons, strict=True))
 
 
-def _run_batch(scenario, seeds, samples, built, progress, read=None):
+def _run_batch(scenario, seeds, samples, built, progress, read=None, log=True):
     seeds = list(seeds)
     if len(seeds) != len(samples) or not seeds:
         raise ValueError(
@@ -305,7 +302,7 @@ def _run_batch(scenario, seeds, samples, built, progress, read=None):
         )
     if built is None:
         check_scenario(scenario)
-        built = build_diagram(scenario, copies=len(seeds))
+        built = build_diagram(scenario, copies=len(seeds), log=log)
     if built.uncertainty is None or built.copies != len(seeds):
         raise ValueError(
             f"simulate_batch: the diagram holds {built.copies} copies and "

@@ -62,9 +62,12 @@ class _BatchGuard:
         self._reference_port = self.DeclareVectorInputPort(
             "reference", layout.REFERENCE_SIZE * size
         )
-        self._times = self.DeclareDiscreteState(np.full(self._copies, np.inf))
-        self._robots = self.DeclareDiscreteState(np.zeros(size))
-        self._frozen_port = self.DeclareStateOutputPort("frozen", self._robots)
+        # Group 0, per copy, when it was frozen; group 1, per robot, whether
+        # (derivable from group 0, but a state output costs no Python per
+        # read, and the plant reads it at every integrator stage).
+        self.DeclareDiscreteState(np.full(self._copies, np.inf))
+        frozen = self.DeclareDiscreteState(np.zeros(size))
+        self._frozen_port = self.DeclareStateOutputPort("frozen", frozen)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
 
     def get_state_input_port(self):
