@@ -15,6 +15,8 @@ Layout of a study folder::
 """
 
 import contextlib
+import ctypes
+import ctypes.util
 import dataclasses
 import itertools
 import json
@@ -277,6 +279,37 @@ def _batch_diagram(jobs: list, base):
     return _DIAGRAMS[key]
 
 
+# glibc's malloc maps every array above its mmap threshold (128 kB at
+# first, adapting) anew and unmaps it when freed, and returns the top of its
+# heap to the system past its trim threshold. A batch of 100 samples
+# allocates and frees arrays of 0.1 to 200 MB at every step, noise block and
+# measurement: 250,000 page faults per batch, 15 to 20 % of its time
+# (measured on the 2-core machine). Above these thresholds the freed memory
+# stays in the process for the next array instead.
+_KEEP_FREED = ((-3, 512 * 2**20), (-1, 1024 * 2**20))  # M_MMAP_, M_TRIM_THRESHOLD
+_freed_kept = None
+
+
+def keep_freed_memory() -> bool:
+    """Tells this process's C allocator (glibc's) to keep freed memory for
+    reuse rather than return it to the system at once: arrays up to 512 MiB
+    come from its heap, and up to 1 GiB of freed heap stays in the process.
+    :func:`run_batch` calls it; the process's resident memory then stays
+    near its peak. Returns whether the allocator took the settings (False
+    off glibc, where nothing changes)."""
+    global _freed_kept
+    if _freed_kept is None:
+        try:
+            mallopt = ctypes.CDLL(ctypes.util.find_library("c")).mallopt
+        except (OSError, AttributeError, TypeError):
+            _freed_kept = False  # not glibc
+        else:
+            _freed_kept = all(
+                mallopt(option, value) == 1 for option, value in _KEEP_FREED
+            )
+    return _freed_kept
+
+
 def run_batch(jobs: list) -> list:
     """Runs samples of one variant side by side in one Drake Simulator
     (:func:`drake_formation.run.simulate_batch`) and returns their rows, in
@@ -290,6 +323,7 @@ def run_batch(jobs: list) -> list:
     """
     from drake_formation.run import simulate_batch_metrics
 
+    keep_freed_memory()
     if len(jobs) == 1:
         return [run_sample(jobs[0])]
     start = time.perf_counter()

@@ -275,12 +275,13 @@ def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None)
     figures = [{} for _ in samples]
     if complete:
         q = data[0].reshape(len(t), len(samples), -1, 2)
+    formation = _formation_terms(scenario, t)
     # A few samples at a time, so that their arrays stay in the cache: a
     # batch of 100 was measured in 1.5 s at once, 0.9 s ten at a time.
     for start in range(0, len(complete), METRICS_CHUNK):
         part = complete[start : start + METRICS_CHUNK]
         measured = _batch_metrics(
-            scenario, [samples[b] for b in part], t, q[:, part], band
+            scenario, [samples[b] for b in part], t, q[:, part], band, formation
         )
         for b, row in zip(part, measured, strict=True):
             figures[b] = row
@@ -288,7 +289,12 @@ def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None)
         q = data[1 + b]
         if reason and len(q):
             (figures[b],) = _batch_metrics(
-                scenario, [samples[b]], t[: len(q)], q[:, None], band
+                scenario,
+                [samples[b]],
+                t[: len(q)],
+                q[:, None],
+                band,
+                _formation_terms(scenario, t[: len(q)]),
             )
     return list(zip(figures, reasons, strict=True))
 
@@ -316,14 +322,25 @@ def _run_batch(scenario, seeds, samples, built, progress, read=None, log=True):
     return t, data, reasons
 
 
-def _batch_metrics(scenario, samples, t, q, band) -> list[dict]:
+def _formation_terms(scenario, t):
+    """(the formation's reference at the times t, the smallest eigenvalue
+    of sym(c^-1 c') at each, (T, n)) for :func:`_batch_metrics`: the same
+    in every sample. The smallest eigenvalue of sym(M c^-1 c') is M times
+    it (M > 0), so that each sample's margin is found from it."""
+    reference = make_formation(scenario.formation, scenario.robots.count).reference(t)
+    return reference, law.theorem1_margin(reference.c, reference.c_dot, 1.0, 0.0)
+
+
+def _batch_metrics(scenario, samples, t, q, band, formation) -> list[dict]:
     """``metrics.batch_metrics`` of complete samples (all of one formation,
     faults and abandonments apart from drawn actuator gains) from their
     logged positions q (T, B, n, 2), as analyze and sample_metrics would
-    compute them one by one."""
+    compute them one by one; ``formation`` is :func:`_formation_terms` at
+    the times t."""
     n = scenario.robots.count
     q = q.swapaxes(0, 1)
-    reference = make_formation(scenario.formation, n).reference(t)
+    reference, eigenvalues = formation
+    smallest = eigenvalues.min(axis=0)
     active = np.stack(
         [fleet_status(t, n, s.planner.faults, s.planner.abandon)[0] for s in samples]
     )
@@ -332,9 +349,6 @@ def _batch_metrics(scenario, samples, t, q, band) -> list[dict]:
     if graph.repair:
         graph = graph.repaired(active)
     eps = law.fleet_sync_errors(e=e, c=reference.c, active=active, graph=graph)
-    # The smallest eigenvalue of sym(M c^-1 c') is M times that of
-    # sym(c^-1 c') (M > 0): found once for all samples, each then scaled.
-    smallest = law.theorem1_margin(reference.c, reference.c_dot, 1.0, 0.0).min(axis=0)
     masses = np.stack([s.masses() for s in samples])
     margin = np.stack([s.K_r_values() for s in samples]) + masses * smallest
     return metrics.batch_metrics(
