@@ -193,7 +193,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Draw --samples scenarios from SCENARIO's uncertainty "
         "section, simulate each (and the --compare variant on the same draws) "
         "in Dask worker processes, append one row per sample to a Parquet "
-        "dataset in DIR/results as samples finish, and write a summary "
+        "dataset in DIR/results as batches finish, and write a summary "
         "(DIR/summary.json, summary.md, plots/).",
     )
     _add_scenario(mc, "the bundled one named by --scenario", "robots.count=6")

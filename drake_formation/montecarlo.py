@@ -10,7 +10,7 @@ alone (:func:`run_sample`) and gives the same numbers.
 Layout of a study folder::
 
     study.yaml            the base scenario, variants, samples (for --resume)
-    results/              Parquet dataset: one file per finished sample
+    results/              Parquet dataset: one file per finished batch
     summary.json, summary.md, plots/*.png    written by :func:`summarize`
 """
 
@@ -395,23 +395,28 @@ def _schema(n: int):
     return pa.schema(fields)
 
 
-def _write_row(folder: str, row: dict, schema) -> None:
-    """Writes one row as its own Parquet file, atomically."""
+def _write_rows(folder: str, rows: list, schema) -> None:
+    """Writes the rows of one batch (one variant) as one Parquet file,
+    atomically, named after its variant and first sample: a sample is in
+    one batch only, so that names never collide, and a study of 10,000
+    samples reads back 20,000 rows from a hundred files, not 20,000."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    full = {name: row.get(name) for name in schema.names}
-    for name in schema.names:
-        if (
-            full[name] is None
-            and name.startswith("drawn_")
-            and pa.types.is_list(schema.field(name).type)
-        ):
-            full[name] = []
-        elif full[name] is None and pa.types.is_floating(schema.field(name).type):
-            full[name] = math.nan
-    table = pa.Table.from_pylist([full], schema=schema)
-    final = os.path.join(folder, f"{row['variant']}-{row['sample']:07d}.parquet")
+    full = []
+    for row in rows:
+        full.append({name: row.get(name) for name in schema.names})
+        for name in schema.names:
+            if full[-1][name] is not None:
+                continue
+            kind = schema.field(name).type
+            if name.startswith("drawn_") and pa.types.is_list(kind):
+                full[-1][name] = []
+            elif pa.types.is_floating(kind):
+                full[-1][name] = math.nan
+    table = pa.Table.from_pylist(full, schema=schema)
+    first = rows[0]
+    final = os.path.join(folder, f"{first['variant']}-{first['sample']:07d}.parquet")
     with atomic_write(final) as temporary:
         pq.write_table(table, temporary)
 
@@ -556,10 +561,11 @@ def _client(Client, LocalCluster, workers, scheduler):
         yield client
 
 
-# The largest batch chosen by default (paper_study on the 2-core machine:
-# 124, 96, 79 and 79 ms per run in batches of 25, 50, 100 and 200), and the
-# memory a batch may take (a fraction of the machine's, per worker).
-MAX_BATCH = 100
+# The largest batch chosen by default (paper_study on the 2-core machine,
+# warm: 124, 81, 67 and 79 ms per run in batches of 50, 100, 200 and 400;
+# benchmarks/per_batch.py), and the memory a batch may take (a fraction of
+# the machine's, per worker).
+MAX_BATCH = 200
 MEMORY_FRACTION = 0.25
 # Bytes per robot and logged sample that a batch holds at its peak: the
 # log of the state and the arrays it is measured from (paper_study: peak
@@ -568,19 +574,22 @@ BATCH_BYTES = 8 * 16
 
 
 def choose_batch(study: Study, pending: int, workers: int) -> int:
-    """Returns the default batch size: the pending samples of a variant
-    spread over ``workers`` (so that every worker has a batch), at most
-    MAX_BATCH, in batches of nearly equal size, and at most what keeps one
-    batch's memory (BATCH_BYTES per robot and logged sample) within
-    MEMORY_FRACTION of this machine's memory per worker; 1 when the
-    scenario cannot be batched (:func:`batch_problem`)."""
+    """Returns the default batch size: the fewest batches that give every
+    worker one (a batch holds one variant's samples: the pending samples of
+    a variant in ceil(workers / variants) batches), of at most MAX_BATCH,
+    of nearly equal size, and at most what keeps one batch's memory
+    (BATCH_BYTES per robot and logged sample) within MEMORY_FRACTION of this
+    machine's memory per worker; 1 when the scenario cannot be batched
+    (:func:`batch_problem`)."""
     from drake_formation.build import logger_period
 
     scenario = load_scenario(data=study.scenario, overrides=[f"build={study.build}"])
     if batch_problem(scenario):
         return 1
-    per_variant = math.ceil(pending / max(1, len(study.variants)))
-    size = max(1, min(MAX_BATCH, math.ceil(per_variant / max(1, workers))))
+    variants = max(1, len(study.variants))
+    per_variant = math.ceil(pending / variants)
+    split = math.ceil(max(1, workers) / variants)
+    size = max(1, min(MAX_BATCH, math.ceil(per_variant / split)))
     size = math.ceil(per_variant / math.ceil(per_variant / size))
     period = logger_period(scenario.controller, scenario.log_period)
     per_sample = BATCH_BYTES * scenario.robots.count * (scenario.duration / period + 2)
@@ -655,8 +664,8 @@ def run_study(
                         row["status"] = "failed"
                         row["error"] = f"{type(error).__name__}: {error}"[:500]
                         rows.append(row)
+                _write_rows(results, rows, schema)
                 for row in rows:
-                    _write_row(results, row, schema)
                     written += 1
                     if on_row is not None:
                         on_row(row, len(done) + written, total)
@@ -682,8 +691,9 @@ def run_serial(
     total = study.samples * len(study.variants)
     written = 0
     for jobs in study.batches(batch, skip=done):
-        for row in run_batch(jobs):
-            _write_row(os.path.join(folder, "results"), row, schema)
+        rows = run_batch(jobs)
+        _write_rows(os.path.join(folder, "results"), rows, schema)
+        for row in rows:
             written += 1
             if on_row is not None:
                 on_row(row, len(done) + written, total)

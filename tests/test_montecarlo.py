@@ -502,6 +502,20 @@ def test_a_scenario_that_cannot_be_batched_runs_sample_by_sample(tmp_path):
     assert mc.choose_batch(mc.make_study(scenario, samples=40), 40, 2) == 20
 
 
+def test_the_default_batch_gives_each_worker_one_batch_of_a_variant():
+    scenario = _scenario()
+    paired = mc.make_study(scenario, samples=40, compare=["controller.beta=0"])
+    # Two variants on two workers: a batch of each, not two of each.
+    assert mc.choose_batch(paired, 80, 2) == 40
+    # ... on four: two of each, of nearly equal size.
+    assert mc.choose_batch(paired, 80, 4) == 20
+    assert mc.choose_batch(mc.make_study(scenario, samples=7), 7, 2) == 4
+    big = mc.make_study(
+        scenario, samples=10 * mc.MAX_BATCH, compare=["controller.K_r=10"]
+    )
+    assert mc.choose_batch(big, 20 * mc.MAX_BATCH, 2) == mc.MAX_BATCH
+
+
 def test_a_study_that_draws_nothing_needs_allow_identical(tmp_path, capsys):
     from drake_formation import cli
 
