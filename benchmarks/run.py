@@ -3,6 +3,8 @@
 Usage: python benchmarks/run.py [--sections sampled continuous]
        [--sizes 20 100 1000 10000] [--duration 10] [--per-robot-max 100]
        [--continuous-duration 0.01] [--sync-duration 1] [--evaluations 2000]
+       [--mc-samples 200 10000] [--mc-batches 50 100 200 400]
+       [--mc-single-samples 20]
        [--repeat 1] [--row-timeout 1800] [--output benchmarks/RESULTS.md]
        [--quick]
 
@@ -62,6 +64,7 @@ ROW_PREFIX = "BENCHMARK_ROW "
 FULL = dict(duration=10.0, continuous_duration=0.01, sync_duration=1.0)
 QUICK = dict(
     mc_samples=[4],
+    mc_batches=[2],
     mc_single_samples=2,
     sizes=[20, 40],
     duration=0.2,
@@ -353,7 +356,29 @@ def _row_montecarlo(spec):
     return dict(wall=wall, complete=True, run=run, children_rss_mib=children)
 
 
+def _row_batch(spec):
+    """One batch of ``batch`` paper_study samples through
+    ``montecarlo.run_batch``, twice in this process: the first builds the
+    diagram, the second reuses it (as a study's worker does)."""
+    from drake_formation import montecarlo
+    from drake_formation.scenario import load_scenario
+
+    study = montecarlo.make_study(
+        load_scenario(name="paper_study"), samples=spec["batch"]
+    )
+    jobs = list(study.jobs())
+    times = []
+    for _ in range(2):
+        start = time.perf_counter()
+        rows = montecarlo.run_batch(jobs)
+        times.append(time.perf_counter() - start)
+        if any(row["status"] != "ok" for row in rows):
+            raise RuntimeError(next(r["error"] for r in rows if r["status"] != "ok"))
+    return dict(wall=times[1], first=times[0], complete=True)
+
+
 ROW_KINDS = {
+    "batch": _row_batch,
     "simulate": _row_simulate,
     "numpy": _row_numpy,
     "derivative": _row_derivative,
@@ -464,6 +489,13 @@ def plan(args):
                 kind="montecarlo",
                 samples=samples,
                 workers=2,
+            )
+        for batch in args.mc_batches:
+            add(
+                ("batch", batch),
+                f"paper_study, one batch of {batch}",
+                kind="batch",
+                batch=batch,
             )
         add(
             ("montecarlo", "single"),
@@ -938,6 +970,11 @@ class Tables:
                 "20 s; 10,000 in <= 15 min (`--mc-samples 10000`). Batched "
                 "rows equal `--batch 1` rows: tests/test_montecarlo.py.",
                 "\n".join(self.montecarlo()),
+                "One batch of B paper_study samples (`montecarlo.run_batch`, "
+                "one process): the first run builds its diagram, the second "
+                "reuses it, as a study's worker does; per run: the second's "
+                "time / B. `montecarlo.MAX_BATCH` is chosen from these.",
+                "\n".join(self.batches()),
             ]
         return "\n\n".join(sections) + "\n"
 
@@ -974,6 +1011,32 @@ class Tables:
                 "" if target is None else f"<= {target:g} s",
                 "" if target is None else ("yes" if r["wall"] <= target else "**no**"),
                 f"{r['children_rss_mib']:.0f}",
+            ]
+            lines.append(_table_line(header, cells))
+        return lines
+
+    def batches(self):
+        header = [
+            "batch",
+            "first (s)",
+            "second (s)",
+            "ms per run (second)",
+            "peak RSS (MiB)",
+        ]
+        lines = _table_head(header)
+        for row in self.rows:
+            if row.key[0] != "batch":
+                continue
+            r, cells = row.result, [row.key[1]]
+            failure = _failure(r) if r is not None else "not run"
+            if failure:
+                lines.append(_table_line(header, cells, failure))
+                continue
+            cells += [
+                f"{r['first']:.2f}",
+                f"{r['wall']:.2f}",
+                f"{1e3 * r['wall'] / row.key[1]:.1f}",
+                f"{r['peak_rss_mib']:.0f}",
             ]
             lines.append(_table_line(header, cells))
         return lines
@@ -1077,6 +1140,12 @@ def parse(argv):
         "and a variant); default 200 (10000: the issue's large study, ~30 min)",
     )
     parser.add_argument(
+        "--mc-batches",
+        type=int,
+        nargs="+",
+        help="sizes of the one-batch rows (run_batch alone); default 50 100 200 400",
+    )
+    parser.add_argument(
         "--mc-single-samples",
         type=int,
         help="paired samples of the --batch 1 row; default 20",
@@ -1102,6 +1171,7 @@ def parse(argv):
     defaults = dict(
         sizes=[20, 100, 1000, 10000],
         mc_samples=[200],
+        mc_batches=[50, 100, 200, 400],
         mc_single_samples=20,
         **FULL,
         evaluations=2000,
