@@ -421,23 +421,26 @@ def _write_rows(folder: str, rows: list, schema) -> None:
         pq.write_table(table, temporary)
 
 
+def _result_files(folder: str) -> list:
+    """The study's finished Parquet files (a hidden one is being written)."""
+    results = os.path.join(folder, "results")
+    if not os.path.isdir(results):
+        return []
+    return sorted(
+        os.path.join(results, f)
+        for f in os.listdir(results)
+        if f.endswith(".parquet") and not f.startswith(".")
+    )
+
+
 def read_results(folder: str):
     """Returns the study's rows as a pandas DataFrame (empty if none)."""
     import pandas as pd
 
-    results = os.path.join(folder, "results")
-    files = (
-        sorted(
-            f
-            for f in os.listdir(results)
-            if f.endswith(".parquet") and not f.startswith(".")
-        )
-        if os.path.isdir(results)
-        else []
-    )
+    files = _result_files(folder)
     if not files:
         return pd.DataFrame()
-    return pd.read_parquet([os.path.join(results, f) for f in files])
+    return pd.read_parquet(files)
 
 
 def _prepare(study: Study, folder: str, resume: bool) -> set:
@@ -466,6 +469,8 @@ def _prepare(study: Study, folder: str, resume: bool) -> set:
         raise StudyError(f"--resume: {folder} holds no study.yaml")
     os.makedirs(os.path.join(folder, "results"), exist_ok=True)
     write_text(path, yaml_dump(record))
+    if not _result_files(folder):
+        return set()  # without importing pandas: 0.4 s of a new study
     done = read_results(folder)
     if done.empty:
         return set()

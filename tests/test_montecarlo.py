@@ -2,6 +2,7 @@
 interruption and resumption, failures, summaries."""
 
 import os
+import platform
 import signal
 import socket
 import subprocess
@@ -500,6 +501,13 @@ def test_a_scenario_that_cannot_be_batched_runs_sample_by_sample(tmp_path):
     rows = mc.run_batch(list(study.jobs()))
     assert [row["status"] for row in rows] == ["ok", "ok"]
     assert mc.choose_batch(mc.make_study(scenario, samples=40), 40, 2) == 20
+
+
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's mallopt")
+def test_a_batch_process_keeps_its_freed_memory_on_glibc():
+    # Both settings taken (glibc refuses an mmap threshold above its cap).
+    assert mc.keep_freed_memory()
+    assert mc.keep_freed_memory()
 
 
 def test_the_default_batch_gives_each_worker_one_batch_of_a_variant():
