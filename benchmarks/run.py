@@ -973,7 +973,8 @@ class Tables:
                 "One batch of B paper_study samples (`montecarlo.run_batch`, "
                 "one process): the first run builds its diagram, the second "
                 "reuses it, as a study's worker does; per run: the second's "
-                "time / B. `montecarlo.MAX_BATCH` is chosen from these.",
+                "time / B. The default batch's largest size "
+                "(`montecarlo.MAX_BATCH`) is chosen from these.",
                 "\n".join(self.batches()),
             ]
         return "\n\n".join(sections) + "\n"

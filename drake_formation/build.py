@@ -494,23 +494,26 @@ class Formation:
             [self.telemetry_field(data, name) for name, _ in TELEMETRY_FIELDS], axis=2
         )
 
-    def telemetry_field(self, data, name: str, rows=slice(None)) -> np.ndarray:
+    def telemetry_field(
+        self, data, name: str, rows=slice(None), part=slice(None)
+    ) -> np.ndarray:
         """Returns one TELEMETRY_FIELDS entry of the logger's samples
-        ``data[rows]`` ((T, width) samples) as (len(rows), n, size)."""
+        ``data[rows]`` ((T, width) samples) as (len(rows), n, size), or its
+        entries ``part`` alone (a slice of the field's size; a copy of those
+        only: a batch's positions are a third of its logged state)."""
         data = np.asarray(data)
         n = self.count
         if self.logged == "state" and name != "state":
             raise ValueError(f"the logger logs the state alone, not {name}")
         if self.build != "fleet":
-            picked = data[rows]
-            return picked.reshape(len(picked), n, TELEMETRY_SIZE)[
-                :, :, TELEMETRY_SLICES[name]
-            ]
+            field = TELEMETRY_SLICES[name]
+            picked = data.reshape(len(data), n, TELEMETRY_SIZE)[:, :, field]
+            return picked[:, :, part][rows]
         # The fleet logger holds each field for all robots, field after field.
         start = TELEMETRY_SLICES[name].start * n
         size = dict(TELEMETRY_FIELDS)[name]
-        picked = data[rows, start : start + size * n]
-        return picked.reshape(len(picked), n, size)
+        picked = data[:, start : start + size * n].reshape(len(data), n, size)
+        return picked[:, :, part][rows]
 
 
 @dataclasses.dataclass

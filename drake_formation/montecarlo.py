@@ -283,20 +283,27 @@ def _batch_diagram(jobs: list, base):
 # first, adapting) anew and unmaps it when freed, and returns the top of its
 # heap to the system past its trim threshold. A batch of 100 samples
 # allocates and frees arrays of 0.1 to 200 MB at every step, noise block and
-# measurement: 250,000 page faults per batch, 15 to 20 % of its time
-# (measured on the 2-core machine). Above these thresholds the freed memory
-# stays in the process for the next array instead.
-_KEEP_FREED = ((-3, 512 * 2**20), (-1, 1024 * 2**20))  # M_MMAP_, M_TRIM_THRESHOLD
+# measurement: 250,000 to 300,000 page faults per batch, 10 to 20 % of its
+# time (measured on the 2-core machine with /tmp timers; README). Above these
+# thresholds the freed memory stays in the process for the next array.
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+_KEEP_FREED = ((M_MMAP_THRESHOLD, 512 * 2**20), (M_TRIM_THRESHOLD, 1024 * 2**20))
+# glibc before 2.35 takes an mmap threshold of at most 32 MiB.
+_OLD_GLIBC_MMAP_THRESHOLD = 32 * 2**20
 _freed_kept = None
 
 
 def keep_freed_memory() -> bool:
     """Tells this process's C allocator (glibc's) to keep freed memory for
     reuse rather than return it to the system at once: arrays up to 512 MiB
-    come from its heap, and up to 1 GiB of freed heap stays in the process.
-    :func:`run_batch` calls it; the process's resident memory then stays
-    near its peak. Returns whether the allocator took the settings (False
-    off glibc, where nothing changes)."""
+    (32 MiB before glibc 2.35) come from its heap, and up to 1 GiB of freed
+    heap stays in the process. In a thread other than the main one (a Dask
+    worker's task) glibc's heaps grow 64 MiB at a time, and a larger array
+    is still mapped anew: there a warm batch of 100 took 63,000 page faults
+    (109,000 without; 400 in the main thread). :func:`run_batch` calls it;
+    the process's resident memory then stays near its peak. Returns whether
+    the allocator took both settings (False off glibc, where nothing
+    changes)."""
     global _freed_kept
     if _freed_kept is None:
         try:
@@ -304,9 +311,10 @@ def keep_freed_memory() -> bool:
         except (OSError, AttributeError, TypeError):
             _freed_kept = False  # not glibc
         else:
-            _freed_kept = all(
-                mallopt(option, value) == 1 for option, value in _KEEP_FREED
-            )
+            taken = [mallopt(option, value) == 1 for option, value in _KEEP_FREED]
+            if not taken[0]:
+                taken[0] = mallopt(M_MMAP_THRESHOLD, _OLD_GLIBC_MMAP_THRESHOLD) == 1
+            _freed_kept = all(taken)
     return _freed_kept
 
 
@@ -403,6 +411,8 @@ def _write_rows(folder: str, rows: list, schema) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    if not rows:
+        return
     full = []
     for row in rows:
         full.append({name: row.get(name) for name in schema.names})
@@ -567,21 +577,26 @@ def _client(Client, LocalCluster, workers, scheduler):
 
 
 # The largest batch chosen by default (paper_study on the 2-core machine,
-# warm: 124, 81, 67 and 79 ms per run in batches of 50, 100, 200 and 400;
-# benchmarks/per_batch.py), and the memory a batch may take (a fraction of
-# the machine's, per worker).
+# warm: 82.8, 63.2, 54.7 and 61.2 ms per run in batches of 50, 100, 200 and
+# 400; `python benchmarks/run.py --sections montecarlo`), and the memory a
+# batch may take (a fraction of the machine's, per worker).
 MAX_BATCH = 200
 MEMORY_FRACTION = 0.25
 # Bytes per robot and logged sample that a batch holds at its peak: the
-# log of the state and the arrays it is measured from (paper_study: peak
-# resident memory 258, 401 and 624 MiB in batches of 25, 50 and 100).
-BATCH_BYTES = 8 * 16
+# log of the state, the arrays it is measured from and the heap kept
+# (paper_study: peak resident memory 398, 653, 1164 and 2582 MiB in batches
+# of 50, 100, 200 and 400, imports included: 7.1 MiB more per sample from
+# 200 to 400, that is 186 bytes per robot and logged sample;
+# benchmarks/RESULTS.md).
+BATCH_BYTES = 8 * 24
 
 
 def choose_batch(study: Study, pending: int, workers: int) -> int:
     """Returns the default batch size: the fewest batches that give every
     worker one (a batch holds one variant's samples: the pending samples of
-    a variant in ceil(workers / variants) batches), of at most MAX_BATCH,
+    a variant in ceil(workers / variants) batches; with more variants than
+    workers, or not a multiple of them, some workers run more batches than
+    others), of at most MAX_BATCH,
     of nearly equal size, and at most what keeps one batch's memory
     (BATCH_BYTES per robot and logged sample) within MEMORY_FRACTION of this
     machine's memory per worker; 1 when the scenario cannot be batched

@@ -275,7 +275,7 @@ def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None)
     figures = [{} for _ in samples]
     if complete:
         q = data[0].reshape(len(t), len(samples), -1, 2)
-    formation = _formation_terms(scenario, t)
+        formation = _formation_terms(scenario, t)
     # A few samples at a time, so that their arrays stay in the cache: a
     # batch of 100 was measured in 1.5 s at once, 0.9 s ten at a time.
     for start in range(0, len(complete), METRICS_CHUNK):
@@ -506,7 +506,7 @@ def _logged_positions(built, log, t, h, sampled, stop_times) -> list:
     # times are not in the log of a run that stopped).
     last = None if None in stop_times else max(stop_times)
     samples, rows = _log_rows(log, t, h, sampled, last)
-    q = built.telemetry_field(samples, "state", rows)[..., layout.POSITION]
+    q = built.telemetry_field(samples, "state", rows, layout.POSITION)
     stopped = []
     for b, stopped_at in enumerate(stop_times):
         if stopped_at is not None:

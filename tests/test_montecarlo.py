@@ -204,8 +204,8 @@ def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
     )
     results = folder / "results"
     deadline = time.monotonic() + 120
-    # Written rows only: a row being written is a hidden temporary file.
-    while not (results.is_dir() and len(list(results.glob("[!.]*.parquet"))) >= 2):
+    # A written batch (3 rows): a file being written is a hidden temporary.
+    while not (results.is_dir() and len(list(results.glob("[!.]*.parquet"))) >= 1):
         assert process.poll() is None, process.communicate()
         assert time.monotonic() < deadline
         time.sleep(0.2)
@@ -505,7 +505,8 @@ def test_a_scenario_that_cannot_be_batched_runs_sample_by_sample(tmp_path):
 
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's mallopt")
 def test_a_batch_process_keeps_its_freed_memory_on_glibc():
-    # Both settings taken (glibc refuses an mmap threshold above its cap).
+    # Both settings taken (an mmap threshold above glibc's cap falls back
+    # to the cap).
     assert mc.keep_freed_memory()
     assert mc.keep_freed_memory()
 

@@ -63,7 +63,11 @@ def test_each_context_keeps_its_own_memo_of_the_draws():
 def test_noise_statistics():
     system = _noise(count=50)
     context = system.CreateDefaultContext()
-    draws = np.stack([system.noise(k * 0.01, context) for k in range(2 * NOISE_BLOCK)])
+    # Copies: a view of the memo changes when it draws the next block.
+    draws = np.stack(
+        [system.noise(k * 0.01, context).copy() for k in range(2 * NOISE_BLOCK)]
+    )
+    assert not np.array_equal(draws[:NOISE_BLOCK], draws[NOISE_BLOCK:])
     positions = draws[..., [0, 1, 4, 5, 8, 9]]
     velocities = draws[..., [2, 3, 6, 7, 10, 11]]
     assert np.std(positions) == pytest.approx(0.002, rel=0.03)

@@ -162,6 +162,7 @@ class _MeasurementNoise:
             draws = memo[2]
             if draws is None:
                 draws = np.empty((NOISE_BLOCK, n * copies, self._size))
+            memo[1] = None  # until the block is whole (a draw may raise)
             draws.flags.writeable = True
             for b, seed in enumerate(seeds):
                 draws[:, b * n : (b + 1) * n] = self._draw(seed, block)
