@@ -284,8 +284,8 @@ def _batch_diagram(jobs: list, base):
 # heap to the system past its trim threshold. A batch of 100 samples
 # allocates and frees arrays of 0.1 to 200 MB at every step, noise block and
 # measurement: 250,000 to 300,000 page faults per batch, 10 to 20 % of its
-# time (measured on the 2-core machine with /tmp timers; README). Above these
-# thresholds the freed memory stays in the process for the next array.
+# time (measured on the 2-core machine; README). Above these thresholds the
+# freed memory stays in the process for the next array.
 M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
 _KEEP_FREED = ((M_MMAP_THRESHOLD, 512 * 2**20), (M_TRIM_THRESHOLD, 1024 * 2**20))
 # glibc before 2.35 takes an mmap threshold of at most 32 MiB.
@@ -415,15 +415,14 @@ def _write_rows(folder: str, rows: list, schema) -> None:
         return
     full = []
     for row in rows:
-        full.append({name: row.get(name) for name in schema.names})
-        for name in schema.names:
-            if full[-1][name] is not None:
-                continue
+        record = {name: row.get(name) for name in schema.names}
+        for name, value in record.items():
             kind = schema.field(name).type
-            if name.startswith("drawn_") and pa.types.is_list(kind):
-                full[-1][name] = []
-            elif pa.types.is_floating(kind):
-                full[-1][name] = math.nan
+            if value is None and name.startswith("drawn_") and pa.types.is_list(kind):
+                record[name] = []
+            elif value is None and pa.types.is_floating(kind):
+                record[name] = math.nan
+        full.append(record)
     table = pa.Table.from_pylist(full, schema=schema)
     first = rows[0]
     final = os.path.join(folder, f"{first['variant']}-{first['sample']:07d}.parquet")
@@ -596,11 +595,10 @@ def choose_batch(study: Study, pending: int, workers: int) -> int:
     worker one (a batch holds one variant's samples: the pending samples of
     a variant in ceil(workers / variants) batches; with more variants than
     workers, or not a multiple of them, some workers run more batches than
-    others), of at most MAX_BATCH,
-    of nearly equal size, and at most what keeps one batch's memory
-    (BATCH_BYTES per robot and logged sample) within MEMORY_FRACTION of this
-    machine's memory per worker; 1 when the scenario cannot be batched
-    (:func:`batch_problem`)."""
+    others), of at most MAX_BATCH, of nearly equal size, and at most what
+    keeps one batch's memory (BATCH_BYTES per robot and logged sample)
+    within MEMORY_FRACTION of this machine's memory per worker; 1 when the
+    scenario cannot be batched (:func:`batch_problem`)."""
     from drake_formation.build import logger_period
 
     scenario = load_scenario(data=study.scenario, overrides=[f"build={study.build}"])

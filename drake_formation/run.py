@@ -323,12 +323,13 @@ def _run_batch(scenario, seeds, samples, built, progress, read=None, log=True):
 
 
 def _formation_terms(scenario, t):
-    """(the formation's reference at the times t, the smallest eigenvalue
-    of sym(c^-1 c') at each, (T, n)) for :func:`_batch_metrics`: the same
-    in every sample. The smallest eigenvalue of sym(M c^-1 c') is M times
-    it (M > 0), so that each sample's margin is found from it."""
+    """(the formation's reference at the times t, each robot's smallest
+    eigenvalue of sym(c^-1 c') over them, (n,)) for :func:`_batch_metrics`:
+    the same in every sample. The smallest eigenvalue of sym(M c^-1 c') is
+    M times it (M > 0), so that each sample's margin is found from it."""
     reference = make_formation(scenario.formation, scenario.robots.count).reference(t)
-    return reference, law.theorem1_margin(reference.c, reference.c_dot, 1.0, 0.0)
+    margin = law.theorem1_margin(reference.c, reference.c_dot, 1.0, 0.0)
+    return reference, margin.min(axis=0)
 
 
 def _batch_metrics(scenario, samples, t, q, band, formation) -> list[dict]:
@@ -339,8 +340,7 @@ def _batch_metrics(scenario, samples, t, q, band, formation) -> list[dict]:
     the times t."""
     n = scenario.robots.count
     q = q.swapaxes(0, 1)
-    reference, eigenvalues = formation
-    smallest = eigenvalues.min(axis=0)
+    reference, smallest = formation
     active = np.stack(
         [fleet_status(t, n, s.planner.faults, s.planner.abandon)[0] for s in samples]
     )
