@@ -783,24 +783,30 @@ class _FleetSyncController(_SyncControllerBase):
         return self._noise_port
 
     def _readings(self, context):
-        fields, evaluate = self._as.fields, self._as.evaluate
+        # The fields copied side by side once per update, the neighbours'
+        # gathered from them: the law reads every field many times, and a
+        # batch's synchronous update took half the time so (3.5 s against
+        # 1.7 s per 1,001 updates of 4,000 robots, measured).
+        fields, evaluate = self._as.copied_fields, self._as.evaluate
         state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
-        x = fields(evaluate(self._state_port, context), state)
-        neighbors = evaluate(self._neighbor_state_port, context).reshape(-1, state)
-        ref = fields(evaluate(self._reference_port, context), reference)
-        heard = evaluate(self._neighbor_reference_port, context).reshape(-1, reference)
+        own_state = evaluate(self._state_port, context)
+        own_reference = evaluate(self._reference_port, context)
+        x, ref = fields(own_state, state), fields(own_reference, reference)
+        neighbors = evaluate(self._neighbor_state_port, context)
+        heard = evaluate(self._neighbor_reference_port, context)
+        same = _common.same_vector
+        neighbors = x if same(neighbors, own_state) else fields(neighbors, state)
+        heard = ref if same(heard, own_reference) else fields(heard, reference)
         noise = fields(evaluate(self._noise_port, context), self._noise_size)
         read, take = _common.read, np.take
-        # Whole robots gathered, then their fields (twice as fast as
-        # gathering each field's entries).
         return (
             ref,
             read(x, noise, sensors.SELF.start),
             [
                 (
-                    take(heard, index, axis=0).T,
+                    take(heard, index, axis=1),
                     read(
-                        take(neighbors, index, axis=0).T,
+                        take(neighbors, index, axis=1),
                         noise,
                         sensors.neighbor_slice(k).start,
                     ),
