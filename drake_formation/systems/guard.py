@@ -10,14 +10,17 @@ def runaway(x, q_desired, bound: float) -> np.ndarray:
     non-finite state, or a robot farther than ``bound`` (m) from its
     desired position. x is (B, n, 6) (m, rad, m/s, rad/s), q_desired
     (n, 2) or (B, n, 2), m."""
-    finite = np.isfinite(x).all(axis=(1, 2))
     # By components and squared: a norm over an axis of 2 costs 7x more,
     # and this runs at every step.
     x_, y_ = layout.POSITION.start, layout.POSITION.start + 1
     dx, dy = q_desired[..., 0] - x[:, :, x_], q_desired[..., 1] - x[:, :, y_]
     # Not "> bound ** 2": a NaN error counts as a runaway.
-    near = (dx * dx + dy * dy).max(axis=1, initial=0.0) <= bound * bound
-    return ~finite | ~near
+    far = ~((dx * dx + dy * dy).max(axis=1, initial=0.0) <= bound * bound)
+    # A NaN or an infinity makes the sum non-finite: where it is finite (the
+    # rule), the state is (a sum is 2x faster than the test of each entry).
+    if np.isfinite(np.sum(x)):
+        return far
+    return far | ~np.isfinite(x).all(axis=(1, 2))
 
 
 class _BatchGuard:
