@@ -9,7 +9,13 @@ import dataclasses
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import AffineSystem, Multiplexer, VectorLogSink
+from pydrake.systems.primitives import (
+    AffineSystem,
+    Multiplexer,
+    Selector,
+    SelectorParams,
+    VectorLogSink,
+)
 
 from drake_formation.model import law
 from drake_formation.model.events import links_down
@@ -385,7 +391,8 @@ class Formation:
     either): see :meth:`sample`. ``copies`` is the batch's B (1: no batch;
     ``count`` is then B n robots, copy after copy). ``logged`` says what
     ``logger`` logs: ``"telemetry"``, ``"state"`` (the fleet's state
-    vector alone: what a Monte Carlo batch measures) or ``""`` (no
+    vector alone), ``"positions"`` (the fleet's positions alone, [x, y]
+    robot after robot: what a Monte Carlo batch measures) or ``""`` (no
     logger). ``safety`` is the
     SafetyFilter between the synchronous controllers and the plants (with
     ``safety.min_distance`` > 0), whose ``safety_telemetry`` the
@@ -488,6 +495,15 @@ class Formation:
                 for k in range(delay.steps):
                     state.SetDiscreteState(k, block.ravel())
 
+    def positions(self, data, rows=slice(None)) -> np.ndarray:
+        """Returns the robots' positions in the logger's samples
+        ``data[rows]`` ((T, width) samples) as (len(rows), n, 2), m, whatever
+        the logger logs (a copy)."""
+        if self.logged != "positions":
+            return self.telemetry_field(data, "state", rows, layout.POSITION)
+        data = np.asarray(data)
+        return data.reshape(len(data), self.count, 2)[rows]
+
     def telemetry(self, data) -> np.ndarray:
         """Returns the logger's (T, width) samples as (T, n, TELEMETRY_SIZE)."""
         return np.concatenate(
@@ -505,6 +521,10 @@ class Formation:
         n = self.count
         if self.logged == "state" and name != "state":
             raise ValueError(f"the logger logs the state alone, not {name}")
+        if self.logged == "positions":
+            raise ValueError(
+                f"the logger logs the positions alone, not {name}: use positions()"
+            )
         if self.build != "fleet":
             field = TELEMETRY_SLICES[name]
             picked = data.reshape(len(data), n, TELEMETRY_SIZE)[:, :, field]
@@ -621,6 +641,28 @@ def _mux(builder, ports, name):
     for k, port in enumerate(ports):
         builder.Connect(port, mux.get_input_port(k))
     return mux.get_output_port(0)
+
+
+def _positions(builder, state, count: int):
+    """Adds a Selector ``positions`` of the [x, y] of ``count`` robots'
+    ``state`` vectors (robot after robot), and returns its output: Drake's
+    C++ copies them, no Python per step."""
+    params = SelectorParams()
+    params.inputs = [SelectorParams.InputPortParams(name="state", size=state.size())]
+    selections = []
+    for i in range(count):
+        for k in (layout.POSITION.start, layout.POSITION.start + 1):
+            selections.append(
+                SelectorParams.OutputSelection(
+                    input_port_index=0, input_offset=layout.STATE_SIZE * i + k
+                )
+            )
+    params.outputs = [
+        SelectorParams.OutputPortParams(name="positions", selections=selections)
+    ]
+    selector = builder.AddNamedSystem("positions", Selector(params))
+    builder.Connect(state, selector.get_input_port())
+    return selector.get_output_port()
 
 
 def _add_logger(builder, port, period: float):
@@ -775,7 +817,9 @@ def add_formation(
     the same law. With ``log``, telemetry goes through a Multiplexer
     ``telemetry`` into a ``logger`` publishing every :func:`logger_period`;
     ``log="state"`` (the fleet build) logs the plant's state alone, a
-    third of the telemetry (what a Monte Carlo batch measures).
+    third of the telemetry; ``log="positions"`` its positions alone,
+    through a Selector ``positions`` (what a Monte Carlo batch measures: a
+    third of the state).
     The systems' names (``planner``, ``sensors``, ``robot_<i>``, ``logger``,
     ``guard``, ...) must be free in ``builder``.
 
@@ -788,12 +832,14 @@ def add_formation(
     """
     if copies != 1:
         _check_batch(scenario, copies)
-    if log not in (True, False, "state"):
-        raise ValueError(f"log must be True, False or 'state', got {log!r}")
+    if log not in (True, False, "state", "positions"):
+        raise ValueError(
+            f"log must be True, False, 'state' or 'positions', got {log!r}"
+        )
     if scenario.build == "fleet":
         return _add_fleet(builder, scenario, log=log, copies=copies)
-    if log == "state":
-        raise ValueError("log='state' needs build=fleet")
+    if log in ("state", "positions"):
+        raise ValueError(f"log={log!r} needs build=fleet")
     n = scenario.robots.count
     values = RobotValues.of(scenario)
     graph = scenario.graph()
@@ -1079,11 +1125,12 @@ def _add_fleet(builder, scenario, *, log: bool | str, copies: int = 1) -> Format
     telemetry = _mux(builder, _telemetry_ports(plant, sync, heading), "telemetry")
     logger = None
     if log:
-        logger = _add_logger(
-            builder,
-            plant.get_state_output_port() if log == "state" else telemetry,
-            logger_period(ctrl, scenario.log_period),
-        )
+        logged = telemetry
+        if log == "state":
+            logged = plant.get_state_output_port()
+        elif log == "positions":
+            logged = _positions(builder, plant.get_state_output_port(), count)
+        logger = _add_logger(builder, logged, logger_period(ctrl, scenario.log_period))
     filter_, safety_logger = _add_safety(
         builder,
         scenario,
@@ -1122,7 +1169,7 @@ def _add_fleet(builder, scenario, *, log: bool | str, copies: int = 1) -> Format
         ],
         uncertainty=uncertainty,
         copies=copies,
-        logged="state" if log == "state" else "telemetry" if log else "",
+        logged=log if log in ("state", "positions") else "telemetry" if log else "",
         safety=filter_,
         safety_logger=safety_logger,
         guard=guard,

@@ -275,7 +275,7 @@ def _batch_diagram(jobs: list, base):
         if len(_DIAGRAMS) >= _MAX_DIAGRAMS:
             _DIAGRAMS.pop(next(iter(_DIAGRAMS)))
         check_scenario(base)
-        _DIAGRAMS[key] = build_diagram(base, copies=len(jobs), log="state")
+        _DIAGRAMS[key] = build_diagram(base, copies=len(jobs), log="positions")
     return _DIAGRAMS[key]
 
 

@@ -269,7 +269,13 @@ def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None)
     logged nothing)."""
     samples = list(samples)
     t, data, reasons = _run_batch(
-        scenario, seeds, samples, built, None, read=_logged_positions, log="state"
+        scenario,
+        seeds,
+        samples,
+        built,
+        None,
+        read=_logged_positions,
+        log="positions",
     )
     complete = [b for b, reason in enumerate(reasons) if not reason]
     figures = [{} for _ in samples]
@@ -500,13 +506,13 @@ def _stopped_telemetry(built, log, t, h, sampled, b, stopped_at) -> np.ndarray:
 def _logged_positions(built, log, t, h, sampled, stop_times) -> list:
     """[every copy's logged positions (T, B n, 2), then per copy its
     positions (T_b, n, 2) until it stopped, if it stopped early (else
-    None)]: what batch metrics read (a log of the state suffices)."""
+    None)]: what batch metrics read (a log of the positions suffices)."""
     n = built.count // built.copies
     # Read whole only if some copy ran to the end (the rows of the last
     # times are not in the log of a run that stopped).
     last = None if None in stop_times else max(stop_times)
     samples, rows = _log_rows(log, t, h, sampled, last)
-    q = built.telemetry_field(samples, "state", rows, layout.POSITION)
+    q = built.positions(samples, rows)
     stopped = []
     for b, stopped_at in enumerate(stop_times):
         if stopped_at is not None:

@@ -173,8 +173,37 @@ def test_a_state_log_holds_the_fleet_state_alone():
         built.telemetry_field(data, "force_command")
     with pytest.raises(ValueError, match="log='state' needs build=fleet"):
         build_diagram(_scenario(3, "build=per_robot"), log="state")
-    with pytest.raises(ValueError, match="log must be True, False or 'state', got 'x'"):
+    with pytest.raises(
+        ValueError, match="log must be True, False, 'state' or 'positions', got 'x'"
+    ):
         build_diagram(scenario, log="x")
+
+
+def test_a_positions_log_holds_the_fleet_positions_alone():
+    scenario = _scenario(3, "build=fleet", "duration=0.02")
+    built = build_diagram(scenario, log="positions")
+    assert built.logged == "positions"
+    assert built.logger.get_input_port().size() == 3 * 2
+    simulator = Simulator(built.diagram)
+    simulator.AdvanceTo(scenario.duration)
+    data = built.logger.FindLog(simulator.get_context()).data().T
+    state = simulator.get_context().get_continuous_state_vector().CopyToVector()
+    np.testing.assert_array_equal(
+        built.positions(data)[-1], state.reshape(3, 6)[:, layout.POSITION]
+    )
+    np.testing.assert_array_equal(built.positions(data, [0]), built.positions(data)[:1])
+    with pytest.raises(ValueError, match="logs the positions alone, not state"):
+        built.telemetry_field(data, "state")
+    with pytest.raises(ValueError, match="log='positions' needs build=fleet"):
+        build_diagram(_scenario(3, "build=per_robot"), log="positions")
+    # The other logs give the same positions.
+    full = build_diagram(scenario)
+    simulator = Simulator(full.diagram)
+    simulator.AdvanceTo(scenario.duration)
+    np.testing.assert_array_equal(
+        full.positions(full.logger.FindLog(simulator.get_context()).data().T),
+        built.positions(data),
+    )
 
 
 @pytest.mark.parametrize(
