@@ -597,7 +597,7 @@ def _montecarlo(args) -> int:
         return EXIT_INTERRUPTED
     bar.close()
     wall = time.perf_counter() - start
-    _, markdown = montecarlo.write_summary(
+    summary, markdown = montecarlo.write_summary(
         folder,
         run={
             "rows": written,
@@ -609,8 +609,8 @@ def _montecarlo(args) -> int:
     )
     print(markdown)
     print(f"wrote {os.path.join(folder, 'summary.md')}, summary.json, plots/")
-    frame = montecarlo.read_results(folder)
-    if len(frame) and (frame["status"] == "failed").all():
+    counts = summary["variants"].values()
+    if counts and all(v["failed"] == v["samples"] for v in counts):
         print(
             f"{PROG}: error: every sample failed; their errors are in the rows "
             f"(pandas.read_parquet({os.path.join(folder, 'results')!r})['error'])",

@@ -740,34 +740,85 @@ def _statistics(values) -> dict:
     }
 
 
+# The columns of the rows that a summary reads.
+SUMMARY_COLUMNS = ("variant", "sample", "status", "converged", *METRICS)
+
+
 def summarize(frame) -> dict:
-    """Returns the study summary: per variant, each metric's mean, std,
+    """Returns the study summary of its rows (a DataFrame, as
+    :func:`read_results` returns): per variant, each metric's mean, std,
     quantiles and 95% confidence interval of the mean (normal approximation),
     failures and convergence rate; and per variant against the baseline the
     paired differences (variant - baseline, same samples)."""
-    out = {"variants": {}, "paired_differences": {}}
     if frame.empty:
+        return _summary({})
+    return _summary({name: frame[name].to_numpy() for name in SUMMARY_COLUMNS})
+
+
+def _summary(columns: dict) -> dict:
+    """:func:`summarize` of the rows' SUMMARY_COLUMNS as arrays (none: no
+    rows)."""
+    out = {"variants": {}, "paired_differences": {}}
+    if not columns or not len(columns["variant"]):
         return out
-    ok = frame[frame["status"] == "ok"]
-    for variant, rows in frame.groupby("variant", sort=False):
-        good = ok[ok["variant"] == variant]
-        out["variants"][variant] = {
-            "samples": len(rows),
-            "failed": int((rows["status"] == "failed").sum()),
-            "diverged": int((rows["status"] == "diverged").sum()),
-            "converged": float(good["converged"].mean()) if len(good) else math.nan,
-            "metrics": {m: _statistics(good[m]) for m in METRICS},
+    variant, status = columns["variant"], columns["status"]
+    ok = status == "ok"
+    # In the order the variants first appear, as the rows were written.
+    names = [str(v) for v in dict.fromkeys(variant.tolist())]
+    for name in names:
+        mine = variant == name
+        good = mine & ok
+        converged = [bool(x) for x in columns["converged"][good] if x is not None]
+        out["variants"][name] = {
+            "samples": int(mine.sum()),
+            "failed": int((mine & (status == "failed")).sum()),
+            "diverged": int((mine & (status == "diverged")).sum()),
+            "converged": float(np.mean(converged)) if converged else math.nan,
+            "metrics": {m: _statistics(columns[m][good]) for m in METRICS},
         }
-    base = ok[ok["variant"] == BASELINE].set_index("sample")
-    for variant in out["variants"]:
-        if variant == BASELINE:
+
+    def rows_by_sample(name):
+        rows = np.flatnonzero(ok & (variant == name))
+        return dict(zip(columns["sample"][rows].tolist(), rows.tolist(), strict=True))
+
+    base = rows_by_sample(BASELINE)
+    for name in names:
+        if name == BASELINE:
             continue
-        other = ok[ok["variant"] == variant].set_index("sample")
-        common = base.index.intersection(other.index)
-        out["paired_differences"][variant] = {
-            m: _statistics(other.loc[common, m] - base.loc[common, m]) for m in METRICS
+        other = rows_by_sample(name)
+        common = [sample for sample in base if sample in other]
+        mine, theirs = [other[s] for s in common], [base[s] for s in common]
+        out["paired_differences"][name] = {
+            m: _statistics(
+                np.asarray(columns[m][mine], dtype=float)
+                - np.asarray(columns[m][theirs], dtype=float)
+            )
+            for m in METRICS
         }
     return out
+
+
+def _summary_columns(folder: str) -> dict:
+    """The SUMMARY_COLUMNS of the study's rows as arrays, read with pyarrow
+    (the study wrote them with it; pandas takes 0.4 s to import); {} if
+    there are none."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    files = _result_files(folder)
+    if not files:
+        return {}
+    # ParquetFile, not read_table: its datasets import pandas.
+    table = pa.concat_tables(
+        [pq.ParquetFile(f).read(columns=list(SUMMARY_COLUMNS)) for f in files]
+    )
+    # Through lists: pyarrow's to_numpy imports pandas too.
+    return {
+        name: np.array(
+            table.column(name).to_pylist(), dtype=float if name in METRICS else object
+        )
+        for name in SUMMARY_COLUMNS
+    }
 
 
 def summary_markdown(summary: dict) -> str:
@@ -824,21 +875,23 @@ def write_summary(folder: str, run: dict | None = None) -> tuple[dict, str]:
     "run"."""
     from matplotlib.figure import Figure  # no pyplot: the caller's backend stays
 
-    frame = read_results(folder)
-    summary = summarize(frame)
+    columns = _summary_columns(folder)
+    summary = _summary(columns)
     if run is not None:
         summary["run"] = dict(run)
     markdown = summary_markdown(summary)
     write_text(os.path.join(folder, "summary.json"), json.dumps(summary, indent=2))
     write_text(os.path.join(folder, "summary.md"), markdown)
-    if frame.empty:
+    if not summary["variants"]:
         return summary, markdown
     plots = os.path.join(folder, "plots")
     os.makedirs(plots, exist_ok=True)
-    ok = frame[frame["status"] == "ok"]
+    ok = columns["status"] == "ok"
     variants = list(summary["variants"])
     for name in METRICS:
-        data = [ok.loc[ok["variant"] == v, name].dropna().to_numpy() for v in variants]
+        values = np.asarray(columns[name], dtype=float)
+        data = [values[ok & (columns["variant"] == v)] for v in variants]
+        data = [d[~np.isnan(d)] for d in data]
         if not any(len(d) for d in data):
             continue
         fig = Figure(figsize=(10, 3.6))
