@@ -300,7 +300,9 @@ def keep_freed_memory() -> bool:
     heap stays in the process. In a thread other than the main one (a Dask
     worker's task) glibc's heaps grow 64 MiB at a time, and a larger array
     is still mapped anew: there a warm batch of 100 took 63,000 page faults
-    (109,000 without; 400 in the main thread). :func:`run_batch` calls it;
+    (109,000 without; 400 in the main thread), unless the process has one
+    heap for all threads (environment variable MALLOC_ARENA_MAX=1, which
+    :func:`dask_client`'s local cluster sets: 250). :func:`run_batch` calls it;
     the process's resident memory then stays near its peak. Returns whether
     the allocator took both settings (False off glibc, where nothing
     changes)."""
@@ -557,9 +559,15 @@ def _client(Client, LocalCluster, workers, scheduler):
     try:
         # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which
         # also fixes glibc's mmap threshold, so every array over 128 kB is
-        # mapped and unmapped anew: a batch ran 2x slower (measured).
+        # mapped and unmapped anew: a batch ran 2x slower (measured). A task
+        # runs in a thread, whose glibc heaps grow 64 MiB at a time; with one
+        # heap for every thread, as a plain process's main thread has, a warm
+        # batch of 100 took 250 page faults, not 68,000 (measured).
         with dask.config.set(
-            {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+            {
+                "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                "distributed.nanny.pre-spawn-environ.MALLOC_ARENA_MAX": "1",
+            }
         ):
             cluster = LocalCluster(
                 n_workers=workers or os.cpu_count() or 1,
