@@ -498,7 +498,8 @@ class Formation:
     def positions(self, data, rows=slice(None)) -> np.ndarray:
         """Returns the robots' positions in the logger's samples
         ``data[rows]`` ((T, width) samples) as (len(rows), n, 2), m, whatever
-        the logger logs (a copy)."""
+        the logger logs (a view of ``data`` for a log of the positions and a
+        slice of rows, else a copy)."""
         if self.logged != "positions":
             return self.telemetry_field(data, "state", rows, layout.POSITION)
         data = np.asarray(data)
@@ -516,7 +517,7 @@ class Formation:
         """Returns one TELEMETRY_FIELDS entry of the logger's samples
         ``data[rows]`` ((T, width) samples) as (len(rows), n, size), or its
         entries ``part`` alone (a slice of the field's size; a copy of those
-        only: a batch's positions are a third of its logged state)."""
+        only)."""
         data = np.asarray(data)
         n = self.count
         if self.logged == "state" and name != "state":

@@ -590,7 +590,8 @@ def _client(Client, LocalCluster, workers, scheduler):
 MAX_BATCH = 200
 MEMORY_FRACTION = 0.25
 # Bytes per robot and logged sample that a batch holds at its peak: the
-# log of the state, the arrays it is measured from and the heap kept
+# log (of the state when measured; now of the positions, a third), the
+# arrays it is measured from and the heap kept
 # (paper_study: peak resident memory 398, 653, 1164 and 2582 MiB in batches
 # of 50, 100, 200 and 400, imports included: 7.1 MiB more per sample from
 # 200 to 400, that is 186 bytes per robot and logged sample;
@@ -771,12 +772,15 @@ def _summary(columns: dict) -> dict:
         return out
     variant, status = columns["variant"], columns["status"]
     ok = status == "ok"
-    # In the order the variants first appear, as the rows were written.
+    # In the order the variants first appear in the rows (read_results: in
+    # the order of the files' names, variant then first sample).
     names = [str(v) for v in dict.fromkeys(variant.tolist())]
     for name in names:
         mine = variant == name
         good = mine & ok
-        converged = [bool(x) for x in columns["converged"][good] if x is not None]
+        # Rows without the flag (None, NaN or NA in a frame) do not count.
+        flags = columns["converged"][good]
+        converged = [bool(x) for x in flags if isinstance(x, bool | np.bool_)]
         out["variants"][name] = {
             "samples": int(mine.sum()),
             "failed": int((mine & (status == "failed")).sum()),
@@ -816,14 +820,21 @@ def _summary_columns(folder: str) -> dict:
     files = _result_files(folder)
     if not files:
         return {}
-    # ParquetFile, not read_table: its datasets import pandas.
-    table = pa.concat_tables(
-        [pq.ParquetFile(f).read(columns=list(SUMMARY_COLUMNS)) for f in files]
-    )
+    tables = []
+    for path in files:
+        # ParquetFile, not read_table: its datasets import pandas.
+        file = pq.ParquetFile(path)
+        names = set(file.schema_arrow.names)
+        tables.append(file.read(columns=[c for c in SUMMARY_COLUMNS if c in names]))
+    # A column a file lacks (an older study, resumed) is null there.
+    table = pa.concat_tables(tables, promote_options="default")
     # Through lists: pyarrow's to_numpy imports pandas too.
     return {
         name: np.array(
-            table.column(name).to_pylist(), dtype=float if name in METRICS else object
+            table.column(name).to_pylist()
+            if name in table.column_names
+            else [None] * table.num_rows,
+            dtype=float if name in METRICS else object,
         )
         for name in SUMMARY_COLUMNS
     }

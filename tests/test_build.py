@@ -169,6 +169,9 @@ def test_a_state_log_holds_the_fleet_state_alone():
     np.testing.assert_array_equal(
         built.telemetry_field(data, "state")[-1].ravel(), state
     )
+    np.testing.assert_array_equal(
+        built.positions(data), built.telemetry_field(data, "state")[:, :, 0:2]
+    )
     with pytest.raises(ValueError, match="the logger logs the state alone, not force"):
         built.telemetry_field(data, "force_command")
     with pytest.raises(ValueError, match="log='state' needs build=fleet"):

@@ -1,6 +1,7 @@
 """Monte Carlo studies: sampling, rows, Dask (embedded and a real scheduler),
 interruption and resumption, failures, summaries."""
 
+import json
 import os
 import platform
 import signal
@@ -233,16 +234,22 @@ def test_failed_samples_are_recorded_and_the_study_completes(tmp_path):
         "!Uniform {min: 0.8, max: 1.2}",
         "!UniformDiscrete {values: [1, 1, 1, 1, 1, 1, 1, 0]}",
     )
-    study = mc.make_study(_scenario(text), samples=6)
+    study = mc.make_study(_scenario(text), samples=6, compare=["controller.K_r=100"])
     mc.run_serial(study, str(tmp_path))
     rows = _rows(tmp_path)
     failed = rows[rows["status"] == "failed"]
-    assert len(rows) == 6 and 0 < len(failed) < 6
+    assert len(rows) == 12 and 0 < len(failed) < 12
     assert failed["error"].str.contains("robots.mass").all()
     assert failed["max_sync_error"].isna().all()
     summary, markdown = mc.write_summary(str(tmp_path))
-    assert summary["variants"]["baseline"]["failed"] == len(failed)
+    for variant, mine in failed.groupby("variant"):
+        assert summary["variants"][variant]["failed"] == len(mine) > 0
     assert (tmp_path / "summary.json").exists() and "failed" in markdown
+    # The summary of the files (read with pyarrow) is that of the rows as
+    # pandas reads them, NaN and nulls of the failed rows included.
+    assert json.dumps(summary, sort_keys=True) == json.dumps(
+        mc.summarize(mc.read_results(str(tmp_path))), sort_keys=True
+    )
 
 
 def test_summary_statistics_and_paired_differences():

@@ -1072,3 +1072,38 @@ def test_plants_reject_a_nonpositive_mass_or_inertia(field):
     values[field] = 0.0
     with pytest.raises(ValueError, match=field):
         PointMassPlant(**values)
+
+
+def test_vector_helpers_of_the_fleet_systems():
+    from drake_formation.systems import _common
+
+    a = np.arange(12.0)
+    assert _common.same_vector(a, a.view()) and _common.same_vector(a[:], a)
+    assert not _common.same_vector(a, a.copy())
+    assert not _common.same_vector(a[:6], a) and not _common.same_vector(a[::2], a[:6])
+    x = np.arange(24.0).reshape(4, 6)
+    b = np.arange(12.0).reshape(4, 3) + 100.0
+    joined = np.concatenate([x[:, 3:6], b], axis=1)
+    for other in (b, np.asfortranarray(b), b.astype(object)):
+        np.testing.assert_array_equal(_common.side_by_side(x[:, 3:6], other), joined)
+    fields = _common.Fleet.copied_fields(x.ravel(), 6)
+    assert fields.flags.c_contiguous
+    np.testing.assert_array_equal(fields, _common.Fleet.fields(x.ravel(), 6))
+
+
+def test_template_instantiation_leaves_pydrake_as_it_was():
+    import sys
+
+    from pydrake.common import cpp_template
+
+    from drake_formation.systems import _common
+
+    original = cpp_template._get_module_from_stack
+    with _common._frames_for_modules():
+        assert cpp_template._get_module_from_stack is not original
+    assert cpp_template._get_module_from_stack is original
+    # The module pydrake finds from the frame is the one inspect.stack() gives.
+    assert (
+        SyncController.ToScalarType._scope
+        is sys.modules["pydrake.systems.scalar_conversion"]
+    )

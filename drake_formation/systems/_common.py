@@ -258,8 +258,6 @@ class OneRobot:
         """Returns a (size,) vector's fields: a list of floats."""
         return vector.tolist()
 
-    copied_fields = fields
-
     @staticmethod
     def pack(*components):
         """Returns one vector of per-field components (the inverse)."""
@@ -313,7 +311,7 @@ class Fleet:
         than through the view (12 against 1.6 us per product of two
         reference fields, measured), which pays for the copy where a field
         is read many times (the synchronous law)."""
-        return np.ascontiguousarray(vector.reshape(-1, size).T)
+        return np.ascontiguousarray(Fleet.fields(vector, size))
 
     @classmethod
     def pack(cls, *components):
@@ -398,7 +396,7 @@ def side_by_side(a, b) -> np.ndarray:
     contiguous. Float rows are copied as one item each: NumPy copies 4,000
     rows of 3 floats 1.7x faster so than float by float (measured)."""
     n, k = a.shape
-    if a.dtype != float or b.dtype != float:
+    if not (a.dtype == b.dtype == float and a.strides[-1] == b.strides[-1] == 8):
         return np.concatenate([a, b], axis=1)
     out = np.empty((n, 2 * k))
     row = np.dtype((np.void, 8 * k))
@@ -410,8 +408,9 @@ def side_by_side(a, b) -> np.ndarray:
 
 def same_vector(a, b) -> bool:
     """Whether two port values are views of one vector (two input ports
-    connected to one output)."""
-    return a.ctypes.data == b.ctypes.data and a.shape == b.shape
+    connected to one output; 1 us)."""
+    data = a.__array_interface__["data"][0], b.__array_interface__["data"][0]
+    return data[0] == data[1] and a.shape == b.shape and a.strides == b.strides
 
 
 def errors(ref, x, scale=None):

@@ -739,8 +739,6 @@ class _FleetSyncController(_SyncControllerBase):
         **options,
     ):
         self._neighbor_index = graph.neighbor.T
-        # Whether the neighbour inputs are views of the robots' own (no delay).
-        self._own_neighbors = None
         self._declare_base(
             count=count,
             links=graph.link,
@@ -796,15 +794,10 @@ class _FleetSyncController(_SyncControllerBase):
         x, ref = fields(own_state, state), fields(own_reference, reference)
         neighbors = evaluate(self._neighbor_state_port, context)
         heard = evaluate(self._neighbor_reference_port, context)
-        if self._own_neighbors is None:
-            # The wiring decides, so once (a test costs 30 us).
-            same = _common.same_vector
-            self._own_neighbors = (
-                same(neighbors, own_state),
-                same(heard, own_reference),
-            )
-        neighbors = x if self._own_neighbors[0] else fields(neighbors, state)
-        heard = ref if self._own_neighbors[1] else fields(heard, reference)
+        # Without delays, the neighbour inputs are views of the robots' own.
+        same = _common.same_vector
+        neighbors = x if same(neighbors, own_state) else fields(neighbors, state)
+        heard = ref if same(heard, own_reference) else fields(heard, reference)
         noise = fields(evaluate(self._noise_port, context), self._noise_size)
         read, take = _common.read, np.take
         return (

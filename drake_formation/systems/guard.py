@@ -18,7 +18,9 @@ def runaway(x, q_desired, bound: float) -> np.ndarray:
     far = ~((dx * dx + dy * dy).max(axis=1, initial=0.0) <= bound * bound)
     # A NaN or an infinity makes the sum non-finite: where it is finite (the
     # rule), the state is (a sum is 2x faster than the test of each entry).
-    if np.isfinite(np.sum(x)):
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = np.sum(x)
+    if np.isfinite(total):
         return far
     return far | ~np.isfinite(x).all(axis=(1, 2))
 

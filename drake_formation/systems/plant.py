@@ -392,6 +392,7 @@ class _FleetPointMassPlant(_Plant):
         for k in (0, 1):
             out[:, k] = force[k::2] * inverse_mass + external[k::2] * inverse_mass
         out[:, 2] = evaluate(self._torque_port, context) * (1.0 / p[n : 2 * n])
+        out.flags.writeable = False
         value.set_value(out)
 
     def get_force_input_port(self):
