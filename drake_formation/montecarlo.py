@@ -585,18 +585,19 @@ def _client(Client, LocalCluster, workers, scheduler):
 
 # The largest batch chosen by default (paper_study on the 2-core machine,
 # warm: 82.8, 63.2, 54.7 and 61.2 ms per run in batches of 50, 100, 200 and
-# 400; `python benchmarks/run.py --sections montecarlo`), and the memory a
-# batch may take (a fraction of the machine's, per worker).
+# 400; `python benchmarks/run.py --sections montecarlo`; since batches log
+# their positions alone, 79.7, 67.4, 62.6 and 57.1 ms in a slower hour:
+# 400 not yet weighed against 200), and the memory a batch may take (a
+# fraction of the machine's, per worker).
 MAX_BATCH = 200
 MEMORY_FRACTION = 0.25
 # Bytes per robot and logged sample that a batch holds at its peak: the
-# log (of the state when measured; now of the positions, a third), the
-# arrays it is measured from and the heap kept
-# (paper_study: peak resident memory 398, 653, 1164 and 2582 MiB in batches
-# of 50, 100, 200 and 400, imports included: 7.1 MiB more per sample from
-# 200 to 400, that is 186 bytes per robot and logged sample;
-# benchmarks/RESULTS.md).
-BATCH_BYTES = 8 * 24
+# log of the positions, the arrays they are measured from and the heap kept
+# (paper_study: peak resident memory 214, 334, 575 and 1004 MiB in batches
+# of 50, 100, 200 and 400, imports included: 2.1 MiB more per sample from
+# 200 to 400, that is 56 bytes per robot and logged sample;
+# benchmarks/RESULTS.md; 186 when a batch logged the whole state).
+BATCH_BYTES = 8 * 7
 
 
 def choose_batch(study: Study, pending: int, workers: int) -> int:
