@@ -754,6 +754,12 @@ def _statistics(values) -> dict:
 SUMMARY_COLUMNS = ("variant", "sample", "status", "converged", *METRICS)
 
 
+def _column(name: str, values) -> np.ndarray:
+    """A summary column as an array: floats for a metric (NaN where
+    missing), objects for the others."""
+    return np.array(values, dtype=float if name in METRICS else object)
+
+
 def summarize(frame) -> dict:
     """Returns the study summary of its rows (a DataFrame, as
     :func:`read_results` returns): per variant, each metric's mean, std,
@@ -762,7 +768,7 @@ def summarize(frame) -> dict:
     paired differences (variant - baseline, same samples)."""
     if frame.empty:
         return _summary({})
-    return _summary({name: frame[name].to_numpy() for name in SUMMARY_COLUMNS})
+    return _summary({name: _column(name, frame[name]) for name in SUMMARY_COLUMNS})
 
 
 def _summary(columns: dict) -> dict:
@@ -802,11 +808,7 @@ def _summary(columns: dict) -> dict:
         common = [sample for sample in base if sample in other]
         mine, theirs = [other[s] for s in common], [base[s] for s in common]
         out["paired_differences"][name] = {
-            m: _statistics(
-                np.asarray(columns[m][mine], dtype=float)
-                - np.asarray(columns[m][theirs], dtype=float)
-            )
-            for m in METRICS
+            m: _statistics(columns[m][mine] - columns[m][theirs]) for m in METRICS
         }
     return out
 
@@ -831,11 +833,11 @@ def _summary_columns(folder: str) -> dict:
     table = pa.concat_tables(tables, promote_options="default")
     # Through lists: pyarrow's to_numpy imports pandas too.
     return {
-        name: np.array(
+        name: _column(
+            name,
             table.column(name).to_pylist()
             if name in table.column_names
             else [None] * table.num_rows,
-            dtype=float if name in METRICS else object,
         )
         for name in SUMMARY_COLUMNS
     }
@@ -909,8 +911,7 @@ def write_summary(folder: str, run: dict | None = None) -> tuple[dict, str]:
     ok = columns["status"] == "ok"
     variants = list(summary["variants"])
     for name in METRICS:
-        values = np.asarray(columns[name], dtype=float)
-        data = [values[ok & (columns["variant"] == v)] for v in variants]
+        data = [columns[name][ok & (columns["variant"] == v)] for v in variants]
         data = [d[~np.isnan(d)] for d in data]
         if not any(len(d) for d in data):
             continue
