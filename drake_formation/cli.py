@@ -10,6 +10,7 @@ Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
 """
 
 import argparse
+import contextlib
 import math
 import os
 import sys
@@ -565,27 +566,37 @@ def _montecarlo(args) -> int:
 
     bar = _StudyProgress(enabled=not args.quiet)
     start = time.perf_counter()
-    written = 0
     try:
-        if serial:
-            written = montecarlo.run_serial(
-                study,
+        with contextlib.ExitStack() as stack:
+            client = None
+            if not serial:
+                # Held open for the summary too: its workers draw the figures.
+                client = stack.enter_context(
+                    montecarlo.dask_client(
+                        workers=args.workers, scheduler=args.scheduler
+                    )
+                )
+            options = dict(resume=args.resume, on_row=bar, batch=batch)
+            if serial:
+                written = montecarlo.run_serial(
+                    study, folder, on_start=started, **options
+                )
+            else:
+                written = montecarlo.run_study(
+                    study, folder, on_start=started, client=client, **options
+                )
+            bar.close()
+            wall = time.perf_counter() - start
+            summary, markdown = montecarlo.write_summary(
                 folder,
-                resume=args.resume,
-                on_row=bar,
-                batch=batch,
-                on_start=started,
-            )
-        else:
-            written = montecarlo.run_study(
-                study,
-                folder,
-                resume=args.resume,
-                workers=args.workers,
-                scheduler=args.scheduler,
-                on_row=bar,
-                batch=batch,
-                on_start=started,
+                run={
+                    "rows": written,
+                    "wall_time_s": wall,
+                    "samples_per_second": written / wall if wall > 0 else math.nan,
+                    "batch": batch,
+                    "workers": "scheduler" if args.scheduler else workers,
+                },
+                client=client,
             )
     except KeyboardInterrupt:
         bar.close()
@@ -595,18 +606,6 @@ def _montecarlo(args) -> int:
             file=sys.stderr,
         )
         return EXIT_INTERRUPTED
-    bar.close()
-    wall = time.perf_counter() - start
-    summary, markdown = montecarlo.write_summary(
-        folder,
-        run={
-            "rows": written,
-            "wall_time_s": wall,
-            "samples_per_second": written / wall if wall > 0 else math.nan,
-            "batch": batch,
-            "workers": "scheduler" if args.scheduler else workers,
-        },
-    )
     print(markdown)
     print(f"wrote {os.path.join(folder, 'summary.md')}, summary.json, plots/")
     counts = summary["variants"].values()

@@ -33,7 +33,7 @@ import typing
 import numpy as np
 
 from drake_formation.analysis import metrics
-from drake_formation.io import atomic_write, write_text
+from drake_formation.io import atomic_write, write_bytes, write_text
 from drake_formation.scenario import (
     GAIN_DRAWS,
     PER_ROBOT_DRAWS,
@@ -656,12 +656,15 @@ def run_study(
     on_row: typing.Callable[[dict, int, int], None] | None = None,
     batch: int = 1,
     on_start: typing.Callable[[], None] | None = None,
+    client=None,
 ) -> int:
     """Runs every pending sample of ``study`` on Dask, ``batch`` samples of
     a variant side by side per task (:func:`run_batch`), appending rows to
     ``folder``/results as batches finish. Returns the number of rows
     written.
 
+    The Dask Client is ``client`` if given (``workers`` and ``scheduler``
+    are then not used), else one of :func:`dask_client` for this call.
     ``on_row(row, done, total)`` is called after each row is saved,
     ``on_start()`` once the cluster is up. A KeyboardInterrupt cancels what
     is pending; what finished is kept.
@@ -676,7 +679,11 @@ def run_study(
     written = 0
     if not batches:
         return 0
-    with dask_client(workers=workers, scheduler=scheduler) as client:
+    with contextlib.ExitStack() as stack:
+        if client is None:
+            client = stack.enter_context(
+                dask_client(workers=workers, scheduler=scheduler)
+            )
         if on_start is not None:
             on_start()
         futures = [client.submit(run_batch, jobs, pure=False) for jobs in batches]
@@ -889,14 +896,16 @@ def summary_markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def write_summary(folder: str, run: dict | None = None) -> tuple[dict, str]:
+def write_summary(
+    folder: str, run: dict | None = None, *, client=None
+) -> tuple[dict, str]:
     """Reads the study's rows, writes summary.json, summary.md and
-    plots/*.png (histograms and box plots per metric), and returns the
+    plots/NAME.png (per metric, :func:`metric_figure`), and returns the
     summary and its Markdown. ``run`` (rows written, wall time in s,
     samples per second, batch size, workers), if given, is recorded under
-    "run"."""
-    from matplotlib.figure import Figure  # no pyplot: the caller's backend stays
-
+    "run". With a Dask ``client``, its workers draw the figures side by
+    side (the same bytes as here; eight took 2.0 to 2.4 s in this process,
+    measured)."""
     columns = _summary_columns(folder)
     summary = _summary(columns)
     if run is not None:
@@ -906,29 +915,54 @@ def write_summary(folder: str, run: dict | None = None) -> tuple[dict, str]:
     write_text(os.path.join(folder, "summary.md"), markdown)
     if not summary["variants"]:
         return summary, markdown
-    plots = os.path.join(folder, "plots")
-    os.makedirs(plots, exist_ok=True)
     ok = columns["status"] == "ok"
     variants = list(summary["variants"])
+    names, data = [], []
     for name in METRICS:
-        data = [columns[name][ok & (columns["variant"] == v)] for v in variants]
-        data = [d[~np.isnan(d)] for d in data]
-        if not any(len(d) for d in data):
-            continue
-        fig = Figure(figsize=(10, 3.6))
-        hist, box = fig.subplots(1, 2)
-        for v, d in zip(variants, data, strict=True):
-            hist.hist(d, bins=20, alpha=0.6, label=v)
-        hist.set_xlabel(_label(name))
-        hist.set_ylabel("samples")
-        hist.legend(fontsize="small")
-        box.boxplot([d for d in data], tick_labels=variants)
-        box.set_ylabel(_label(name))
-        fig.tight_layout()
-        path = os.path.join(plots, f"{name}.png")
-        with atomic_write(path) as temporary:
-            fig.savefig(temporary, dpi=100)
+        values = [columns[name][ok & (columns["variant"] == v)] for v in variants]
+        values = [v[np.isfinite(v)] for v in values]
+        if any(len(v) for v in values):
+            names.append(name)
+            data.append(values)
+    if not names:
+        return summary, markdown
+    count = len(names)
+    if client is None:
+        pngs = list(map(metric_figure, names, [variants] * count, data))
+    else:
+        futures = client.map(metric_figure, names, [variants] * count, data, pure=False)
+        pngs = client.gather(futures)
+    plots = os.path.join(folder, "plots")
+    os.makedirs(plots, exist_ok=True)
+    for name, png in zip(names, pngs, strict=True):
+        write_bytes(os.path.join(plots, f"{name}.png"), png)
     return summary, markdown
+
+
+def metric_figure(name: str, variants: list, values: list) -> bytes:
+    """Returns the PNG (100 dpi) of one metric of a study: per variant the
+    histogram of its finite values (``values``: one array per variant, in
+    the units of :func:`_label`), 20 bins shared by all variants, and its
+    box plot."""
+    import io
+
+    from matplotlib.figure import Figure  # no pyplot: the caller's backend stays
+
+    fig = Figure(figsize=(10, 3.6))
+    hist, box = fig.subplots(1, 2)
+    # A filled outline per variant draws as fast as one bar (not 20).
+    bins = np.histogram_bin_edges(np.concatenate(values), bins=20)
+    for variant, v in zip(variants, values, strict=True):
+        hist.hist(v, bins=bins, alpha=0.6, label=variant, histtype="stepfilled")
+    hist.set_xlabel(_label(name))
+    hist.set_ylabel("samples")
+    hist.legend(fontsize="small")
+    box.boxplot(list(values), tick_labels=variants)
+    box.set_ylabel(_label(name))
+    fig.tight_layout()
+    png = io.BytesIO()
+    fig.savefig(png, format="png", dpi=100)
+    return png.getvalue()
 
 
 def _label(name: str) -> str:

@@ -77,8 +77,16 @@ def test_invalid_draw_raises_a_scenario_error():
 
 def test_embedded_cluster_matches_a_serial_run(tmp_path):
     study = mc.make_study(_scenario(), samples=4, compare=["controller.K_eps=0"])
-    mc.run_study(study, str(tmp_path / "dask"), workers=2)
+    with mc.dask_client(workers=2) as client:
+        mc.run_study(study, str(tmp_path / "dask"), client=client)
+        # The workers draw the summary's figures: the bytes drawn here.
+        drawn = mc.write_summary(str(tmp_path / "dask"), client=client)
     mc.run_serial(study, str(tmp_path / "serial"))
+    plots = sorted((tmp_path / "dask" / "plots").iterdir())
+    assert [p.stem for p in plots] == sorted(mc.METRICS)
+    remote = {p.name: p.read_bytes() for p in plots}
+    assert mc.write_summary(str(tmp_path / "dask")) == drawn
+    assert {p.name: p.read_bytes() for p in plots} == remote
     dask_rows, serial_rows = _rows(tmp_path / "dask"), _rows(tmp_path / "serial")
     assert len(dask_rows) == 8 and (dask_rows["status"] == "ok").all()
     pd.testing.assert_frame_equal(dask_rows[COMPARED], serial_rows[COMPARED])
