@@ -5,7 +5,8 @@ Usage: python benchmarks/run.py [--sections sampled continuous]
        [--continuous-duration 0.01] [--sync-duration 1] [--evaluations 2000]
        [--mc-samples 200 10000] [--mc-batches 50 100 200 400]
        [--mc-single-samples 20]
-       [--repeat 1] [--row-timeout 1800] [--output benchmarks/RESULTS.md]
+       [--repeat 1] [--mc-repeat 1] [--row-timeout 1800]
+       [--output benchmarks/RESULTS.md]
        [--quick]
 
 Prints, and writes as Markdown to ``--output`` (atomically, after every row
@@ -36,9 +37,10 @@ the cost); the 20-robot paper_sync with RK5 at accuracy 1e-8 for
 Each row runs in a fresh Python process (this script with ``--row``), so
 that none inherits another's memory or caches; its peak resident memory is
 that process's (imports included, about 80 MiB). Each figure is the best of
-``--repeat`` runs. ``--quick`` is a smoke run (short durations, small sizes,
-no file written unless ``--output`` is given) to check that the script
-works; its figures mean nothing.
+``--repeat`` runs, but a Monte Carlo study's wall time: the median of
+``--mc-repeat`` studies in a row. ``--quick`` is a smoke run (short
+durations, small sizes, no file written unless ``--output`` is given) to
+check that the script works; its figures mean nothing.
 """
 
 import argparse
@@ -323,7 +325,25 @@ def _row_derivative(spec):
 
 def _row_montecarlo(spec):
     """A study of the bundled paper_study through the command line, timed
-    from outside (wall) and inside (its summary's run record)."""
+    from outside (wall) and inside (its summary's run record), ``studies``
+    times in a row (``--mc-repeat``): the median wall time (the machine's
+    speed varies, and a wall-time target is about the usual run, not the
+    best one), the range, and the run record of the median run."""
+    runs = sorted(
+        (_study_once(spec) for _ in range(max(1, spec.get("studies", 1)))),
+        key=lambda r: r["wall"],
+    )
+    median = runs[(len(runs) - 1) // 2]
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return dict(
+        median,
+        walls=[r["wall"] for r in runs],
+        complete=True,
+        children_rss_mib=children,
+    )
+
+
+def _study_once(spec):
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="benchmark-study-") as folder:
@@ -352,8 +372,7 @@ def _row_montecarlo(spec):
             raise RuntimeError(done.stderr.strip().splitlines()[-1][:300])
         with open(os.path.join(folder, "study", "summary.json")) as f:
             run = json.load(f)["run"]
-    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    return dict(wall=wall, complete=True, run=run, children_rss_mib=children)
+    return dict(wall=wall, run=run)
 
 
 def _row_batch(spec):
@@ -489,6 +508,7 @@ def plan(args):
                 kind="montecarlo",
                 samples=samples,
                 workers=2,
+                studies=args.mc_repeat,
             )
         for batch in args.mc_batches:
             add(
@@ -963,9 +983,11 @@ class Tables:
                 "`drake-formation montecarlo paper_study --samples N --compare "
                 "controller.beta=0 controller.K_eps=0 --workers 2` (N paired "
                 "samples: 2 N runs of 10 s): wall time from outside (start, "
-                "cluster, study, summary), the study's own time and rate "
-                "(summary.json), the batch it chose, and the largest resident "
-                "memory of its processes (Dask workers included). Target of "
+                "cluster, study, summary; with --mc-repeat K, the median of K "
+                "studies in a row and their range), the study's own time and "
+                "rate (summary.json, of the median study), the batch it "
+                "chose, and the largest resident memory of its processes "
+                "(Dask workers included). Target of "
                 'the issue "Monte Carlo at scale": 200 paired samples in <= '
                 "20 s; 10,000 in <= 15 min (`--mc-samples 10000`). Batched "
                 "rows equal `--batch 1` rows: tests/test_montecarlo.py.",
@@ -1003,10 +1025,14 @@ class Tables:
                 continue
             run = r["run"]
             target = targets.get(row.key[1])
+            walls = r.get("walls", [r["wall"]])
+            wall = f"{r['wall']:.1f}"
+            if len(walls) > 1:
+                wall += f" ({walls[0]:.1f} to {walls[-1]:.1f}; median of {len(walls)})"
             cells += [
                 run["rows"],
                 run["batch"],
-                f"{r['wall']:.1f}",
+                wall,
                 f"{run['wall_time_s']:.1f}",
                 f"{run['samples_per_second']:.2f}",
                 "" if target is None else f"<= {target:g} s",
@@ -1152,6 +1178,13 @@ def parse(argv):
         help="paired samples of the --batch 1 row; default 20",
     )
     parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument(
+        "--mc-repeat",
+        type=int,
+        default=1,
+        help="runs of each --mc-samples study in a row; its row gives the "
+        "median wall time and the range",
+    )
     parser.add_argument(
         "--row-timeout",
         type=float,
