@@ -566,17 +566,18 @@ def _montecarlo(args) -> int:
 
     bar = _StudyProgress(enabled=not args.quiet)
     start = time.perf_counter()
+    done = montecarlo.prepare_study(study, folder, resume=args.resume)
     try:
         with contextlib.ExitStack() as stack:
             client = None
-            if not serial:
+            if not serial and len(done) < total:
                 # Held open for the summary too: its workers draw the figures.
                 client = stack.enter_context(
                     montecarlo.dask_client(
                         workers=args.workers, scheduler=args.scheduler
                     )
                 )
-            options = dict(resume=args.resume, on_row=bar, batch=batch)
+            options = dict(on_row=bar, batch=batch, done=done)
             if serial:
                 written = montecarlo.run_serial(
                     study, folder, on_start=started, **options

@@ -454,8 +454,11 @@ def read_results(folder: str):
     return pd.read_parquet(files)
 
 
-def _prepare(study: Study, folder: str, resume: bool) -> set:
-    """Creates or checks the study folder; returns the (variant, index) done."""
+def prepare_study(study: Study, folder: str, *, resume: bool = False) -> set:
+    """Creates the study folder (``folder``/study.yaml, results/) or, with
+    ``resume``, checks that it holds this study; returns the (variant,
+    sample index) pairs it already holds. StudyError if ``folder`` holds
+    another study, or any study without ``resume``."""
     from pydrake.common.yaml import yaml_dump
 
     path = os.path.join(folder, "study.yaml")
@@ -480,12 +483,10 @@ def _prepare(study: Study, folder: str, resume: bool) -> set:
         raise StudyError(f"--resume: {folder} holds no study.yaml")
     os.makedirs(os.path.join(folder, "results"), exist_ok=True)
     write_text(path, yaml_dump(record))
-    if not _result_files(folder):
-        return set()  # without importing pandas: 0.4 s of a new study
-    done = read_results(folder)
-    if done.empty:
+    done = _read_columns(folder, ("variant", "sample"))
+    if not done:
         return set()
-    return set(zip(done["variant"], done["sample"].astype(int), strict=True))
+    return set(zip(done["variant"], map(int, done["sample"]), strict=True))
 
 
 def make_study(
@@ -556,6 +557,7 @@ def _client(Client, LocalCluster, workers, scheduler):
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     import dask
 
+    saved = dict(os.environ)
     try:
         # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which
         # also fixes glibc's mmap threshold, so every array over 128 kB is
@@ -579,8 +581,29 @@ def _client(Client, LocalCluster, workers, scheduler):
     finally:
         if main:
             signal.signal(signal.SIGINT, previous)
-    with cluster, Client(cluster) as client:
-        yield client
+        # Dask's nanny sets its pre-spawn variables (OMP_NUM_THREADS=1,
+        # MALLOC_ARENA_MAX=1, PYTHONHASHSEED, ...) in this process's
+        # environment to spawn a worker, and leaves them: every subprocess
+        # this process started later would inherit them.
+        changed = {
+            k for k in {*saved, *os.environ} if saved.get(k) != os.environ.get(k)
+        }
+        _restore_environment(saved, changed)
+    try:
+        with cluster, Client(cluster) as client:
+            yield client
+    finally:
+        _restore_environment(saved, changed)  # a worker restarted sets them again
+
+
+def _restore_environment(saved: dict, keys) -> None:
+    """Sets ``keys`` of os.environ back to their values in ``saved``
+    (removes those it did not hold)."""
+    for key in keys:
+        if key in saved:
+            os.environ[key] = saved[key]
+        else:
+            os.environ.pop(key, None)
 
 
 # The largest batch chosen by default (paper_study on the 2-core machine,
@@ -657,6 +680,7 @@ def run_study(
     batch: int = 1,
     on_start: typing.Callable[[], None] | None = None,
     client=None,
+    done: set | None = None,
 ) -> int:
     """Runs every pending sample of ``study`` on Dask, ``batch`` samples of
     a variant side by side per task (:func:`run_batch`), appending rows to
@@ -666,12 +690,15 @@ def run_study(
     The Dask Client is ``client`` if given (``workers`` and ``scheduler``
     are then not used), else one of :func:`dask_client` for this call.
     ``on_row(row, done, total)`` is called after each row is saved,
-    ``on_start()`` once the cluster is up. A KeyboardInterrupt cancels what
-    is pending; what finished is kept.
+    ``on_start()`` once the cluster is up. ``done``: what
+    :func:`prepare_study` returned, if the caller called it (else it is
+    called here). A KeyboardInterrupt cancels what is pending; what
+    finished is kept.
     """
     from dask.distributed import as_completed
 
-    done = _prepare(study, folder, resume)
+    if done is None:
+        done = prepare_study(study, folder, resume=resume)
     batches = list(study.batches(batch, skip=done))
     total = study.samples * len(study.variants)
     schema = _schema(load_scenario(data=study.scenario).robots.count)
@@ -717,9 +744,11 @@ def run_serial(
     on_row=None,
     batch: int = 1,
     on_start=None,
+    done: set | None = None,
 ) -> int:
     """Runs the study in this process (no Dask); same rows as run_study."""
-    done = _prepare(study, folder, resume)
+    if done is None:
+        done = prepare_study(study, folder, resume=resume)
     if on_start is not None:
         on_start()
     schema = _schema(load_scenario(data=study.scenario).robots.count)
@@ -821,9 +850,16 @@ def _summary(columns: dict) -> dict:
 
 
 def _summary_columns(folder: str) -> dict:
-    """The SUMMARY_COLUMNS of the study's rows as arrays, read with pyarrow
-    (the study wrote them with it; pandas takes 0.4 s to import); {} if
-    there are none."""
+    """The SUMMARY_COLUMNS of the study's rows as arrays (:func:`_column`);
+    {} if there are none."""
+    columns = _read_columns(folder, SUMMARY_COLUMNS)
+    return {name: _column(name, values) for name, values in columns.items()}
+
+
+def _read_columns(folder: str, names) -> dict:
+    """{name: list of values} of the study's rows, read with pyarrow (the
+    study wrote them with it; pandas takes 0.4 s to import); {} if there are
+    none. A column a file lacks (an older study, resumed) is None there."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -834,19 +870,15 @@ def _summary_columns(folder: str) -> dict:
     for path in files:
         # ParquetFile, not read_table: its datasets import pandas.
         file = pq.ParquetFile(path)
-        names = set(file.schema_arrow.names)
-        tables.append(file.read(columns=[c for c in SUMMARY_COLUMNS if c in names]))
-    # A column a file lacks (an older study, resumed) is null there.
+        present = set(file.schema_arrow.names)
+        tables.append(file.read(columns=[c for c in names if c in present]))
     table = pa.concat_tables(tables, promote_options="default")
     # Through lists: pyarrow's to_numpy imports pandas too.
     return {
-        name: _column(
-            name,
-            table.column(name).to_pylist()
-            if name in table.column_names
-            else [None] * table.num_rows,
-        )
-        for name in SUMMARY_COLUMNS
+        name: table.column(name).to_pylist()
+        if name in table.column_names
+        else [None] * table.num_rows
+        for name in names
     }
 
 

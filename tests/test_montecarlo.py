@@ -105,6 +105,15 @@ def test_embedded_cluster_matches_a_serial_run(tmp_path):
         assert row[name] == stored[name], name
 
 
+def test_the_local_cluster_leaves_this_process_environment_as_it_was():
+    before = dict(os.environ)
+    with mc.dask_client(workers=1) as client:
+        (worker,) = client.run(lambda: os.environ.get("MALLOC_ARENA_MAX")).values()
+        assert worker == "1"  # the workers' own setting (one glibc heap)
+        assert dict(os.environ) == before
+    assert dict(os.environ) == before
+
+
 def _free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -598,3 +607,28 @@ def test_a_batch_that_raises_says_so_and_runs_its_samples_one_by_one(
     assert "a batch of 2 samples failed (RuntimeError: a bug in the batch)" in err
     assert len(err.strip().splitlines()) == 1
     assert [row["status"] for row in rows] == ["ok", "ok"]  # one by one
+
+
+def test_resuming_a_finished_study_starts_no_cluster(tmp_path, capsys, monkeypatch):
+    from drake_formation import cli
+
+    study = tmp_path / "small.yaml"
+    study.write_text(STUDY)
+    argv = ["montecarlo", str(study), "--samples", "2", "--quiet"]
+    out = ["--output-dir", str(tmp_path / "out")]
+    assert cli.main([*argv, *out, "--serial"]) == 0
+    rows = _rows(tmp_path / "out")
+
+    def no_cluster(**kwargs):
+        raise AssertionError("a cluster for a study with nothing left to run")
+
+    monkeypatch.setattr(mc, "dask_client", no_cluster)
+    (tmp_path / "out" / "summary.md").unlink()
+    assert cli.main([*argv, *out, "--workers", "2", "--resume"]) == 0
+    capsys.readouterr()
+    pd.testing.assert_frame_equal(_rows(tmp_path / "out"), rows)
+    assert (tmp_path / "out" / "summary.md").exists()
+    # The folder of another study is refused before any cluster starts.
+    other = ["--band", "0.002", "--workers", "2", "--resume"]
+    assert cli.main([*argv, *other, *out]) == 2
+    assert "differ from those of the study" in capsys.readouterr().err
