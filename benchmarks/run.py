@@ -326,9 +326,10 @@ def _row_derivative(spec):
 def _row_montecarlo(spec):
     """A study of the bundled paper_study through the command line, timed
     from outside (wall) and inside (its summary's run record), ``studies``
-    times in a row (``--mc-repeat``): the median wall time (the machine's
-    speed varies, and a wall-time target is about the usual run, not the
-    best one), the range, and the run record of the median run."""
+    times in a row (``--mc-repeat``): the median wall time (the lower of
+    the middle two for an even K; the machine's speed varies, and a
+    wall-time target is about the usual run, not the best one), the range,
+    and the run record of the median run."""
     runs = sorted(
         (_study_once(spec) for _ in range(max(1, spec.get("studies", 1)))),
         key=lambda r: r["wall"],
@@ -1233,6 +1234,8 @@ def main(argv=None):
         return run_row_here(json.loads(args.row))
     if min(args.sizes) < 1:
         parser.error("--sizes must be positive")
+    if args.mc_repeat < 1:
+        parser.error(f"--mc-repeat must be >= 1, got {args.mc_repeat}")
     command = "python benchmarks/run.py" + "".join(
         f" {a}" for a in (sys.argv[1:] if argv is None else argv)
     )
@@ -1249,7 +1252,9 @@ def main(argv=None):
     start = time.perf_counter()
     for k, row in enumerate(rows, 1):
         print(f"[{k}/{len(rows)}] {row.label} ...", file=sys.stderr, flush=True)
-        row.result = run_row(row.spec, args.row_timeout)
+        # A row of K studies has K times the time.
+        timeout = args.row_timeout * row.spec.get("studies", 1)
+        row.result = run_row(row.spec, timeout)
         failure = _failure(row.result)
         print(
             f"[{k}/{len(rows)}] {row.label}: "

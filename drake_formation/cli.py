@@ -570,7 +570,9 @@ def _montecarlo(args) -> int:
     try:
         with contextlib.ExitStack() as stack:
             client = None
-            if not serial and len(done) < total:
+            # The folder may hold samples beyond --samples (a study resumed
+            # with fewer): what is pending is what its jobs skip.
+            if not serial and any(True for _ in study.jobs(skip=done)):
                 # Held open for the summary too: its workers draw the figures.
                 client = stack.enter_context(
                     montecarlo.dask_client(
@@ -584,7 +586,13 @@ def _montecarlo(args) -> int:
                 )
             else:
                 written = montecarlo.run_study(
-                    study, folder, on_start=started, client=client, **options
+                    study,
+                    folder,
+                    on_start=started,
+                    client=client,
+                    workers=args.workers,
+                    scheduler=args.scheduler,
+                    **options,
                 )
             bar.close()
             wall = time.perf_counter() - start
@@ -597,7 +605,8 @@ def _montecarlo(args) -> int:
                     "batch": batch,
                     "workers": "scheduler" if args.scheduler else workers,
                 },
-                client=client,
+                # Workers elsewhere draw with their own matplotlib and fonts.
+                client=None if args.scheduler else client,
             )
     except KeyboardInterrupt:
         bar.close()

@@ -458,7 +458,8 @@ def prepare_study(study: Study, folder: str, *, resume: bool = False) -> set:
     """Creates the study folder (``folder``/study.yaml, results/) or, with
     ``resume``, checks that it holds this study; returns the (variant,
     sample index) pairs it already holds. StudyError if ``folder`` holds
-    another study, or any study without ``resume``."""
+    another study, or any study without ``resume``, or, with ``resume``,
+    files but no study.yaml."""
     from pydrake.common.yaml import yaml_dump
 
     path = os.path.join(folder, "study.yaml")
@@ -527,7 +528,11 @@ def make_study(
 def dask_client(*, workers: int | None = None, scheduler: str | None = None):
     """Yields a Dask Client: on an existing scheduler (``tcp://HOST:PORT``),
     or on an embedded LocalCluster of ``workers`` processes (default: one
-    per core), one thread each (Python systems hold the GIL)."""
+    per core), one thread each (Python systems hold the GIL). The embedded
+    cluster sets back the environment variables its start changed (Dask
+    sets its workers' in this process's os.environ), once started and once
+    closed: a change the caller makes to those same variables meanwhile is
+    undone."""
     from dask.distributed import Client, LocalCluster
 
     # Closing a cluster makes the client log benign connection errors.
@@ -936,8 +941,11 @@ def write_summary(
     summary and its Markdown. ``run`` (rows written, wall time in s,
     samples per second, batch size, workers), if given, is recorded under
     "run". With a Dask ``client``, its workers draw the figures side by
-    side (the same bytes as here; eight took 2.0 to 2.4 s in this process,
-    measured)."""
+    side (eight took 1.5 to 1.8 s on the local cluster's two workers, 2.0
+    to 2.4 s in this process, measured). They draw with their own
+    matplotlib settings (their matplotlibrc and fonts, not this process's
+    rcParams): the same bytes as here for workers of this machine's
+    installation that this process has not restyled."""
     columns = _summary_columns(folder)
     summary = _summary(columns)
     if run is not None:
@@ -956,6 +964,8 @@ def write_summary(
         if any(len(v) for v in values):
             names.append(name)
             data.append(values)
+    plots = os.path.join(folder, "plots")
+    os.makedirs(plots, exist_ok=True)
     if not names:
         return summary, markdown
     count = len(names)
@@ -964,8 +974,6 @@ def write_summary(
     else:
         futures = client.map(metric_figure, names, [variants] * count, data, pure=False)
         pngs = client.gather(futures)
-    plots = os.path.join(folder, "plots")
-    os.makedirs(plots, exist_ok=True)
     for name, png in zip(names, pngs, strict=True):
         write_bytes(os.path.join(plots, f"{name}.png"), png)
     return summary, markdown

@@ -589,6 +589,7 @@ def test_a_study_in_which_every_sample_failed_exits_1(tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert code == 1 and "every sample failed" in err
+    assert (tmp_path / "out" / "plots").is_dir()  # as it says: no figures
 
 
 def test_a_batch_that_raises_says_so_and_runs_its_samples_one_by_one(
@@ -632,3 +633,32 @@ def test_resuming_a_finished_study_starts_no_cluster(tmp_path, capsys, monkeypat
     other = ["--band", "0.002", "--workers", "2", "--resume"]
     assert cli.main([*argv, *other, *out]) == 2
     assert "differ from those of the study" in capsys.readouterr().err
+
+
+def test_resuming_with_fewer_samples_runs_what_is_pending_on_the_cluster_asked(
+    tmp_path, capsys, monkeypatch
+):
+    from drake_formation import cli
+
+    study = tmp_path / "small.yaml"
+    study.write_text(STUDY)
+    out = ["--output-dir", str(tmp_path / "out"), "--quiet", "--batch", "1"]
+    argv = ["montecarlo", str(study), *out]
+    assert cli.main([*argv, "--samples", "4", "--serial"]) == 0
+    rows = _rows(tmp_path / "out")
+    # Sample 2's row lost; the folder still holds 3 rows, as many as
+    # --samples 3 asks for, but not the same ones.
+    (tmp_path / "out" / "results" / "baseline-0000002.parquet").unlink()
+    asked = []
+    real = mc.dask_client
+
+    def recorded(**kwargs):
+        asked.append(kwargs)
+        return real(**kwargs)
+
+    monkeypatch.setattr(mc, "dask_client", recorded)
+    assert cli.main([*argv, "--samples", "3", "--resume", "--workers", "1"]) == 0
+    capsys.readouterr()
+    assert asked == [{"workers": 1, "scheduler": None}]
+    again = _rows(tmp_path / "out")
+    pd.testing.assert_frame_equal(again[COMPARED], rows[COMPARED])
