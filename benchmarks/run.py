@@ -331,7 +331,7 @@ def _row_montecarlo(spec):
     wall-time target is about the usual run, not the best one), the range,
     and the run record of the median run."""
     runs = sorted(
-        (_study_once(spec) for _ in range(max(1, spec.get("studies", 1)))),
+        (_study_once(spec) for _ in range(spec.get("studies", 1))),
         key=lambda r: r["wall"],
     )
     median = runs[(len(runs) - 1) // 2]
