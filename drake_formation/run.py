@@ -441,6 +441,7 @@ def _run(scenario, built, context, *, progress=None, realtime_rate=0.0, read=Non
                 break
             if progress is not None:
                 progress(float(min(t, scenario.duration)))
+    watch.finish(context)
     # The monitor holds the Contexts, which hold the Simulator, which holds
     # the monitor: a cycle through C++ that Python's collector cannot see
     # (every run leaked its diagram and log: ~3 MB per 2-s sample).
@@ -567,7 +568,15 @@ class _Watch:
     """The simulator's monitor: stops watching a copy of the robots (the
     run, for one copy) on a non-finite state or a runaway, and says why and
     when in ``stop_reasons`` and ``stop_times`` (one per copy; "" and None
-    while it runs). The run stops once every copy has stopped."""
+    while it runs). The run stops once every copy has stopped.
+
+    With a batch's guard (``Formation.guard``), a step that ends at one of
+    the guard's check times is left to the guard, which makes the same test
+    on the same state at the start of the next step (the monitor tested
+    4,000 robots there too, 4 % of a batch's time, measured): a copy it
+    freezes stops at the time it froze, as the monitor would have stopped
+    it, with the same reason (a frozen copy's state stands still). Other
+    steps' ends and the run's end (:meth:`finish`) are tested here."""
 
     QUANTITIES = ("x", "y", "theta", "x'", "y'", "theta'")
 
@@ -576,6 +585,9 @@ class _Watch:
         self._contexts = [p.GetMyContextFromRoot(root_context) for p in built.plants]
         self._planner_context = built.planner.GetMyContextFromRoot(root_context)
         self._copies = built.copies
+        self._guard = built.guard
+        if self._guard is not None:
+            self._guard_context = self._guard.GetMyContextFromRoot(root_context)
         self.stop_reasons = [""] * self._copies
         self.stop_times = [None] * self._copies
 
@@ -592,17 +604,47 @@ class _Watch:
 
     def __call__(self, root_context):
         t = root_context.get_time()
-        x = np.concatenate(
+        x = None
+        if self._guard is not None:
+            frozen = self._guard.frozen_times(self._guard_context)
+            for b in np.flatnonzero(np.isfinite(frozen)):
+                if not self.stop_reasons[b]:
+                    x = self._states() if x is None else x
+                    self._stop(b, float(frozen[b]), x[b])
+            if self._guard.at_check(t):
+                return self._status()
+        self._test(t, self._states() if x is None else x)
+        return self._status()
+
+    def finish(self, root_context) -> None:
+        """Tests the state the run ended with (no step's end left to the
+        guard goes untested)."""
+        if not self.done:
+            self._test(root_context.get_time(), self._states())
+
+    def _states(self) -> np.ndarray:
+        return np.concatenate(
             [c.get_continuous_state_vector().CopyToVector() for c in self._contexts]
         ).reshape(self._copies, -1, layout.STATE_SIZE)
-        q_desired = self._built.planner.fleet_reference(t, self._planner_context)[
-            :, layout.Q_DESIRED
-        ]
+
+    def _q_desired(self, t: float) -> np.ndarray:
+        reference = self._built.planner.fleet_reference(t, self._planner_context)
+        return reference[:, layout.Q_DESIRED]
+
+    def _test(self, t: float, x) -> None:
+        q_desired = self._q_desired(t)
         # All copies at once; one by one only where something is wrong.
         for b in np.flatnonzero(runaway(x, q_desired, self._bound)):
             if not self.stop_reasons[b]:
-                self.stop_reasons[b] = self._check(t, x[b], q_desired)
-                self.stop_times[b] = t
+                self._stop(b, t, x[b], q_desired)
+
+    def _stop(self, b: int, t: float, x, q_desired=None) -> None:
+        if q_desired is None:
+            q_desired = self._q_desired(t)
+        self.stop_reasons[b] = self._check(t, x, q_desired)
+        self.stop_times[b] = t
+
+    def _status(self):
         if self.done:
             return EventStatus.ReachedTermination(
                 self._built.diagram, self.stop_reasons[0]

@@ -440,6 +440,33 @@ def test_a_diverged_copy_is_frozen_and_the_others_run_on():
             assert f"t = {time_:.6g} s" in result.stop_reason
 
 
+def test_the_batch_monitor_leaves_check_times_to_the_guard_and_tests_the_end():
+    """At a step's end on one of the guard's check times the monitor does
+    not test (the guard does, next); the run's last state is tested."""
+    from drake_formation.build import build_diagram
+    from drake_formation.run import _Watch
+
+    base = load_scenario(data=STUDY, overrides=["runaway_position_error=0.5"])
+    built = build_diagram(base, copies=3)
+    context = built.diagram.CreateDefaultContext()
+    plant = built.plants[0].GetMyContextFromRoot(context)
+    x = plant.get_continuous_state_vector().CopyToVector().reshape(3, -1, 6)
+    x[1, 2, 0] += 10.0  # copy 1's robot 2, 10 m off
+    plant.SetContinuousState(x.ravel())
+    watch = _Watch(built, context, base.runaway_position_error)
+    period = built.guard.period()
+    context.SetTime(4 * period)
+    watch(context)
+    assert watch.stop_reasons == ["", "", ""]
+    watch.finish(context)
+    assert watch.stop_times == [None, 4 * period, None]
+    assert "robot 2's position error" in watch.stop_reasons[1]
+    context.SetTime(4.5 * period)  # not a check time: tested here
+    again = _Watch(built, context, base.runaway_position_error)
+    again(context)
+    assert again.stop_times == [None, 4.5 * period, None]
+
+
 def test_a_continuous_batch_gives_its_rows_to_the_integrators_accuracy(tmp_path):
     """Error control shares one step size across the batch (the smallest
     any copy needs), so rows agree to the integrator's accuracy, not bits."""

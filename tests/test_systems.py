@@ -166,10 +166,13 @@ VELOCITY0 = np.array([0.4, -0.2, 0.05, 0.1])  # the held [v, v'] (m/s, m/s^2)
 
 def set_sample(context, sample):
     """Sets a sampled sync controller's state from one vector in the order
-    [force, w, s, M hat, M hat', hold, reference velocity] (one robot)."""
+    [force, w, s, M hat, M hat', hold, reference velocity] (one robot). A
+    controller without links down holds nothing: the hold is left out."""
     force, w, s, mass, rate, hold, velocity = np.split(
-        np.asarray(sample, dtype=float), [2, 4, 6, 8, 10, 24]
+        np.asarray(sample, dtype=float), [2, 4, 6, 8, 10, len(sample) - 4]
     )
+    if context.get_discrete_state(4).size() == 4:
+        hold = []
     for k, value in enumerate(
         (force, w, mass, velocity, np.concatenate([s, rate, hold]))
     ):
@@ -555,9 +558,9 @@ def test_sync_controller_sampled_updates(t):
         np.concatenate([terms.force, w1, terms.integral_rate, mass1, terms.mass_rate]),
         atol=ATOL_LARGE,
     )
-    np.testing.assert_array_equal(first[10:24], HOLD0)  # no drops: untouched
+    assert first[10:-4].size == 0  # no drops: nothing held
     np.testing.assert_allclose(
-        first[24:],
+        first[-4:],
         np.concatenate([terms.velocity, terms.velocity_rate]),
         atol=ATOL_LARGE,
     )

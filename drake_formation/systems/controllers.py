@@ -104,9 +104,10 @@ class _SyncControllerBase(_common.Parameterized):
     [t_k, t_k + h); w_{k+1} = w_k + h s_k and M hat likewise. The discrete
     state is that sample, in six groups: force, w_k, M hat_k (2 per robot
     each), the reference velocity (4 per robot), then [s_k, M hat'_k (2 per
-    robot each), the network's hold: the last neighbour readings received
-    (slot by slot, the ring's i-1 then i+1; 6 per robot each) and how long
-    ago (one per robot and slot, s; inf: never)], then eps_k (2 per robot).
+    robot each), and where links drop (``links_down``) the network's hold:
+    the last neighbour readings received (slot by slot, the ring's i-1 then
+    i+1; 6 per robot each) and how long ago (one per robot and slot, s; inf:
+    never)], then eps_k (2 per robot).
     The first four and the last are the outputs of the same names.
 
     ``reference_velocity`` is [v, v'] per robot: the velocity c^{-1} u the
@@ -201,14 +202,17 @@ class _SyncControllerBase(_common.Parameterized):
             link_timeout=timeout,
             anti_windup_gain=anti_windup_gain,
         )
-        # The last group of the sampled state: s_k, M hat'_k, the held
-        # readings slot by slot (6 per robot each) and their ages.
+        # The fifth group of the sampled state: s_k, M hat'_k, and where
+        # links drop the held readings slot by slot (6 per robot each) and
+        # their ages. Without drops nothing is held: a batch of 4,000 robots
+        # would copy 56,000 unused numbers twice per update.
         self._rates = (slice(0, 2 * n), slice(2 * n, 4 * n))
+        held_slots = slots if self._links_down else 0
         self._held = tuple(
-            slice((4 + 6 * k) * n, (10 + 6 * k) * n) for k in range(slots)
+            slice((4 + 6 * k) * n, (10 + 6 * k) * n) for k in range(held_slots)
         )
-        held_end = (4 + 6 * slots) * n
-        self._age = slice(held_end, held_end + slots * n)
+        held_end = (4 + 6 * held_slots) * n
+        self._age = slice(held_end, held_end + held_slots * n)
         mass0 = np.repeat(
             np.broadcast_to(np.asarray(initial_mass_estimate, dtype=float), (n,)), 2
         )
@@ -258,7 +262,9 @@ class _SyncControllerBase(_common.Parameterized):
                     np.zeros(2 * n),
                     mass0,
                     np.zeros(4 * n),
-                    np.concatenate([np.zeros(held_end), np.full(slots * n, np.inf)]),
+                    np.concatenate(
+                        [np.zeros(held_end), np.full(held_slots * n, np.inf)]
+                    ),
                     np.zeros(2 * n),
                     # With anti-windup: [H_k, H'_k] (2 per robot each).
                     *[np.zeros(4 * n) for _ in held],
@@ -503,7 +509,7 @@ class _SyncControllerBase(_common.Parameterized):
             context, w, mass, rest, held, slot_w
         )
         if hold is None:
-            hold = rest[self._held[0].start :]
+            hold = rest[self._rates[1].stop :]  # unchanged (or none held)
         pack = self._as.pack
         if held is not None:
             discrete_state.set_value(6, np.concatenate([pack(*held), pack(*held_rate)]))

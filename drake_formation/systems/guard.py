@@ -59,6 +59,7 @@ class _BatchGuard:
 
     def _declare(self, *, count: int, copies: int, period: float, bound: float):
         self._count, self._copies, self._bound = int(count), int(copies), float(bound)
+        self._period = float(period)
         self._ops = _common.ops(self._T, one_robot=False)
         size = self._count * self._copies
         self._state_port = self.DeclareVectorInputPort(
@@ -83,6 +84,15 @@ class _BatchGuard:
 
     def get_frozen_output_port(self):
         return self._frozen_port
+
+    def period(self) -> float:
+        """h, s: the checks are at t_k = k h."""
+        return self._period
+
+    def at_check(self, t: float) -> bool:
+        """Whether t (s) is one of the check times t_k = k h (to rounding)."""
+        k = round(t / self._period)
+        return abs(t - k * self._period) <= 1e-12 * max(1.0, abs(t))
 
     def frozen_times(self, context) -> np.ndarray:
         """Returns (B,): when each copy was frozen, s (inf: never)."""
