@@ -539,6 +539,9 @@ def _montecarlo(args) -> int:
                 file=sys.stderr,
             )
     workers = 1 if serial else args.workers or os.cpu_count() or 1
+    if not (serial or args.scheduler):
+        # Its imports run beside the checks below and the cluster's start.
+        montecarlo.start_worker_server()
     batch = args.batch
     problem = montecarlo.batch_problem(
         load_scenario(data=study.scenario, overrides=[f"build={study.build}"])

@@ -524,15 +524,70 @@ def make_study(
     )
 
 
+# Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which also
+# fixes glibc's mmap threshold, so every array over 128 kB is mapped and
+# unmapped anew: a batch ran 2x slower (measured). A task runs in a thread,
+# whose glibc heaps grow 64 MiB at a time; with one heap for every thread, as
+# a plain process's main thread has, a warm batch of 100 took 250 page
+# faults, not 68,000 (measured).
+_WORKER_ENVIRON = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    "distributed.nanny.pre-spawn-environ.MALLOC_ARENA_MAX": "1",
+}
+# What the embedded cluster's worker server imports before it forks them.
+_SERVER_MODULES = ["distributed", "drake_formation.montecarlo"]
+
+
+def start_worker_server() -> bool:
+    """Starts, in the background, the process that the embedded cluster's
+    workers are forked from (multiprocessing's forkserver), which imports
+    Dask and this package first: a worker then starts in milliseconds, not
+    in the second that a new interpreter's imports took (measured: a
+    200-sample study's wall time went from 16.5-16.8 s to 15.6-15.7 s).
+    Called early, its imports run beside the caller's own work;
+    :func:`dask_client` calls it otherwise. Returns whether workers will be
+    forked (not where the platform has no forkserver, e.g. Windows). The
+    server starts once per process, with the workers' environment (Dask's
+    ``distributed.nanny.pre-spawn-environ``, as the cluster sets it) and
+    Ctrl-C ignored (only this process stops; it shuts the workers down); a
+    forkserver that this process started before is reused as it is."""
+    import multiprocessing
+    from multiprocessing import forkserver
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return False
+    import dask
+
+    with dask.config.set(_WORKER_ENVIRON):
+        environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ"))
+    saved = dict(os.environ)
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        for key, value in environ.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = str(value)
+        forkserver.set_forkserver_preload(_SERVER_MODULES)
+        forkserver.ensure_running()
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
+        _restore_environment(saved, {*saved, *environ})
+    return True
+
+
 @contextlib.contextmanager
 def dask_client(*, workers: int | None = None, scheduler: str | None = None):
     """Yields a Dask Client: on an existing scheduler (``tcp://HOST:PORT``),
     or on an embedded LocalCluster of ``workers`` processes (default: one
-    per core), one thread each (Python systems hold the GIL). The embedded
-    cluster sets back the environment variables its start changed (Dask
-    sets its workers' in this process's os.environ), once started and once
-    closed: a change the caller makes to those same variables meanwhile is
-    undone."""
+    per core), one thread each (Python systems hold the GIL), forked from
+    :func:`start_worker_server`'s process where the platform has one. The
+    embedded cluster sets back the environment variables its start changed
+    (Dask sets its workers' in this process's os.environ), once started and
+    once closed: a change the caller makes to those same variables meanwhile
+    is undone."""
     from dask.distributed import Client, LocalCluster
 
     # Closing a cluster makes the client log benign connection errors.
@@ -556,6 +611,7 @@ def _client(Client, LocalCluster, workers, scheduler):
         with client:
             yield client
         return
+    forked = start_worker_server()
     # Ctrl-C reaches the whole process group; the worker processes inherit an
     # ignored SIGINT, so that only this process stops and shuts them down.
     main = threading.current_thread() is threading.main_thread()
@@ -564,18 +620,16 @@ def _client(Client, LocalCluster, workers, scheduler):
 
     saved = dict(os.environ)
     try:
-        # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which
-        # also fixes glibc's mmap threshold, so every array over 128 kB is
-        # mapped and unmapped anew: a batch ran 2x slower (measured). A task
-        # runs in a thread, whose glibc heaps grow 64 MiB at a time; with one
-        # heap for every thread, as a plain process's main thread has, a warm
-        # batch of 100 took 250 page faults, not 68,000 (measured).
-        with dask.config.set(
-            {
-                "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
-                "distributed.nanny.pre-spawn-environ.MALLOC_ARENA_MAX": "1",
-            }
-        ):
+        config = dict(_WORKER_ENVIRON)
+        if forked:
+            config["distributed.worker.multiprocessing-method"] = "forkserver"
+            # Dask would import its optional packages here (pandas: 0.4 s) to
+            # choose what the forkserver preloads; it is running already.
+            import distributed.utils
+
+            if hasattr(distributed.utils, "_forkserver_preload_set"):
+                distributed.utils._forkserver_preload_set = True
+        with dask.config.set(config):
             cluster = LocalCluster(
                 n_workers=workers or os.cpu_count() or 1,
                 threads_per_worker=1,
