@@ -710,9 +710,10 @@ def choose_batch(study: Study, pending: int, workers: int) -> int:
 # Seconds per robot per control step of a run (paper_study, 20 robots, on
 # the 2-core machine of the README: batches of 50, 96 ms per 10-s run, and
 # one sample per Simulator), and the serial compute time below which a study runs faster
-# in this process than on a 2-worker local cluster, which takes about 3 s to
-# start and import in its workers (measured: 100 runs of 4 s, 6.4 s of
-# compute, ran in 9.6 s serially and 9.0 s on the cluster).
+# in this process than on a 2-worker local cluster (measured, its workers
+# forked from start_worker_server's process: paper_study runs of 4 s, 50 in
+# 5.4-5.6 s serially and 6.2-6.5 s on the cluster, 100 in 6.8-7.2 s and
+# 6.5-8.2 s, 200 in 7.7-8.5 s and 7.2 s; estimated 1.9, 3.8 and 7.7 s).
 COST_PER_ROBOT_STEP = {"batched": 2.4e-6, "single": 40e-6}
 SERIAL_BREAK_EVEN = 6.0  # s
 
