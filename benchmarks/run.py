@@ -335,12 +335,11 @@ def _row_montecarlo(spec):
         key=lambda r: r["wall"],
     )
     median = runs[(len(runs) - 1) // 2]
-    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     return dict(
         median,
         walls=[r["wall"] for r in runs],
         complete=True,
-        children_rss_mib=children,
+        children_rss_mib=max(r["rss_mib"] for r in runs),
     )
 
 
@@ -367,13 +366,42 @@ def _study_once(spec):
             *(["--batch", str(spec["batch"])] if spec.get("batch") else []),
         ]
         start = time.perf_counter()
-        done = subprocess.run(command, capture_output=True, text=True, check=False)
-        wall = time.perf_counter() - start
-        if done.returncode != 0:
-            raise RuntimeError(done.stderr.strip().splitlines()[-1][:300])
+        with tempfile.TemporaryFile("w+") as err:
+            process = subprocess.Popen(
+                command, stdout=subprocess.DEVNULL, stderr=err, text=True
+            )
+            rss = _largest_rss_until_exit(process)
+            wall = time.perf_counter() - start
+            if process.returncode != 0:
+                err.seek(0)
+                raise RuntimeError(err.read().strip().splitlines()[-1][:300])
         with open(os.path.join(folder, "study", "summary.json")) as f:
             run = json.load(f)["run"]
-    return dict(wall=wall, run=run)
+    return dict(wall=wall, run=run, rss_mib=rss)
+
+
+def _largest_rss_until_exit(process, interval=0.1) -> float:
+    """Waits for ``process`` and returns the largest resident memory (MiB)
+    that it or a descendant held, sampled every ``interval`` s. Sampled, not
+    getrusage's RUSAGE_CHILDREN: the cluster's workers are the children of
+    its worker server, which outlives the command and is never waited for,
+    so their peaks never reach this process."""
+    import psutil
+
+    root = psutil.Process(process.pid)
+    largest = 0
+    while process.poll() is None:
+        try:
+            tree = [root, *root.children(recursive=True)]
+        except psutil.Error:
+            tree = []
+        for member in tree:
+            try:
+                largest = max(largest, member.memory_info().rss)
+            except psutil.Error:
+                pass
+        time.sleep(interval)
+    return largest / 2**20
 
 
 def _row_batch(spec):
