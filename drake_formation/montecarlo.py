@@ -542,15 +542,18 @@ def start_worker_server() -> bool:
     """Starts, in the background, the process that the embedded cluster's
     workers are forked from (multiprocessing's forkserver), which imports
     Dask and this package first: a worker then starts in milliseconds, not
-    in the second that a new interpreter's imports took (measured: a
-    200-sample study's wall time went from 16.5-16.8 s to 15.6-15.7 s).
+    in the second that a new interpreter's imports took (measured, runs
+    alternated: 200 paired samples of paper_study took 16.5 and 16.8 s wall
+    with spawned workers, 15.6 and 15.7 s with forked ones).
     Called early, its imports run beside the caller's own work;
     :func:`dask_client` calls it otherwise. Returns whether workers will be
     forked (not where the platform has no forkserver, e.g. Windows). The
     server starts once per process, with the workers' environment (Dask's
     ``distributed.nanny.pre-spawn-environ``, as the cluster sets it) and
     Ctrl-C ignored (only this process stops; it shuts the workers down); a
-    forkserver that this process started before is reused as it is."""
+    forkserver that this process started before is reused as it is. It
+    stays until this process exits (110 MiB resident here, measured), so
+    that the next cluster starts as fast."""
     import multiprocessing
     from multiprocessing import forkserver
 

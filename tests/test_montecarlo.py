@@ -114,6 +114,19 @@ def test_the_local_cluster_leaves_this_process_environment_as_it_was():
     assert dict(os.environ) == before
 
 
+@pytest.mark.skipif(
+    "forkserver" not in __import__("multiprocessing").get_all_start_methods(),
+    reason="no forkserver on this platform",
+)
+def test_the_local_cluster_forks_its_workers_from_the_worker_server():
+    """Not spawned by this process: forked by the server, which imported
+    the package before (a spawned worker's parent is this process)."""
+    assert mc.start_worker_server()
+    with mc.dask_client(workers=1) as client:
+        (parent,) = client.run(os.getppid).values()
+    assert parent != os.getpid()
+
+
 def _free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
