@@ -530,9 +530,17 @@ def make_study(
 # whose glibc heaps grow 64 MiB at a time; with one heap for every thread, as
 # a plain process's main thread has, a warm batch of 100 took 250 page
 # faults, not 68,000 (measured).
+# The rest are Dask's own defaults (one OpenMP, MKL and OpenBLAS thread),
+# named here so that the worker server gets them before Dask is imported.
 _WORKER_ENVIRON = {
-    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
-    "distributed.nanny.pre-spawn-environ.MALLOC_ARENA_MAX": "1",
+    f"distributed.nanny.pre-spawn-environ.{name}": value
+    for name, value in {
+        "MALLOC_TRIM_THRESHOLD_": None,
+        "MALLOC_ARENA_MAX": "1",
+        "OMP_NUM_THREADS": "1",
+        "MKL_NUM_THREADS": "1",
+        "OPENBLAS_NUM_THREADS": "1",
+    }.items()
 }
 # What the embedded cluster's worker server imports before it forks them.
 _SERVER_MODULES = ["distributed", "drake_formation.montecarlo"]
@@ -547,9 +555,11 @@ def start_worker_server() -> bool:
     with spawned workers, 15.6 and 15.7 s with forked ones).
     Called early, its imports run beside the caller's own work;
     :func:`dask_client` calls it otherwise. Returns whether workers will be
-    forked (not where the platform has no forkserver, e.g. Windows). The
-    server starts once per process, with the workers' environment (Dask's
-    ``distributed.nanny.pre-spawn-environ``, as the cluster sets it) and
+    forked: on Linux, if the server starts (elsewhere, or if it cannot,
+    the cluster spawns them as Dask does). The server starts once per
+    process, with the workers' environment (Dask's
+    ``distributed.nanny.pre-spawn-environ`` as its nanny reads it, and its
+    PYTHONHASHSEED: OMP_NUM_THREADS=1, MALLOC_ARENA_MAX=1, ...) and
     Ctrl-C ignored (only this process stops; it shuts the workers down); a
     forkserver that this process started before is reused as it is. It
     stays until this process exits (110 MiB resident here, measured), so
@@ -557,27 +567,33 @@ def start_worker_server() -> bool:
     import multiprocessing
     from multiprocessing import forkserver
 
-    if "forkserver" not in multiprocessing.get_all_start_methods():
+    # Elsewhere spawned: macOS's system libraries are not safe across a fork.
+    linux = sys.platform.startswith("linux")
+    if not linux or "forkserver" not in multiprocessing.get_all_start_methods():
         return False
     import dask
 
-    with dask.config.set(_WORKER_ENVIRON):
-        environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ"))
+    # Without importing Dask's distributed (0.35 s), which the server does.
+    with dask.config.set(_WORKER_ENVIRON):  # undone in place on exit: copied
+        config = dict(dask.config.get("distributed.nanny.pre-spawn-environ"))
+    # As Dask's nanny reads it: a variable set here wins, None sets nothing,
+    # and the nanny's hash seed (one for every worker, restarted ones too).
+    environ = {k: os.environ.get(k, str(v)) for k, v in config.items() if v is not None}
+    if environ.get("PYTHONHASHSEED") in (None, "0"):
+        environ["PYTHONHASHSEED"] = "6640"
     saved = dict(os.environ)
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
-        for key, value in environ.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = str(value)
+        os.environ.update(environ)
         forkserver.set_forkserver_preload(_SERVER_MODULES)
         forkserver.ensure_running()
+    except OSError:
+        return False  # the cluster spawns its workers instead
     finally:
         if main:
             signal.signal(signal.SIGINT, previous)
-        _restore_environment(saved, {*saved, *environ})
+        _restore_environment(saved, environ)
     return True
 
 

@@ -441,7 +441,7 @@ def _run(scenario, built, context, *, progress=None, realtime_rate=0.0, read=Non
                 break
             if progress is not None:
                 progress(float(min(t, scenario.duration)))
-    watch.finish(context)
+        watch.finish(context)
     # The monitor holds the Contexts, which hold the Simulator, which holds
     # the monitor: a cycle through C++ that Python's collector cannot see
     # (every run leaked its diagram and log: ~3 MB per 2-s sample).

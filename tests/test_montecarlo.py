@@ -114,10 +114,12 @@ def test_the_local_cluster_leaves_this_process_environment_as_it_was():
     assert dict(os.environ) == before
 
 
-@pytest.mark.skipif(
-    "forkserver" not in __import__("multiprocessing").get_all_start_methods(),
-    reason="no forkserver on this platform",
+FORKING = pytest.mark.skipif(
+    not sys.platform.startswith("linux"), reason="workers are forked on Linux only"
 )
+
+
+@FORKING
 def test_the_local_cluster_forks_its_workers_from_the_worker_server():
     """Not spawned by this process: forked by the server, which imported
     the package before (a spawned worker's parent is this process)."""
@@ -125,6 +127,40 @@ def test_the_local_cluster_forks_its_workers_from_the_worker_server():
     with mc.dask_client(workers=1) as client:
         (parent,) = client.run(os.getppid).values()
     assert parent != os.getpid()
+
+
+@FORKING
+def test_the_worker_server_starts_with_the_workers_environment():
+    """As the command starts it, first thing in a new process: Dask's
+    thread limits and one glibc heap are in the server's own environment
+    (a forked worker's libraries were set up there), this process's own
+    environment is left as it was."""
+    script = (
+        "import os, psutil\n"
+        "from drake_formation import montecarlo\n"
+        "before = dict(os.environ)\n"
+        "assert montecarlo.start_worker_server()\n"
+        "assert dict(os.environ) == before\n"
+        "for child in psutil.Process().children():\n"
+        "    if 'forkserver' in ' '.join(child.cmdline()):\n"
+        "        print(repr(child.environ()))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    env.pop("MALLOC_ARENA_MAX", None)
+    done = subprocess.run(
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    server = eval(done.stdout.strip())  # the dict's repr
+    for key in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        assert server.get(key) == "1", key
+    assert server.get("MALLOC_ARENA_MAX") == "1"
+    assert "MALLOC_TRIM_THRESHOLD_" not in server
 
 
 def _free_port():

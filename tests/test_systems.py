@@ -486,9 +486,21 @@ def test_sync_controller_initial_state():
     np.testing.assert_array_equal(w, 0.0)
     np.testing.assert_array_equal(mass, [1.3, 1.3])
     np.testing.assert_array_equal(velocity, 0.0)
-    # [s, M hat'], then the links' hold: nothing received, never.
+    # [s, M hat'], and no hold: no link drops.
+    np.testing.assert_array_equal(rest, np.zeros(4))
+    # With links that drop, the hold: nothing received, never.
+    dropping = SyncController(
+        mode="sampled",
+        period=PERIOD,
+        adaptation_gain=0.4,
+        initial_mass_estimate=1.3,
+        links_down=[(0, 1, 0.5, 1.0)],
+        link_timeout=0.1,
+        **SYNC_GAINS,
+    )
+    rest = dropping.CreateDefaultContext().get_discrete_state(4).CopyToVector()
     np.testing.assert_array_equal(rest[:16], 0.0)
-    np.testing.assert_array_equal(rest[16:], np.inf)
+    np.testing.assert_array_equal(rest[16:], [np.inf, np.inf])
 
 
 @pytest.mark.parametrize("t", [0.0, 0.7])
