@@ -11,7 +11,6 @@ Exit codes: 0 success, 2 bad input (one line on stderr, no traceback),
 
 import argparse
 import contextlib
-import math
 import os
 import sys
 import time
@@ -524,15 +523,26 @@ def _montecarlo(args) -> int:
             "--allow-identical"
         )
     folder = _output_folder(args.output_dir, "--output-dir")
-    total = study.samples * len(study.variants)
+    done = montecarlo.prepare_study(study, folder, resume=args.resume)
+    # The folder may hold samples beyond --samples (a study resumed with
+    # fewer): what is pending is what the jobs skip.
+    pending = sum(1 for _ in study.jobs(skip=done))
     serial = args.serial
-    if not (serial or args.workers or args.scheduler):
-        batch = args.batch or montecarlo.choose_batch(study, total, 1)
-        estimate = montecarlo.serial_estimate(study, total, batch)
+    if not pending:
+        print(
+            f"{PROG}: nothing to run: {folder} holds every one of the "
+            f"{study.samples * len(study.variants)} runs asked for; the summary "
+            "is written again",
+            file=sys.stderr,
+        )
+        serial = True
+    elif not (serial or args.workers or args.scheduler):
+        batch = args.batch or montecarlo.choose_batch(study, pending, 1)
+        estimate = montecarlo.serial_estimate(study, pending, batch)
         if estimate < montecarlo.SERIAL_BREAK_EVEN:
             serial = True
             print(
-                f"{PROG}: running in this process: {total} runs of about "
+                f"{PROG}: running in this process: {pending} runs of about "
                 f"{estimate:.1f} s in all are below the break-even of a local "
                 f"cluster (~{montecarlo.SERIAL_BREAK_EVEN:g} s); --workers K "
                 "forces one",
@@ -540,18 +550,21 @@ def _montecarlo(args) -> int:
             )
     workers = 1 if serial else args.workers or os.cpu_count() or 1
     if not (serial or args.scheduler):
-        # Its imports run beside the checks below and the cluster's start.
+        # Its imports run beside the check below and the cluster's start.
         montecarlo.start_worker_server()
     batch = args.batch
     problem = montecarlo.batch_problem(
         load_scenario(data=study.scenario, overrides=[f"build={study.build}"])
     )
-    if batch is None:
-        batch = montecarlo.choose_batch(study, total, workers)
+    if not pending:
+        batch = batch or 1
+        note = ""
+    elif batch is None:
+        batch = montecarlo.choose_batch(study, pending, workers)
         note = (
             f"{PROG}: --batch {batch}"
             + (f" ({problem} cannot be batched)" if problem else "")
-            + f": {batch} sample(s) per Simulator, for {total} runs on "
+            + f": {batch} sample(s) per Simulator, for {pending} runs on "
             f"{'the scheduler' if args.scheduler else f'{workers} worker(s)'}"
         )
     elif batch > 1 and problem:
@@ -569,13 +582,10 @@ def _montecarlo(args) -> int:
 
     bar = _StudyProgress(enabled=not args.quiet)
     start = time.perf_counter()
-    done = montecarlo.prepare_study(study, folder, resume=args.resume)
     try:
         with contextlib.ExitStack() as stack:
             client = None
-            # The folder may hold samples beyond --samples (a study resumed
-            # with fewer): what is pending is what its jobs skip.
-            if not serial and any(True for _ in study.jobs(skip=done)):
+            if not serial:
                 # Held open for the summary too: its workers draw the figures.
                 client = stack.enter_context(
                     montecarlo.dask_client(
@@ -603,8 +613,9 @@ def _montecarlo(args) -> int:
                 folder,
                 run={
                     "rows": written,
+                    "rows_before": len(done),
                     "wall_time_s": wall,
-                    "samples_per_second": written / wall if wall > 0 else math.nan,
+                    "samples_per_second": written / wall if written else None,
                     "batch": batch,
                     "workers": "scheduler" if args.scheduler else workers,
                 },

@@ -966,12 +966,20 @@ def summary_markdown(summary: dict) -> str:
     lines = []
     run = summary.get("run")
     if run:
-        lines += [
-            f"{run['rows']} runs in {run['wall_time_s']:.1f} s "
-            f"({run['samples_per_second']:.3g} per second), batch {run['batch']}, "
-            f"workers: {run['workers']}",
-            "",
-        ]
+        before = run.get("rows_before") or 0
+        if run["rows"]:
+            line = (
+                f"{run['rows']} runs in {run['wall_time_s']:.1f} s "
+                f"({run['samples_per_second']:.3g} per second), batch {run['batch']}, "
+                f"workers: {run['workers']}"
+            )
+            if before:
+                line += f"; {before} runs were there before (--resume)"
+        else:
+            line = "no runs" + (
+                f": the {before} runs were there before (--resume)" if before else ""
+            )
+        lines += [line, ""]
     for variant, data in summary["variants"].items():
         lines += [
             f"### {variant}",
@@ -1012,8 +1020,9 @@ def write_summary(
 ) -> tuple[dict, str]:
     """Reads the study's rows, writes summary.json, summary.md and
     plots/NAME.png (per metric, :func:`metric_figure`), and returns the
-    summary and its Markdown. ``run`` (rows written, wall time in s,
-    samples per second, batch size, workers), if given, is recorded under
+    summary and its Markdown. ``run`` (rows written by this run, rows the
+    folder held before it, wall time in s, samples per second or None for a
+    run that wrote none, batch size, workers), if given, is recorded under
     "run". With a Dask ``client``, its workers draw the figures side by
     side (eight took 1.5 to 1.8 s on the local cluster's two workers, 2.0
     to 2.4 s in this process, measured). They draw with their own

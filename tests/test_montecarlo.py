@@ -694,21 +694,57 @@ def test_resuming_a_finished_study_starts_no_cluster(tmp_path, capsys, monkeypat
     argv = ["montecarlo", str(study), "--samples", "2", "--quiet"]
     out = ["--output-dir", str(tmp_path / "out")]
     assert cli.main([*argv, *out, "--serial"]) == 0
+    capsys.readouterr()
     rows = _rows(tmp_path / "out")
 
     def no_cluster(**kwargs):
         raise AssertionError("a cluster for a study with nothing left to run")
 
     monkeypatch.setattr(mc, "dask_client", no_cluster)
+    monkeypatch.setattr(mc, "start_worker_server", no_cluster)
     (tmp_path / "out" / "summary.md").unlink()
     assert cli.main([*argv, *out, "--workers", "2", "--resume"]) == 0
-    capsys.readouterr()
+    captured = capsys.readouterr()
+    assert "nothing to run" in captured.err and "--batch" not in captured.err
     pd.testing.assert_frame_equal(_rows(tmp_path / "out"), rows)
+    assert "no runs: the 2 runs were there before" in captured.out
     assert (tmp_path / "out" / "summary.md").exists()
+    run = json.loads((tmp_path / "out" / "summary.json").read_text())["run"]
+    assert run["rows"] == 0 and run["rows_before"] == 2
+    assert run["samples_per_second"] is None
     # The folder of another study is refused before any cluster starts.
     other = ["--band", "0.002", "--workers", "2", "--resume"]
     assert cli.main([*argv, *other, *out]) == 2
     assert "differ from those of the study" in capsys.readouterr().err
+
+
+def test_a_resumed_study_decides_serial_and_batch_on_its_pending_runs(
+    tmp_path, capsys, monkeypatch
+):
+    from drake_formation import cli
+
+    study_file = tmp_path / "small.yaml"
+    study_file.write_text(STUDY)
+    out = ["--output-dir", str(tmp_path / "out"), "--quiet"]
+    argv = ["montecarlo", str(study_file), *out]
+    assert cli.main([*argv, "--samples", "4", "--serial"]) == 0
+    capsys.readouterr()
+    # A break-even between the estimates of the 2 pending and the 6 asked.
+    study = mc.make_study(_scenario(), samples=6)
+    pending, asked = (mc.serial_estimate(study, n, 2) for n in (2, 6))
+    monkeypatch.setattr(mc, "SERIAL_BREAK_EVEN", (pending + asked) / 2)
+
+    def no_cluster(**kwargs):
+        raise AssertionError("a cluster for 2 runs below the break-even")
+
+    monkeypatch.setattr(mc, "dask_client", no_cluster)
+    monkeypatch.setattr(mc, "start_worker_server", no_cluster)
+    assert cli.main([*argv, "--samples", "6", "--resume"]) == 0
+    captured = capsys.readouterr()
+    assert "running in this process: 2 runs" in captured.err
+    assert "--batch 2: 2 sample(s) per Simulator, for 2 runs" in captured.err
+    assert sorted(_rows(tmp_path / "out")["sample"]) == list(range(6))
+    assert "2 runs in" in captured.out and "4 runs were there before" in captured.out
 
 
 def test_resuming_with_fewer_samples_runs_what_is_pending_on_the_cluster_asked(
