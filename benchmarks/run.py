@@ -1110,6 +1110,18 @@ class Tables:
 # Main
 
 
+# The machine's speed moves between machines and hours (the plain NumPy loop
+# of paper_sync took 2.3 s on an Intel machine, 0.90 s on the AMD EPYC one of
+# 2026-12-18 and 1.6 to 1.7 s on one of 2026-12-22, where 3a11bcc's 200
+# paired samples took 41 to 44 s against 15 to 20 s the day before): every
+# run states its yardstick, so that figures of two runs can be compared.
+def machine_speed(repeat=3):
+    """Returns the shortest wall time (s) of ``repeat`` plain NumPy loops of
+    paper_sync, 10 s (:func:`numpy_loop`), measured in this process."""
+    scenario = scenario_for(20, 10.0, "fleet")
+    return best_of(repeat, lambda: numpy_loop(scenario))[0]
+
+
 def machine_line():
     processor = platform.processor() or platform.machine()
     try:
@@ -1129,6 +1141,8 @@ def machine_line():
         f"{date}; {processor}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}, drake {_drake_version()}"
         + (f", {load}" if load else "")
+        + f"; its plain NumPy loop of paper_sync, 10 s: {machine_speed():.2f} s "
+        "(best of 3)"
     )
 
 
