@@ -582,19 +582,31 @@ def start_worker_server() -> bool:
     if environ.get("PYTHONHASHSEED") in (None, "0"):
         environ["PYTHONHASHSEED"] = "6640"
     saved = dict(os.environ)
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
-        os.environ.update(environ)
-        forkserver.set_forkserver_preload(_SERVER_MODULES)
-        forkserver.ensure_running()
+        with _sigint_ignored():
+            os.environ.update(environ)
+            forkserver.set_forkserver_preload(_SERVER_MODULES)
+            forkserver.ensure_running()
     except OSError:
         return False  # the cluster spawns its workers instead
     finally:
-        if main:
-            signal.signal(signal.SIGINT, previous)
         _restore_environment(saved, environ)
     return True
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Ignores Ctrl-C inside (in the main thread, the only one that may set
+    a handler): processes started there inherit the ignored SIGINT, so that
+    a Ctrl-C, which reaches the whole process group, stops only this
+    process, which shuts them down."""
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        yield
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager
@@ -631,24 +643,20 @@ def _client(Client, LocalCluster, workers, scheduler):
             yield client
         return
     forked = start_worker_server()
-    # Ctrl-C reaches the whole process group; the worker processes inherit an
-    # ignored SIGINT, so that only this process stops and shuts them down.
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     import dask
 
     saved = dict(os.environ)
-    try:
-        config = dict(_WORKER_ENVIRON)
-        if forked:
-            config["distributed.worker.multiprocessing-method"] = "forkserver"
-            # Dask would import its optional packages here (pandas: 0.4 s) to
-            # choose what the forkserver preloads; it is running already.
-            import distributed.utils
+    config = dict(_WORKER_ENVIRON)
+    if forked:
+        config["distributed.worker.multiprocessing-method"] = "forkserver"
+        # Dask would import its optional packages here (pandas: 0.4 s) to
+        # choose what the forkserver preloads; it is running already.
+        import distributed.utils
 
-            if hasattr(distributed.utils, "_forkserver_preload_set"):
-                distributed.utils._forkserver_preload_set = True
-        with dask.config.set(config):
+        if hasattr(distributed.utils, "_forkserver_preload_set"):
+            distributed.utils._forkserver_preload_set = True
+    try:
+        with _sigint_ignored(), dask.config.set(config):
             cluster = LocalCluster(
                 n_workers=workers or os.cpu_count() or 1,
                 threads_per_worker=1,
@@ -657,8 +665,6 @@ def _client(Client, LocalCluster, workers, scheduler):
                 silence_logs=logging.CRITICAL,
             )
     finally:
-        if main:
-            signal.signal(signal.SIGINT, previous)
         # Dask's nanny sets its pre-spawn variables (OMP_NUM_THREADS=1,
         # MALLOC_ARENA_MAX=1, PYTHONHASHSEED, ...) in this process's
         # environment to spawn a worker, and leaves them: every subprocess

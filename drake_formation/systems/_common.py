@@ -211,6 +211,13 @@ def time(context) -> float:
     return t if isinstance(t, float) else _value(t)
 
 
+def sample_index(t: float, period: float) -> int | None:
+    """Returns k where t (s) is the sample time k h of the period h (s), to
+    rounding (1e-12 relative), else None."""
+    k = round(t / period)
+    return k if abs(t - k * period) <= 1e-12 * max(1.0, abs(t)) else None
+
+
 def check_timing(mode, period):
     if mode not in law.MODES:
         raise ValueError(f"controller.mode must be one of {law.MODES}, got {mode!r}")

@@ -91,8 +91,7 @@ class _BatchGuard:
 
     def at_check(self, t: float) -> bool:
         """Whether t (s) is one of the check times t_k = k h (to rounding)."""
-        k = round(t / self._period)
-        return abs(t - k * self._period) <= 1e-12 * max(1.0, abs(t))
+        return _common.sample_index(t, self._period) is not None
 
     def frozen_times(self, context) -> np.ndarray:
         """Returns (B,): when each copy was frozen, s (inf: never)."""

@@ -219,17 +219,16 @@ class _FormationPlanner:
         if context is None:
             return self.references(t)
         memo = self._memo.Eval(context)
-        if self._period:
-            k = round(t / self._period)
-            if abs(t - k * self._period) <= 1e-12 * max(1.0, abs(t)):
-                block, offset = divmod(k, self._block)
-                if memo.block != block:
-                    first = block * self._block
-                    times = (first + np.arange(self._block)) * self._period
-                    references = self.references(times)
-                    references.flags.writeable = False
-                    memo.block, memo.block_references = block, references
-                return memo.block_references[offset]
+        k = _common.sample_index(t, self._period) if self._period else None
+        if k is not None:
+            block, offset = divmod(k, self._block)
+            if memo.block != block:
+                first = block * self._block
+                times = (first + np.arange(self._block)) * self._period
+                references = self.references(times)
+                references.flags.writeable = False
+                memo.block, memo.block_references = block, references
+            return memo.block_references[offset]
         recent = memo.recent.get(t)
         if recent is None:
             recent = memo.recent[t] = self.references(t)
