@@ -19,7 +19,14 @@ from pydrake.systems.primitives import (
 
 from drake_formation.model import law
 from drake_formation.model.events import links_down
-from drake_formation.model.formation import make_formation
+from drake_formation.numbers import (
+    SYSTEM_NUMBERS,
+    RobotValues,
+    at_rest,
+    initial_state,
+    planner_numbers,
+    structure_key,
+)
 from drake_formation.scenario import GAIN_DRAWS, has_uncertainty
 from drake_formation.systems import layout
 from drake_formation.systems.controllers import FleetSyncController, SyncController
@@ -71,45 +78,6 @@ _CONTROLLERS = ("sync_controller", "heading_controller", "wheel_torque_map")
 NO_EXTERNAL_FORCE = "no_external_force"
 
 
-@dataclasses.dataclass(frozen=True)
-class RobotValues:
-    """The per-robot numbers of a scenario, each of shape (n,) (or a float
-    for one robot, see :meth:`row`): true mass (kg) and rotational inertia
-    (kg m^2), the heading controller's inertia estimate (kg m^2), K_r
-    (N s/m), the initial mass estimate (kg) and the actuator limits (N, N m;
-    inf: none)."""
-
-    mass: np.ndarray
-    inertia: np.ndarray
-    inertia_estimate: np.ndarray
-    K_r: np.ndarray
-    initial_mass_estimate: np.ndarray
-    max_force: np.ndarray
-    max_torque: np.ndarray
-
-    @staticmethod
-    def of(scenario) -> "RobotValues":
-        """Returns a scenario's per-robot values (one-number fields broadcast)."""
-        return RobotValues(
-            mass=scenario.masses(),
-            inertia=scenario.rotational_inertias(),
-            inertia_estimate=scenario.rotational_inertia_estimates(),
-            K_r=scenario.K_r_values(),
-            initial_mass_estimate=scenario.initial_mass_estimates(),
-            max_force=scenario.max_forces(),
-            max_torque=scenario.max_heading_torques(),
-        )
-
-    def row(self, i: int) -> "RobotValues":
-        """Returns robot i's values as floats."""
-        return RobotValues(
-            **{
-                field.name: float(getattr(self, field.name)[i])
-                for field in dataclasses.fields(self)
-            }
-        )
-
-
 ROBOT_INPUTS = (
     "reference",
     "neighbor_reference_prev",
@@ -124,10 +92,9 @@ ROBOT_INPUTS = (
 def _add_vehicle(
     builder,
     sync,
-    robots,
-    ctrl,
+    scenario,
     values: RobotValues,
-    initial_state,
+    x0,
     count=1,
     drawn=False,
     drawn_gains=False,
@@ -135,53 +102,45 @@ def _add_vehicle(
     noise_width=12,
     freezable=False,
 ):
-    """Adds the plant (true mass and inertia, starting at ``initial_state``,
-    (count, 6)) and the heading controller (its inertia estimate) of one
-    robot or a fleet that ``sync`` drives and wires them. ``robots`` and
-    ``ctrl`` are the scenario's ``robots`` and ``controller`` sections;
-    ``values`` the robots' numbers; with ``filtered`` the plant's and the
-    heading controller's force inputs are left for a safety filter's
-    output; ``noise_width`` is each robot's measurement noise size
-    (sensors.noise_size); with ``freezable`` the plant has a ``frozen``
-    input (a batch's guard). Returns (plant, heading controller, wheel
-    torque map or None)."""
+    """Adds the plant (starting at ``x0``, (count, 6)) and the heading
+    controller of one robot or a fleet that ``sync`` drives and wires them.
+    ``values`` are the robots' numbers (numbers.RobotValues); with
+    ``filtered`` the plant's and the heading controller's force inputs are
+    left for a safety filter's output; ``noise_width`` is each robot's
+    measurement noise size (sensors.noise_size); with ``freezable`` the
+    plant has a ``frozen`` input (a batch's guard). Returns (plant, heading
+    controller, wheel torque map or None)."""
+    robots, ctrl = scenario.robots, scenario.controller
+
+    def numbers(name):
+        return SYSTEM_NUMBERS[name](scenario, values, x0)
+
     heading = builder.AddNamedSystem(
         "heading_controller",
         HeadingController(
             mode=ctrl.mode,
             period=ctrl.period,
-            rotational_inertia=values.inertia_estimate,
-            max_torque=values.max_torque,
-            k_p=ctrl.k_p,
-            k_v=ctrl.k_v,
-            deadband=ctrl.heading_deadband,
             count=count,
             target=ctrl.heading_target,
-            velocity_deadband=ctrl.heading_velocity_deadband,
             drawn_gains=drawn_gains,
             noise_size=noise_width,
+            **numbers("heading_controller"),
         ),
     )
     wheels = None
     if robots.drive == "differential_drive":
-        geometry = dict(
-            wheel_radius=robots.wheel_radius, half_wheel_base=robots.half_wheel_base
-        )
         plant = builder.AddNamedSystem(
             "plant",
             DifferentialDrivePlant(
-                mass=values.mass,
-                rotational_inertia=values.inertia,
                 no_slip=robots.no_slip,
-                initial_state=initial_state,
                 drawn=drawn,
                 freezable=freezable,
-                **geometry,
+                **numbers("plant"),
             ),
         )
         wheels = builder.AddNamedSystem(
             "wheel_torque_map",
-            WheelTorqueMap(**geometry, count=count, max_force=values.max_force),
+            WheelTorqueMap(count=count, **numbers("wheel_torque_map")),
         )
         builder.Connect(sync.get_force_output_port(), wheels.get_force_input_port())
         builder.Connect(
@@ -194,19 +153,16 @@ def _add_vehicle(
             plant.get_wheel_torques_input_port(),
         )
     else:
-        # A drawn plant is the Python one: Drake's AffineSystem cannot take
-        # its mass from an input.
-        options = dict(
-            mass=values.mass,
-            rotational_inertia=values.inertia,
-            initial_state=initial_state,
-        )
+        # A drawn plant is the Python one: Drake's primitives cannot take
+        # a scale of the mass from an input.
         if count == 1 and not drawn:
-            plant = builder.AddNamedSystem("plant", PointMassPlant(**options))
+            plant = builder.AddNamedSystem("plant", PointMassPlant(**numbers("plant")))
         else:
             plant = builder.AddNamedSystem(
                 "plant",
-                FleetPointMassPlant(**options, drawn=drawn, freezable=freezable),
+                FleetPointMassPlant(
+                    drawn=drawn, freezable=freezable, **numbers("plant")
+                ),
             )
         if not filtered:
             builder.Connect(sync.get_force_output_port(), plant.get_force_input_port())
@@ -241,44 +197,36 @@ def _telemetry_ports(plant, sync, heading):
     )
 
 
-def _sync_options(controller, network, values: RobotValues, robots) -> dict:
-    """The options both synchronous controllers take, from the scenario's
-    ``controller`` and ``network`` sections and the numbers of ``robots``."""
+def _sync_options(scenario, values: RobotValues, x0, robots) -> dict:
+    """The options both synchronous controllers take: the structure of the
+    scenario's ``controller`` and ``network`` sections for ``robots``, and
+    the numbers of ``values`` (numbers.RobotValues of the robots)."""
+    controller = scenario.controller
     return dict(
         mode=controller.mode,
         period=controller.period,
-        beta=controller.beta,
-        Lambda=controller.Lambda,
-        K_eps=controller.K_eps,
-        K_r=values.K_r,
-        adaptation_gain=controller.adaptation_gain,
-        initial_mass_estimate=values.initial_mass_estimate,
-        max_force=values.max_force,
-        links_down=links_down(network.drops, robots=robots),
-        link_timeout=network.link_timeout,
+        links_down=links_down(scenario.network.drops, robots=robots),
         anti_windup=controller.anti_windup,
-        anti_windup_gain=controller.anti_windup_gain,
+        **SYSTEM_NUMBERS["sync_controller"](scenario, values, x0),
     )
 
 
 def make_robot(
     i: int,
+    scenario,
     *,
-    robots,
-    controller,
-    network,
     values: RobotValues,
-    initial_state,
+    x0,
     drawn: bool = False,
     drawn_gains: bool = False,
     filtered: bool = False,
     graph=None,
 ) -> Diagram:
-    """Returns robot i's Diagram ``robot_<i>``: plant and its two controllers.
+    """Returns robot i's Diagram ``robot_<i>`` of ``scenario``: plant and
+    its two controllers.
 
-    ``robots``, ``controller`` and ``network`` are the scenario's sections;
-    ``values`` robot i's numbers (:meth:`RobotValues.row`); ``initial_state``
-    its plant's default state (6,); ``graph`` the robots' law.Graph
+    ``values`` are robot i's numbers (:meth:`numbers.RobotValues.row`);
+    ``x0`` its plant's default state (6,); ``graph`` the robots' law.Graph
     (``Scenario.graph``; None: the controller section's topology, without
     a repair).
 
@@ -293,8 +241,11 @@ def make_robot(
     synchronous controller's ``force_command`` is exported and the plant's
     ``force`` input too, for a safety filter between them.
     """
+    controller = scenario.controller
     if graph is None:
-        graph = law.neighbor_graph(robots.count, controller.topology, controller.edges)
+        graph = law.neighbor_graph(
+            scenario.robots.count, controller.topology, controller.edges
+        )
     slots = neighbor_slots(graph, i, controller.topology)
     noise_width = noise_size(graph.neighbor.shape[1])
     builder = DiagramBuilder()
@@ -304,7 +255,7 @@ def make_robot(
             neighbors=[(name, link, mine) for name, _, link, mine in slots],
             noise_size=noise_width,
             repair=(graph, i) if graph.repair else None,
-            **_sync_options(controller, network, values, robots=[i]),
+            **_sync_options(scenario, values, x0, robots=[i]),
             drawn_gains=drawn_gains,
             filtered=filtered,
         ),
@@ -312,10 +263,9 @@ def make_robot(
     plant, heading, _ = _add_vehicle(
         builder,
         sync,
-        robots,
-        controller,
+        scenario,
         values,
-        initial_state,
+        x0,
         drawn=drawn,
         drawn_gains=drawn_gains,
         filtered=filtered,
@@ -382,7 +332,11 @@ class Formation:
       read them with :meth:`telemetry_field`.
 
     ``delays`` holds the network's NetworkDelay systems, of states
-    (``"state"``) and of references (``"reference"``), one per robot or one.
+    (``"state"``) and of references (``"reference"``), one per robot or one
+    (none without a delay). ``numbered`` holds the systems whose numbers
+    ``numbers.write_numbers`` writes (the planner and the delays aside),
+    each with the robots it serves: [(system, robot index (one robot's
+    system) or [robot indices] (a block's))].
     ``controllers`` holds the systems whose Context parameters are the law's
     knobs (sync and heading controllers, wheel torque maps), each with the
     robots it serves: [(system, [robot indices])]; see
@@ -420,6 +374,9 @@ class Formation:
     # A batch's BatchGuard, which freezes the copies that diverge (None
     # without copies).
     guard: BatchGuard | None = None
+    numbered: list = dataclasses.field(default_factory=list)
+    # The numbers.structure_key of the scenario built.
+    structure: str = ""
 
     def sample(self, root_context) -> tuple:
         """Returns (the generator seed, (n, 6) draws, {gain: value}) of the
@@ -477,23 +434,35 @@ class Formation:
         """Puts robots at rest at ``positions`` (n, 2) m and ``headings`` (n,)
         rad in the diagram's root context (the default Context already holds
         the scenario's start, :func:`initial_state`)."""
-        x = _at_rest(positions, headings)
-        rows = [x] if self.build == "fleet" else list(x[:, None, :])
-        for plant, block in zip(self.plants, rows, strict=True):
+        x = at_rest(positions, headings)
+        for plant, block in zip(self.plants, self._blocks(x), strict=True):
             plant.GetMyMutableContextFromRoot(root_context).SetContinuousState(
                 block.ravel()
             )
-        # Delayed measurements start as if the robots had been at rest there.
-        references = self.planner.fleet_reference(0.0)
-        reference_rows = (
-            [references] if self.build == "fleet" else list(references[:, None, :])
+        planner_context = self.planner.GetMyContextFromRoot(root_context)
+        self.set_delayed_start(
+            root_context, x, self.planner.references(0.0, planner_context)
         )
-        for kind, blocks in (("state", rows), ("reference", reference_rows)):
+
+    def _blocks(self, rows) -> list:
+        """``rows`` (one per robot) as the blocks of the robots' systems:
+        all in the fleet build, one by one in the per-robot build."""
+        return [rows] if self.build == "fleet" else list(rows[:, None])
+
+    def set_delayed_start(self, root_context, x0, references) -> None:
+        """Fills the network's buffers in ``root_context`` as if the robots
+        had been at rest at their start ``x0`` (count, 6) with the
+        planner's ``references`` (count, 20) before t = 0 (the default
+        Context's are the scenario's)."""
+        for kind, rows in (("state", x0), ("reference", references)):
             delays = self.delays[kind]
-            for delay, block in zip(delays, blocks if delays else [], strict=True):
-                state = delay.GetMyMutableContextFromRoot(root_context)
-                for k in range(delay.steps):
-                    state.SetDiscreteState(k, block.ravel())
+            for delay, block in zip(
+                delays, self._blocks(rows) if delays else [], strict=True
+            ):
+                delay.set_numbers(
+                    delay.GetMyMutableContextFromRoot(root_context),
+                    initial=block,
+                )
 
     def positions(self, data, rows=slice(None)) -> np.ndarray:
         """Returns the robots' positions in the logger's samples
@@ -546,23 +515,16 @@ class FormationDiagram(Formation):
     diagram: Diagram = dataclasses.field(kw_only=True)
 
 
-def _planner(
-    formation, events, controller, *, count, log_period, drawn=False, copies=1
-) -> FormationPlanner:
-    """The planner of a scenario's ``formation``, ``planner`` (events) and
-    ``controller`` sections for ``count`` robots (``drawn``: with a draws
-    input)."""
+def _planner(scenario, *, drawn=False, copies=1) -> FormationPlanner:
+    """The planner of a scenario (``drawn``: with a draws input)."""
+    controller = scenario.controller
     sampled = controller.mode == "sampled"
     return FormationPlanner(
-        formation=make_formation(formation, count),
-        faults=events.faults,
-        abandon=events.abandon,
         sample_period=controller.period if sampled else None,
-        detect_position_error=events.detect_position_error,
-        detect_dwell=events.detect_dwell,
-        period=controller.period if sampled else log_period,
+        period=controller.period if sampled else scenario.log_period,
         drawn=drawn,
         copies=copies,
+        **planner_numbers(scenario),
     )
 
 
@@ -571,24 +533,6 @@ def logger_period(controller, log_period: float) -> float:
     (the simulation needs each sample to align held commands), else
     ``log_period``; ``controller`` is the scenario's controller section."""
     return controller.period if controller.mode == "sampled" else log_period
-
-
-def _at_rest(positions, headings) -> np.ndarray:
-    x = np.zeros((len(headings), layout.STATE_SIZE))
-    x[:, layout.POSITION] = positions
-    x[:, layout.HEADING] = headings
-    return x
-
-
-def initial_state(scenario, references) -> np.ndarray:
-    """Returns (n, 6): every robot's state at t = 0, at rest at
-    ``robots.initial_position`` or, where the scenario gives none, at its
-    desired position in ``references`` ((n, 20), the planner's at t = 0),
-    with ``robots.initial_heading_deg``."""
-    q0 = scenario.initial_positions()
-    if q0 is None:
-        q0 = references[:, layout.Q_DESIRED]
-    return _at_rest(q0, scenario.initial_headings_rad())
 
 
 def _delayed(
@@ -613,27 +557,16 @@ def _delayed(
     return delay.get_output_port()
 
 
-def _sensors(
-    measurement,
-    *,
-    count: int,
-    period: float,
-    seed: int,
-    drawn=False,
-    copies=1,
-    slots=2,
-) -> MeasurementNoise:
-    """The measurement noise of a scenario's ``measurement`` section
-    (``slots`` neighbour slots per robot)."""
+def _sensors(scenario, *, drawn=False, copies=1, slots=2) -> MeasurementNoise:
+    """The measurement noise of a scenario (``slots`` neighbour slots per
+    robot)."""
     return MeasurementNoise(
-        count=count,
-        period=period,
-        position_noise=measurement.position_noise,
-        velocity_noise=measurement.velocity_noise,
-        seed=seed,
+        count=scenario.robots.count,
+        period=scenario.controller.period,
         drawn=drawn,
         copies=copies,
         slots=slots,
+        **SYSTEM_NUMBERS["sensors"](scenario, None, None),
     )
 
 
@@ -690,27 +623,11 @@ def _add_shared(builder, scenario, graph, copies=1):
     drawn = has_uncertainty(scenario.uncertainty) or copies > 1
     planner = builder.AddNamedSystem(
         "planner",
-        _planner(
-            scenario.formation,
-            scenario.planner,
-            ctrl,
-            count=n,
-            log_period=scenario.log_period,
-            drawn=drawn,
-            copies=copies,
-        ),
+        _planner(scenario, drawn=drawn, copies=copies),
     )
     sensors = builder.AddNamedSystem(
         "sensors",
-        _sensors(
-            scenario.measurement,
-            count=n,
-            period=ctrl.period,
-            seed=scenario.random_seed,
-            drawn=drawn,
-            copies=copies,
-            slots=graph.neighbor.shape[1],
-        ),
+        _sensors(scenario, drawn=drawn, copies=copies, slots=graph.neighbor.shape[1]),
     )
     uncertainty = None
     if drawn:
@@ -838,9 +755,16 @@ def add_formation(
             f"log must be True, False, 'state' or 'positions', got {log!r}"
         )
     if scenario.build == "fleet":
-        return _add_fleet(builder, scenario, log=log, copies=copies)
-    if log in ("state", "positions"):
+        formation = _add_fleet(builder, scenario, log=log, copies=copies)
+    elif log in ("state", "positions"):
         raise ValueError(f"log={log!r} needs build=fleet")
+    else:
+        formation = _add_per_robot(builder, scenario, log=log)
+    formation.structure = structure_key(scenario, copies=copies, log=log)
+    return formation
+
+
+def _add_per_robot(builder, scenario, *, log: bool) -> Formation:
     n = scenario.robots.count
     values = RobotValues.of(scenario)
     graph = scenario.graph()
@@ -855,11 +779,9 @@ def add_formation(
         builder.AddSystem(
             make_robot(
                 i,
-                robots=scenario.robots,
-                controller=scenario.controller,
-                network=scenario.network,
+                scenario,
                 values=values.row(i),
-                initial_state=x0[i],
+                x0=x0[i],
                 drawn=drawn,
                 drawn_gains=drawn_gains,
                 filtered=scenario.safety.min_distance > 0,
@@ -958,6 +880,17 @@ def add_formation(
         logged="telemetry" if log else "",
         safety=filter_,
         safety_logger=safety_logger,
+        numbered=[
+            (robot.GetSubsystemByName(name), i)
+            for i, robot in enumerate(robots)
+            for name in (*_CONTROLLERS, "plant")
+            if robot.HasSubsystemNamed(name)
+        ]
+        + [
+            (system, list(range(n)))
+            for system in (sensors, filter_)
+            if system is not None
+        ],
     )
 
 
@@ -974,12 +907,8 @@ def _add_safety(builder, scenario, planner, x0, wires, log):
         SafetyFilter(
             count=scenario.robots.count,
             period=scenario.controller.period,
-            mass=scenario.initial_mass_estimates(),
-            max_force=scenario.max_forces(),
-            min_distance=scenario.safety.min_distance,
-            gain=scenario.safety.gain,
-            initial_state=x0,
             per_robot=len(wires) > 1,
+            **SYSTEM_NUMBERS["safety_filter"](scenario, RobotValues.of(scenario), x0),
         ),
     )
     for k, (state, command, force) in enumerate(wires):
@@ -1025,20 +954,11 @@ def _check_batch(scenario, copies) -> None:
         raise ValueError(f"a batch of copies cannot run with {problem}")
 
 
-def _tile_values(values: RobotValues, copies: int) -> RobotValues:
-    return RobotValues(
-        **{
-            field.name: np.tile(getattr(values, field.name), copies)
-            for field in dataclasses.fields(values)
-        }
-    )
-
-
 def _add_fleet(builder, scenario, *, log: bool | str, copies: int = 1) -> Formation:
     n = scenario.robots.count
     count = n * copies
-    ctrl, network = scenario.controller, scenario.network
-    values = _tile_values(RobotValues.of(scenario), copies)
+    ctrl = scenario.controller
+    values = RobotValues.of(scenario, copies)
     graph = scenario.graph()
     planner, sensors, delayed, delays, uncertainty = _add_shared(
         builder, scenario, graph, copies
@@ -1046,7 +966,7 @@ def _add_fleet(builder, scenario, *, log: bool | str, copies: int = 1) -> Format
     references = np.tile(planner.fleet_reference(0.0), (copies, 1))
     x0 = np.tile(initial_state(scenario, planner.fleet_reference(0.0)), (copies, 1))
     drawn_gains = uncertainty is not None and _draws_gains(scenario)
-    options = _sync_options(ctrl, network, values, robots=range(n))
+    options = _sync_options(scenario, values, x0, robots=range(n))
     options["links_down"] = [
         (row + b * n, side, start, end)
         for b in range(copies)
@@ -1065,8 +985,7 @@ def _add_fleet(builder, scenario, *, log: bool | str, copies: int = 1) -> Format
     plant, heading, wheels = _add_vehicle(
         builder,
         sync,
-        scenario.robots,
-        ctrl,
+        scenario,
         values,
         x0,
         count,
@@ -1174,4 +1093,9 @@ def _add_fleet(builder, scenario, *, log: bool | str, copies: int = 1) -> Format
         safety=filter_,
         safety_logger=safety_logger,
         guard=guard,
+        numbered=[
+            (system, list(range(count)))
+            for system in (sync, heading, wheels, plant, filter_, sensors)
+            if system is not None
+        ],
     )

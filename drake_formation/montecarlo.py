@@ -255,28 +255,12 @@ def batch_problem(scenario) -> str:
     return batch_problem(scenario)
 
 
-# The diagrams this process built for batches, by (scenario, overrides,
-# build, copies): each batch of a shape runs from a new Context of the same
-# diagram. Building costs time, and a built diagram is not freed here: 90 MB
-# per 600-robot diagram stayed after gc.collect() (measured; likely
-# pybind11 keep-alive references between the systems and their ports, a
-# cycle through C++ that the collector cannot see).
-_DIAGRAMS: dict = {}
-_MAX_DIAGRAMS = 4
-
-
 def _batch_diagram(jobs: list, base):
-    from drake_formation.build import build_diagram
+    from drake_formation import cache
     from drake_formation.run import check_scenario
 
-    job = jobs[0]
-    key = (job["scenario"], tuple(job["overrides"]), job["build"], len(jobs))
-    if key not in _DIAGRAMS:
-        if len(_DIAGRAMS) >= _MAX_DIAGRAMS:
-            _DIAGRAMS.pop(next(iter(_DIAGRAMS)))
-        check_scenario(base)
-        _DIAGRAMS[key] = build_diagram(base, copies=len(jobs), log="positions")
-    return _DIAGRAMS[key]
+    check_scenario(base)
+    return cache.diagram_for(base, copies=len(jobs), log="positions")
 
 
 # glibc's malloc maps every array above its mmap threshold (128 kB at

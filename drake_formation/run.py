@@ -8,6 +8,7 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import EventStatus
 
+from drake_formation import cache
 from drake_formation.analysis import metrics
 from drake_formation.build import (
     HELD_FIELDS,
@@ -21,6 +22,7 @@ from drake_formation.io import atomic_write
 from drake_formation.model import law
 from drake_formation.model.events import Abandonment, fleet_status
 from drake_formation.model.formation import make_formation
+from drake_formation.numbers import write_numbers
 from drake_formation.systems import layout
 from drake_formation.systems.guard import runaway
 
@@ -205,17 +207,32 @@ def simulate(
     non-finite value, or a position error beyond
     ``runaway_position_error``, stops the run; the Result then holds what
     was logged until then, with ``complete`` False and ``stop_reason``.
+
+    The diagram is built once per structure and kept
+    (:mod:`drake_formation.cache`; with ``extend``, built for this run):
+    each run starts from a new Context with the scenario's numbers written
+    in (:func:`drake_formation.numbers.write_numbers`), bit for bit the
+    default Context of a fresh build.
     """
     check_scenario(scenario)
     if not (math.isfinite(realtime_rate) and realtime_rate >= 0.0):
         raise ValueError(f"realtime_rate must be >= 0, got {realtime_rate!r}")
-    built = build_diagram(scenario, extend=extend)
-    # The default Context is the scenario's start (build_diagram).
-    context = built.diagram.CreateDefaultContext()
+    if extend is None:
+        built = cache.diagram_for(scenario)
+    else:
+        built = build_diagram(scenario, extend=extend)
+    context = _context(built, scenario)
     t, data, reasons, detected = _run(
         scenario, built, context, progress=progress, realtime_rate=realtime_rate
     )
     return _result(scenario, t, data[0], reasons[0], detected)
+
+
+def _context(built, scenario):
+    """A new Context of ``built`` holding ``scenario``'s numbers."""
+    context = built.diagram.CreateDefaultContext()
+    write_numbers(built, context, scenario)
+    return context
 
 
 def simulate_batch(
@@ -243,8 +260,9 @@ def simulate_batch(
     fails, this raises (RuntimeError) rather than fail every copy.
     ``progress`` as for :func:`simulate`. Without ``record_scenarios`` the
     Results' ``scenario`` text is left empty (it
-    takes a fifth of a study's time to write). ``built``, if given, is the
-    ``build_diagram(scenario, copies=B)`` to run (checked already): one
+    takes a fifth of a study's time to write). ``built``, if given, is a
+    diagram of the scenario's structure with B copies to run (checked
+    already); by default ``cache.diagram_for(scenario, copies=B)``: one
     diagram serves many batches, each from a new Context.
     """
     samples = list(samples)
@@ -314,7 +332,7 @@ def _run_batch(scenario, seeds, samples, built, progress, read=None, log=True):
         )
     if built is None:
         check_scenario(scenario)
-        built = build_diagram(scenario, copies=len(seeds), log=log)
+        built = cache.diagram_for(scenario, copies=len(seeds), log=log)
     if built.uncertainty is None or built.copies != len(seeds):
         raise ValueError(
             f"simulate_batch: the diagram holds {built.copies} copies and "
@@ -322,7 +340,7 @@ def _run_batch(scenario, seeds, samples, built, progress, read=None, log=True):
             f"for {len(seeds)} seeds (one sample without an uncertainty "
             "section: use simulate)"
         )
-    context = built.diagram.CreateDefaultContext()
+    context = _context(built, scenario)
     built.uncertainty.set_sample_seeds(context, seeds)
     t, data, reasons, _ = _run(scenario, built, context, progress=progress, read=read)
     return t, data, reasons

@@ -9,7 +9,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from drake_formation import add_formation, build_diagram, simulate
-from drake_formation.build import Formation, FormationDiagram, initial_state
+from drake_formation.build import Formation, FormationDiagram
+from drake_formation.numbers import initial_state
 from drake_formation.run import _log_times
 from drake_formation.systems import layout
 from drake_formation.systems.network import NetworkDelay

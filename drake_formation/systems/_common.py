@@ -138,6 +138,20 @@ class Parameterized:
         this system's Context: {name: slice}."""
         return dict(self._slices)
 
+    def set_numbers(self, context, **numbers) -> None:
+        """Writes the constructor's numbers (its parameters, by name: all
+        of them, units as there) into ``context`` (this system's). Systems
+        with other numbers (a state's start) say so in their own."""
+        self.set_parameters(context, **numbers)
+
+    def set_parameters(self, context, **values) -> None:
+        """Writes ``values`` (every field of the layout, by name: a number,
+        or one per robot) into numeric parameter vector 0 of ``context``
+        (this system's Context, double)."""
+        context.get_mutable_numeric_parameter(0).SetFromVector(
+            pack_parameters(self._slices, values)
+        )
+
 
 def _layout_slices(layout_, count: int) -> dict:
     """Returns {name: slice} of a numeric parameter vector laid out as
@@ -154,6 +168,10 @@ def _layout_slices(layout_, count: int) -> dict:
 def pack_parameters(slices: dict, values: dict) -> np.ndarray:
     """Returns the parameter vector of ``values`` ({name: a number, or one
     per robot}, numbers broadcast) laid out by ``slices``."""
+    if set(values) != set(slices):
+        raise TypeError(
+            f"parameters {sorted(values)} are not those of the layout, {sorted(slices)}"
+        )
     out = np.empty(max(part.stop for part in slices.values()))
     for name, part in slices.items():
         out[part] = np.broadcast_to(

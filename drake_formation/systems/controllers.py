@@ -32,6 +32,13 @@ SYNC_PARAMETERS = (
 )
 
 
+def _parameter_values(*, link_timeout, **gains) -> dict:
+    """The SYNC_PARAMETERS of the constructor's numbers: a link timeout of
+    None (none) is inf."""
+    timeout = np.inf if link_timeout is None else float(link_timeout)
+    return dict(gains, link_timeout=timeout)
+
+
 def _pair(fields, part):
     return fields[part.start], fields[part.start + 1]
 
@@ -189,18 +196,17 @@ class _SyncControllerBase(_common.Parameterized):
         # (robot row, slot (the ring: 0 for i-1, 1 for i+1), start s, end s)
         # of each drop.
         self._links_down = tuple(links_down)
-        timeout = np.inf if link_timeout is None else float(link_timeout)
+        gains = dict(beta=beta, Lambda=Lambda, K_eps=K_eps, K_r=K_r)
         self._declare_parameters(
             SYNC_PARAMETERS,
             n,
-            beta=beta,
-            Lambda=Lambda,
-            K_eps=K_eps,
-            adaptation_gain=adaptation_gain,
-            K_r=K_r,
-            max_force=max_force,
-            link_timeout=timeout,
-            anti_windup_gain=anti_windup_gain,
+            **_parameter_values(
+                **gains,
+                adaptation_gain=adaptation_gain,
+                max_force=max_force,
+                link_timeout=link_timeout,
+                anti_windup_gain=anti_windup_gain,
+            ),
         )
         # The fifth group of the sampled state: s_k, M hat'_k, and where
         # links drop the held readings slot by slot (6 per robot each) and
@@ -213,9 +219,7 @@ class _SyncControllerBase(_common.Parameterized):
         )
         held_end = (4 + 6 * held_slots) * n
         self._age = slice(held_end, held_end + held_slots * n)
-        mass0 = np.repeat(
-            np.broadcast_to(np.asarray(initial_mass_estimate, dtype=float), (n,)), 2
-        )
+        mass0 = self._mass_start(initial_mass_estimate)
         # With anti-windup, H: the part of the integral held back (2 per
         # robot; law.integral_rate_terms), after the other states.
         held = [np.zeros(2 * n)] if anti_windup != "none" else []
@@ -274,6 +278,7 @@ class _SyncControllerBase(_common.Parameterized):
             ]
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
             force, w, mass, velocity, _, sync_error = groups[:6]
+            self._mass_group = mass
             self._force_port = self.DeclareStateOutputPort("force", force)
             self._integral_port = self.DeclareStateOutputPort("integral", w)
             self._mass_port = self.DeclareStateOutputPort("mass_estimate", mass)
@@ -283,6 +288,24 @@ class _SyncControllerBase(_common.Parameterized):
             self._sync_error_port = self.DeclareStateOutputPort(
                 "sync_error", sync_error
             )
+
+    def _mass_start(self, initial_mass_estimate) -> np.ndarray:
+        """The mass estimate's start, 2 per robot (kg)."""
+        estimate = np.asarray(initial_mass_estimate, dtype=float)
+        return np.repeat(np.broadcast_to(estimate, (self._count,)), 2)
+
+    def set_numbers(self, context, *, initial_mass_estimate, **parameters) -> None:
+        """Writes the constructor's numbers (units as there) into ``context``
+        (this system's, double): its parameters (``SYNC_PARAMETERS``, by
+        name: all of them) and the start of its mass estimate."""
+        self.set_parameters(context, **_parameter_values(**parameters))
+        n, mass0 = self._count, self._mass_start(initial_mass_estimate)
+        if self._mode == "continuous":
+            x = context.get_continuous_state_vector().CopyToVector()
+            x[2 * n : 4 * n] = mass0
+            context.SetContinuousState(x)
+        else:
+            context.SetDiscreteState(self._mass_group, mass0)
 
     def _declare_applied(self, count: int) -> None:
         """Declares the ``applied_force`` input (2 per robot, N): what a

@@ -72,6 +72,13 @@ class _NetworkDelay:
             x = np.asarray(group(buffer, k)).reshape(-1, layout.STATE_SIZE)
             values.set_value(k, _common.drawn_start(x, draws).ravel())
 
+    def set_numbers(self, context, *, initial) -> None:
+        """Fills the buffer in ``context`` (this system's) with ``initial``
+        (size,), as the constructor's."""
+        initial = np.asarray(initial, dtype=float).ravel()
+        for k in range(self._steps):
+            context.SetDiscreteState(k, initial)
+
     @property
     def steps(self) -> int:
         return self._steps

@@ -4,7 +4,7 @@ import typing
 
 import numpy as np
 from pydrake.common.value import Value
-from pydrake.systems.framework import ValueProducer
+from pydrake.systems.framework import AbstractParameterIndex, ValueProducer
 
 from drake_formation.model.events import (
     TIME_SLACK,
@@ -27,12 +27,82 @@ RECENT_TIMES = 8
 
 
 class _Memo:
-    """What one Context remembers of the references, a pure function of time:
-    the block of sample times last computed and the most recent other times."""
+    """What one Context remembers of the references, a pure function of time
+    and of its plan: the plan they are of, the block of sample times last
+    computed and the most recent other times."""
 
     def __init__(self):
+        self.reset(None)
+
+    def reset(self, plan):
+        self.plan = plan
         self.block, self.block_references = None, None
         self.recent = {}  # time -> references, the most recent last
+
+
+class Plan:
+    """The planner's numbers, the Context's abstract parameter ``plan``:
+    the formation and the scheduled events, with what the planner derives
+    from them once (the status table, each robot's first fault time).
+
+    Args:
+        formation: the superellipse formation of all robots.
+        faults: scheduled actuator faults.
+        abandon: scheduled abandonments.
+        detect_position_error: detection threshold, m (read with detection).
+        detect_dwell: how long the error must stay above it, s.
+        copies: the planner's B copies of the robots (the drawn first-fault
+            table holds B n robots).
+    """
+
+    def __init__(
+        self,
+        *,
+        formation: SuperellipseFormation,
+        faults: typing.Sequence[Fault] = (),
+        abandon: typing.Sequence[Abandonment] = (),
+        detect_position_error: float = 0.0,
+        detect_dwell: float = 0.0,
+        copies: int = 1,
+    ):
+        self.formation = formation
+        self.faults, self.abandon = tuple(faults), tuple(abandon)
+        self.count = n = formation.count
+        self.threshold, self.dwell = detect_position_error, detect_dwell
+        # fleet_status changes only at the events' times (less the slack):
+        # row j of the table holds it from the j-th of these times on (row 0
+        # before the first).
+        self.status_times = np.unique(
+            [event.time - TIME_SLACK for event in (*self.faults, *self.abandon)]
+        )
+        self.status = np.stack(
+            fleet_status(
+                np.concatenate([[-np.inf], self.status_times]),
+                n,
+                self.faults,
+                self.abandon,
+            ),
+            axis=-1,
+        )
+        # A drawn actuator gain holds until the robot's first fault.
+        first = np.full(n, np.inf)
+        for fault in self.faults:
+            first[fault.robot] = min(first[fault.robot], fault.time - TIME_SLACK)
+        self.first_fault = np.tile(first, int(copies))
+
+    def references(self, t) -> np.ndarray:
+        """Returns every robot's reference vector at time(s) t (s): shape
+        t.shape + (n, 20)."""
+        t = np.asarray(t, dtype=float)
+        out = self.formation.reference_vectors(t, extra=2)
+        status = out[..., layout.ACTIVE :]
+        if self.status_times.size == 0:
+            status[...] = 1.0
+        else:
+            row = np.searchsorted(self.status_times, t, side="right")
+            # A NaN time, like fleet_status, is before every event.
+            status[...] = self.status[np.where(np.isnan(t), 0, row)]
+        return out
 
 
 class _FormationPlanner:
@@ -69,13 +139,19 @@ class _FormationPlanner:
     robot's time above the threshold and the time its abandonment took
     effect (inf: never); ``abandon_times`` reads them.
 
+    Its numbers, the formation and the events (and detection's threshold
+    and dwell), are the Context's abstract parameter ``plan`` (a
+    :class:`Plan`; :meth:`set_plan`), so that one diagram serves every
+    formation of its robots: the constructor's are the default Context's.
+
     The desired motion is a pure function of time. With a ``sample_period`` h,
     those at the sample times k h are computed a block at a time (up to
     REFERENCE_BLOCK) in one vectorized call and memoized (the controllers
     read them only there);
     other times are evaluated directly, and the RECENT_TIMES most recent
     remembered. The memo lives in each Context (a cache entry that nothing
-    invalidates), so Contexts of one diagram do not evict each other's.
+    invalidates; it starts again when the Context's plan changes), so
+    Contexts of one diagram do not evict each other's.
     The status (``active``, ``actuator_gain``) is piecewise constant in
     time: it is tabulated once, between the events' times.
 
@@ -118,30 +194,24 @@ class _FormationPlanner:
             )
         self._copies = int(copies)
         self._period = sample_period
-        size = formation.count * layout.REFERENCE_SIZE
-        self._block = int(np.clip(REFERENCE_MEMO_SIZE // size, 1, REFERENCE_BLOCK))
-        self._formation = formation
-        self._faults = tuple(faults)
-        self._abandon = tuple(abandon)
         self._count = formation.count
-        # fleet_status changes only at the events' times (less the slack):
-        # row j of the table holds it from the j-th of these times on (row 0
-        # before the first).
-        self._status_times = np.unique(
-            [event.time - TIME_SLACK for event in (*self._faults, *self._abandon)]
+        size = self._count * layout.REFERENCE_SIZE
+        self._block = int(np.clip(REFERENCE_MEMO_SIZE // size, 1, REFERENCE_BLOCK))
+        self._default_plan = self.make_plan(
+            formation=formation,
+            faults=faults,
+            abandon=abandon,
+            detect_position_error=detect_position_error,
+            detect_dwell=detect_dwell,
         )
-        self._status = np.stack(
-            fleet_status(
-                np.concatenate([[-np.inf], self._status_times]),
-                self._count,
-                self._faults,
-                self._abandon,
-            ),
-            axis=-1,
-        )
+        self._plan = self.DeclareAbstractParameter(Value[object](self._default_plan))
+        prerequisites = {
+            self.time_ticket(),
+            self.xd_ticket(),
+            self.abstract_parameter_ticket(AbstractParameterIndex(self._plan)),
+        }
         self._detect = detect_position_error > 0.0
         if self._detect:
-            self._threshold, self._dwell = detect_position_error, detect_dwell
             self._update_period = period
             self._states_port = self.DeclareVectorInputPort(
                 "robot_states", layout.STATE_SIZE * self._count
@@ -150,17 +220,11 @@ class _FormationPlanner:
             self.DeclareDiscreteState(np.concatenate([np.zeros(n), np.full(n, np.inf)]))
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._watch)
         self._drawn = bool(drawn)
-        prerequisites = {self.time_ticket(), self.xd_ticket()}
         if self._drawn:
             self._draws_port = self.DeclareVectorInputPort(
                 "draws", layout.DRAW_SIZE * self._count * self._copies
             )
             prerequisites.add(self._draws_port.ticket())
-            # A drawn actuator gain holds until the robot's first fault.
-            first = np.full(self._count, np.inf)
-            for fault in self._faults:
-                first[fault.robot] = min(first[fault.robot], fault.time - TIME_SLACK)
-            self._first_fault = np.tile(first, self._copies)
         self._memo = _common.declare_memo(self, _Memo)
         self._fleet = self.DeclareCacheEntry(
             "fleet_reference",
@@ -191,47 +255,73 @@ class _FormationPlanner:
             prerequisites_of_calc=prerequisites,
         )
 
+    def make_plan(self, **numbers) -> Plan:
+        """Returns the :class:`Plan` of ``numbers`` (its keyword arguments
+        but ``copies``) for this planner's robots and copies; raises
+        ValueError if its formation has another robot count."""
+        plan = Plan(**numbers, copies=self._copies)
+        if plan.count != self._count:
+            raise ValueError(
+                f"the plan's formation has {plan.count} robots, the planner "
+                f"{self._count}"
+            )
+        return plan
+
+    def plan(self, context=None) -> Plan:
+        """The plan in ``context`` (this system's Context), or the default
+        one (the planner's construction's) without."""
+        if context is None:
+            return self._default_plan
+        return context.get_abstract_parameter(self._plan).get_value()
+
+    def set_numbers(self, context, **numbers) -> None:
+        """Writes the plan of ``numbers`` (:meth:`make_plan`'s, the
+        constructor's but its structure) into ``context`` (this system's)."""
+        self.set_plan(context, self.make_plan(**numbers))
+
+    def set_plan(self, context, plan: Plan) -> None:
+        """Writes ``plan`` (:meth:`make_plan`) into ``context`` (this
+        system's Context)."""
+        if not isinstance(plan, Plan) or plan.count != self._count:
+            raise ValueError(f"set_plan takes a Plan of {self._count} robots")
+        context.get_mutable_abstract_parameter(self._plan).set_value(plan)
+
     def get_reference_output_port(self, robot: int):
         return self._ports[robot]
 
     def get_fleet_reference_output_port(self):
         return self._fleet_port
 
-    def references(self, t) -> np.ndarray:
-        """Returns every robot's reference vector at time(s) t (s): shape
-        t.shape + (n, 20)."""
-        t = np.asarray(t, dtype=float)
-        out = self._formation.reference_vectors(t, extra=2)
-        status = out[..., layout.ACTIVE :]
-        if self._status_times.size == 0:
-            status[...] = 1.0
-        else:
-            row = np.searchsorted(self._status_times, t, side="right")
-            # A NaN time, like fleet_status, is before every event.
-            status[...] = self._status[np.where(np.isnan(t), 0, row)]
-        return out
+    def references(self, t, context=None) -> np.ndarray:
+        """Returns every robot's reference vector at time(s) t (s), of the
+        plan in ``context`` (default: the default plan): shape t.shape +
+        (n, 20)."""
+        return self.plan(context).references(t)
 
     def fleet_reference(self, t: float, context=None) -> np.ndarray:
         """Returns (n, 20): every robot's reference vector at time t (s),
         through the memo of ``context`` (this system's Context) if given
         (then read-only: it is the memo's)."""
         t = float(t)
+        plan = self.plan(context)
         if context is None:
-            return self.references(t)
+            return plan.references(t)
         memo = self._memo.Eval(context)
+        if memo.plan is not plan:
+            memo.reset(plan)
         k = _common.sample_index(t, self._period) if self._period else None
         if k is not None:
             block, offset = divmod(k, self._block)
             if memo.block != block:
                 first = block * self._block
                 times = (first + np.arange(self._block)) * self._period
-                references = self.references(times)
+                references = plan.references(times)
                 references.flags.writeable = False
                 memo.block, memo.block_references = block, references
             return memo.block_references[offset]
         recent = memo.recent.get(t)
         if recent is None:
-            recent = memo.recent[t] = self.references(t)
+            recent = memo.recent[t] = plan.references(t)
             recent.flags.writeable = False
             if len(memo.recent) > RECENT_TIMES:
                 del memo.recent[next(iter(memo.recent))]
@@ -269,7 +359,7 @@ class _FormationPlanner:
             ]
             column = out[:, layout.ACTUATOR_GAIN]
             out[:, layout.ACTUATOR_GAIN] = np.where(
-                t < self._first_fault, column * gain, column
+                t < self.plan(context).first_fault, column * gain, column
             )
         if self._detect:
             detected = np.isfinite(self.abandon_times(context))
@@ -290,6 +380,7 @@ class _FormationPlanner:
 
     def _watch(self, context, discrete_state):
         n, h, t = self._count, self._update_period, _common.time(context)
+        plan = self.plan(context)
         state = _common.as_float(context.get_discrete_state_vector().CopyToVector())
         above, abandoned = state[:n], state[n:]
         x = _common.as_float(self._states_port.Eval(context)).reshape(
@@ -297,10 +388,10 @@ class _FormationPlanner:
         )
         q_desired = self.fleet_reference(t, context)[:, layout.Q_DESIRED]
         error = np.linalg.norm(q_desired - x[:, layout.POSITION], axis=1)
-        over = (error > self._threshold) & np.isinf(abandoned)
+        over = (error > plan.threshold) & np.isinf(abandoned)
         above = np.where(over, above + h, 0.0)
         # The error has been above the threshold at (dwell / h) samples.
-        now = np.isinf(abandoned) & (above >= self._dwell - 1e-9 * h)
+        now = np.isinf(abandoned) & (above >= plan.dwell - 1e-9 * h)
         abandoned = np.where(now, t + h, abandoned)
         discrete_state.get_mutable_vector().SetFromVector(
             np.concatenate([above, abandoned])

@@ -14,8 +14,14 @@ force: n blocks of 2, ...).
 """
 
 import numpy as np
+from pydrake.symbolic import MakeVectorVariable
 from pydrake.systems.framework import BasicVector_, Diagram, DiagramBuilder
-from pydrake.systems.primitives import AffineSystem, Multiplexer
+from pydrake.systems.primitives import (
+    AffineSystem,
+    ConstantVectorSource,
+    Multiplexer,
+    SymbolicVectorSystem,
+)
 
 from drake_formation.model import law
 from drake_formation.systems import _common
@@ -34,6 +40,15 @@ def _positive(name, value):
     if np.any(bad):
         raise ValueError(f"robots.{name} must be > 0, got {value[bad][0]!r}")
     return value
+
+
+def _inverse_mass(mass, rotational_inertia) -> np.ndarray:
+    """[1/m, 1/I] of one robot, checked (ValueError: not one positive number)."""
+    mass = _one(_positive("mass", mass), "mass")
+    inertia = _one(
+        _positive("rotational_inertia", rotational_inertia), "rotational_inertia"
+    )
+    return np.array([1.0 / mass, 1.0 / inertia])
 
 
 def _one(value, name):
@@ -69,19 +84,12 @@ class _Plant:
         drawn=False,
         freezable=False,
     ):
-        mass = _positive("mass", mass)
-        inertia = _positive("rotational_inertia", rotational_inertia)
-        if mass.shape != inertia.shape:
-            raise ValueError(
-                f"robots.rotational_inertia has {inertia.size} entries, expected "
-                f"{mass.size} (one per mass)"
-            )
-        self._count = n = mass.size
+        self._count = n = np.size(mass)
         self._drawn, self._freezable = bool(drawn), bool(freezable)
         self._ops = _common.ops(self._T, one_robot=False)
         vector = BasicVector_[self._T]
         self.DeclareNumericParameter(
-            vector(np.concatenate([mass, inertia, np.asarray(geometry, float)]))
+            vector(self._parameter_vector(mass, rotational_inertia, geometry))
         )
         x0 = vector(_initial_state(initial_state, n))
         if n == 1:
@@ -99,6 +107,23 @@ class _Plant:
                 self.all_parameters_ticket(),
             },
         )
+
+    def _parameter_vector(self, mass, rotational_inertia, geometry=()):
+        """[masses (n), rotational inertias (n), geometry...], checked."""
+        mass = _positive("mass", mass)
+        inertia = _positive("rotational_inertia", rotational_inertia)
+        if mass.shape != inertia.shape or mass.size != self._count:
+            raise ValueError(
+                f"robots.mass and robots.rotational_inertia have {mass.size} and "
+                f"{inertia.size} entries, expected {self._count} (one per robot)"
+            )
+        return np.concatenate([mass, inertia, np.asarray(geometry, float)])
+
+    def _set_numbers(self, context, mass, rotational_inertia, geometry, initial_state):
+        context.get_mutable_numeric_parameter(0).SetFromVector(
+            self._parameter_vector(mass, rotational_inertia, geometry)
+        )
+        context.SetContinuousState(_initial_state(initial_state, self._count))
 
     @property
     def count(self) -> int:
@@ -227,17 +252,27 @@ def _initial_state(value, count):
     return value
 
 
-def double_integrator(mass: float, rotational_inertia: float):
-    """Returns (A, B, C, D) of one robot's eq. 1 as a linear system: state
-    [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s), input [tau_qx,
-    tau_qy, tau_theta, f_x, f_y] (N, N m, N: the applied wrench, then the
-    external force), output the state."""
-    A = np.zeros((STATE_SIZE, STATE_SIZE))
-    A[0:3, 3:6] = np.eye(3)
-    B = np.zeros((STATE_SIZE, WRENCH_SIZE + 2))
-    B[3:6, 0:3] = np.diag([1.0 / mass, 1.0 / mass, 1.0 / rotational_inertia])
-    B[3:5, 3:5] = B[3:5, 0:2]
-    return A, B, np.eye(STATE_SIZE), np.zeros((STATE_SIZE, WRENCH_SIZE + 2))
+def _velocity_dynamics():
+    """A SymbolicVectorSystem of one robot's velocity (eq. 1): state [x',
+    y', theta'] (m/s, rad/s; zero by default, at rest), input [tau_qx,
+    tau_qy, tau_theta, f_x, f_y, 1/m, 1/I] (the applied wrench, the
+    external force, the inverse mass and inertia), derivatives [tau_q / m +
+    f / m, tau_theta / I], output the state. Times 1/m, and the external
+    force's part added after, as FleetPointMassPlant rounds them, so that
+    both builds agree to the last bit."""
+    v = MakeVectorVariable(3, "v")
+    u = MakeVectorVariable(WRENCH_SIZE + 4, "u")
+    inverse_mass, inverse_inertia = u[5], u[6]
+    return SymbolicVectorSystem(
+        state=v,
+        input=u,
+        dynamics=[
+            u[0] * inverse_mass + u[3] * inverse_mass,
+            u[1] * inverse_mass + u[4] * inverse_mass,
+            u[2] * inverse_inertia,
+        ],
+        output=v,
+    )
 
 
 class PointMassPlant(Diagram):
@@ -257,46 +292,75 @@ class PointMassPlant(Diagram):
     ``state`` is [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s);
     ``applied_wrench`` is [tau_qx, tau_qy, tau_theta] (N, N m) as applied by
     the robot; ``external_force`` (N) acts besides it.
-    Inside: a Multiplexer ``inputs`` of the three inputs into an
-    ``AffineSystem`` ``dynamics`` (:func:`double_integrator`, no offsets) and a
-    Multiplexer ``applied_wrench``, all Drake's C++ primitives, so no Python
-    runs when the integrator evaluates it (the mass and inertia are fixed at
-    construction, not Context parameters). It converts to AutoDiffXd and
-    Expression, and clones, like any Diagram of Drake's primitives, default
-    state included.
+    Inside, all Drake's C++ primitives, so that no Python runs when the
+    integrator evaluates it: a ConstantVectorSource ``inverse_mass`` [1/m,
+    1/I], whose value is the Context's parameter (:meth:`set_numbers`);
+    a Multiplexer ``inputs`` of the three inputs and it into the
+    SymbolicVectorSystem ``velocity`` (its state [x', y', theta']), which
+    an AffineSystem ``position`` integrates (its state [x, y, theta]); a
+    Multiplexer ``state`` of both and a Multiplexer ``applied_wrench``. It
+    converts to AutoDiffXd and Expression, and clones, like any Diagram of
+    Drake's primitives, default Context included.
 
     Args:
         mass: m_i, kg (M_i = m_i I).
         rotational_inertia: I_i, kg m^2.
-        initial_state: the default Context's state (6,); zeros if None.
+        initial_state: the default Context's state (6,), at rest (zero
+            velocities); zeros if None.
     """
 
     def __init__(self, *, mass: float, rotational_inertia: float, initial_state=None):
         super().__init__()
-        mass = _one(_positive("mass", mass), "mass")
-        inertia = _one(
-            _positive("rotational_inertia", rotational_inertia), "rotational_inertia"
-        )
+        x0 = _initial_state(initial_state, 1)
+        if np.any(x0[3:6] != 0.0):
+            raise ValueError(
+                "PointMassPlant starts at rest: initial_state's velocities must "
+                f"be 0, got {x0[3:6].tolist()}"
+            )
         builder = DiagramBuilder()
-        inputs = builder.AddNamedSystem("inputs", Multiplexer([2, 1, 2]))
-        wrench = builder.AddNamedSystem("applied_wrench", Multiplexer([2, 1]))
-        # An AffineSystem with zero offsets, not a LinearSystem: Drake's
-        # LinearSystem drops its default state when copied or converted
-        # (Clone, ToAutoDiffXd), the AffineSystem keeps it.
-        A, B, C, D = double_integrator(mass, inertia)
-        dynamics = builder.AddNamedSystem(
-            "dynamics",
-            AffineSystem(A, B, np.zeros(STATE_SIZE), C, D, np.zeros(STATE_SIZE)),
+        source = builder.AddNamedSystem(
+            "inverse_mass",
+            ConstantVectorSource(_inverse_mass(mass, rotational_inertia)),
         )
-        dynamics.configure_default_state(_initial_state(initial_state, 1))
-        builder.Connect(inputs.get_output_port(0), dynamics.get_input_port())
+        inputs = builder.AddNamedSystem("inputs", Multiplexer([2, 1, 2, 2]))
+        # The position first: the Diagram's state is its systems' states in
+        # the order they were added, [x, y, theta, x', y', theta'].
+        position = builder.AddNamedSystem(
+            "position",
+            AffineSystem(
+                np.zeros((3, 3)),
+                np.eye(3),
+                np.zeros(3),
+                np.eye(3),
+                np.zeros((3, 3)),
+                np.zeros(3),
+            ),
+        )
+        position.configure_default_state(x0[0:3])
+        velocity = builder.AddNamedSystem("velocity", _velocity_dynamics())
+        state = builder.AddNamedSystem("state", Multiplexer([3, 3]))
+        wrench = builder.AddNamedSystem("applied_wrench", Multiplexer([2, 1]))
+        builder.Connect(source.get_output_port(), inputs.get_input_port(3))
+        builder.Connect(inputs.get_output_port(0), velocity.get_input_port())
+        builder.Connect(velocity.get_output_port(), position.get_input_port())
+        builder.Connect(position.get_output_port(), state.get_input_port(0))
+        builder.Connect(velocity.get_output_port(), state.get_input_port(1))
         for k, name in enumerate(("force", "heading_torque", "external_force")):
             exported = builder.ExportInput(inputs.get_input_port(k), name)
             if k < 2:
                 builder.ConnectInput(exported, wrench.get_input_port(k))
-        builder.ExportOutput(dynamics.get_output_port(), "state")
+        builder.ExportOutput(state.get_output_port(0), "state")
         builder.ExportOutput(wrench.get_output_port(0), "applied_wrench")
         builder.BuildInto(self)
+
+    def set_numbers(self, context, *, mass, rotational_inertia, initial_state=None):
+        """Writes the constructor's numbers (units as there) into ``context``
+        (this plant's): the inverse mass and inertia, and the state."""
+        source = self.GetSubsystemByName("inverse_mass")
+        source.get_mutable_source_value(
+            self.GetMutableSubsystemContext(source, context)
+        ).SetFromVector(_inverse_mass(mass, rotational_inertia))
+        context.SetContinuousState(_initial_state(initial_state, 1))
 
     def get_force_input_port(self):
         return self.GetInputPort("force")
@@ -373,6 +437,11 @@ class _FleetPointMassPlant(_Plant):
             self._calc_accelerations,
             {self.all_input_ports_ticket(), self.all_parameters_ticket()},
         )
+
+    def set_numbers(self, context, *, mass, rotational_inertia, initial_state=None):
+        """Writes the constructor's numbers (units as there) into ``context``
+        (this system's): its parameters and state."""
+        self._set_numbers(context, mass, rotational_inertia, (), initial_state)
 
     def _state_accelerations(self, context, x):
         return self._input_accelerations.Eval(context)
@@ -473,6 +542,28 @@ class _DifferentialDrivePlant(_Plant):
     @property
     def no_slip(self) -> bool:
         return self._no_slip
+
+    def set_numbers(
+        self,
+        context,
+        *,
+        mass,
+        rotational_inertia,
+        wheel_radius,
+        half_wheel_base,
+        initial_state=None,
+    ) -> None:
+        """Writes the constructor's numbers (units as there) into ``context``
+        (this system's): its parameters and state."""
+        _positive("wheel_radius", wheel_radius)
+        _positive("half_wheel_base", half_wheel_base)
+        self._set_numbers(
+            context,
+            mass,
+            rotational_inertia,
+            (wheel_radius, half_wheel_base),
+            initial_state,
+        )
 
     def _reaction(self, x, p):
         if not self._no_slip:

@@ -11,7 +11,12 @@ from drake_formation.systems import _common, layout
 SAFETY_TELEMETRY_SIZE = 3
 # Its numeric parameter vector, field by field (name, size in robots or 1):
 # D (m), lambda (1/s), the force limits (N; inf: none).
-SAFETY_PARAMETERS = (("min_distance", 1), ("safety_gain", 1), ("max_force", "n"))
+SAFETY_PARAMETERS = (
+    ("min_distance", 1),
+    ("safety_gain", 1),
+    ("max_force", "n"),
+    ("mass", "n"),
+)
 
 
 class SafetyFilter(_common.Parameterized, LeafSystem):
@@ -73,13 +78,10 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
         super().__init__()
         self._T = float
         self._count = n = int(count)
-        self._mass = np.broadcast_to(np.asarray(mass, dtype=float), (n,)).copy()
         self._declare_parameters(
             SAFETY_PARAMETERS,
             n,
-            min_distance=float(min_distance),
-            safety_gain=float(gain),
-            max_force=np.broadcast_to(np.asarray(max_force, dtype=float), (n,)),
+            **self._parameter_values(mass, max_force, min_distance, gain),
         )
         state, force = layout.STATE_SIZE, 2
         if per_robot:
@@ -98,9 +100,8 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
         self._reference_port = self.DeclareVectorInputPort(
             "reference", layout.REFERENCE_SIZE * n
         )
-        x0 = np.asarray(initial_state, dtype=float).reshape(n * state)
         # The sample: the states, then who can move (1) or not (0).
-        self.DeclareDiscreteState(np.concatenate([x0, np.ones(n)]))
+        self.DeclareDiscreteState(self._start(initial_state))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._sample)
         self._filtered = _common.declare_cache(
             self,
@@ -138,6 +139,31 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
             self._calc_telemetry,
             prerequisites_of_calc=ticket,
         )
+
+    def _parameter_values(self, mass, max_force, min_distance, gain) -> dict:
+        n = self._count
+        return dict(
+            min_distance=float(min_distance),
+            safety_gain=float(gain),
+            max_force=np.broadcast_to(np.asarray(max_force, dtype=float), (n,)),
+            mass=np.broadcast_to(np.asarray(mass, dtype=float), (n,)),
+        )
+
+    def _start(self, initial_state) -> np.ndarray:
+        x0 = np.asarray(initial_state, dtype=float)
+        return np.concatenate(
+            [x0.reshape(layout.STATE_SIZE * self._count), np.ones(self._count)]
+        )
+
+    def set_numbers(
+        self, context, *, mass, max_force, min_distance, gain, initial_state
+    ) -> None:
+        """Writes the constructor's numbers (units as there) into ``context``
+        (this system's): its parameters and the start of its sample."""
+        self.set_parameters(
+            context, **self._parameter_values(mass, max_force, min_distance, gain)
+        )
+        context.SetDiscreteState(0, self._start(initial_state))
 
     def get_state_input_port(self, robot: int = 0):
         return self._state_ports[robot]
@@ -177,7 +203,7 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
                 x[:, layout.POSITION],
                 x[:, layout.VELOCITY],
                 self._commands(context),
-                self._mass,
+                p[part["mass"]],
                 sample[layout.STATE_SIZE * n :],
                 max_force=p[part["max_force"]],
                 min_distance=float(p[part["min_distance"]][0]),

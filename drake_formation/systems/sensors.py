@@ -1,6 +1,7 @@
 """Measurement noise on what each robot reads of itself and its neighbours."""
 
 import numpy as np
+from pydrake.systems.framework import BasicVector_
 
 from drake_formation.systems import _common
 
@@ -18,6 +19,11 @@ def neighbor_slice(slot: int) -> slice:
 def noise_size(slots: int = 2) -> int:
     """A robot's noise vector's size with ``slots`` neighbour slots."""
     return 4 * (slots + 1)
+
+
+def _silent(numbers) -> bool:
+    """Whether [seed, position noise, velocity noise] draws no noise."""
+    return not np.any(numbers[1:] > 0)
 
 
 # Control samples whose noise is drawn together.
@@ -61,6 +67,10 @@ class _MeasurementNoise:
             ``fleet_noise`` holds B n robots, copy after copy.
         slots: neighbour slots per robot (law.Graph; the ring's 2).
 
+    Its numbers, [seed, position_noise, velocity_noise], are the Context's
+    numeric parameter (:meth:`set_numbers`); whether there is noise at all
+    is its structure.
+
     Scalar types: double, AutoDiffXd, Expression; the draws are the same
     numbers in every type (constants: a derivative does not see them).
     """
@@ -77,12 +87,14 @@ class _MeasurementNoise:
         copies: int = 1,
         slots: int = 2,
     ):
-        self._count, self._period, self._seed = count, period, int(seed)
+        self._count, self._period = count, period
         self._copies = int(copies)
         self._size = size = noise_size(slots)
-        scale = np.array([position_noise] * 2 + [velocity_noise] * 2)
-        self._scale = np.tile(scale, slots + 1)
-        self._silent = not np.any(self._scale > 0)
+        numbers = self._numbers(seed, position_noise, velocity_noise)
+        self._default = numbers
+        self._silent = _silent(numbers)
+        # [seed, position noise (m), velocity noise (m/s)]: see set_numbers.
+        self.DeclareNumericParameter(BasicVector_[self._T](numbers))
         if self._silent:
             # Zeros that never change: computed once per Context (nothing
             # invalidates them), then read from Drake's cache; no state, so
@@ -98,9 +110,9 @@ class _MeasurementNoise:
             self._ports = [zeros(size, f"noise_{i}") for i in range(count)]
             self._fleet_port = zeros(size * count * copies, "fleet_noise")
             return
-        # [seed, block index, its draws]
+        # [seeds and numbers, block index, its draws]
         self._memo = _common.declare_memo(self, lambda: [None, None, None])
-        prerequisites = {self.time_ticket()}
+        prerequisites = {self.time_ticket(), self.all_parameters_ticket()}
         self._seed_port = None
         if drawn:
             self._seed_port = self.DeclareVectorInputPort("sample_seed", copies)
@@ -125,6 +137,26 @@ class _MeasurementNoise:
             prerequisites_of_calc=prerequisites,
         )
 
+    @staticmethod
+    def _numbers(seed, position_noise, velocity_noise) -> np.ndarray:
+        seed = int(seed)
+        if not 0 <= seed < 2**53:
+            raise ValueError(f"random_seed must be in [0, 2^53), got {seed}")
+        return np.array([seed, position_noise, velocity_noise], dtype=float)
+
+    def set_numbers(self, context, *, position_noise, velocity_noise, seed) -> None:
+        """Writes the constructor's numbers (units as there) into ``context``
+        (this system's): its parameters. Whether there is noise at all is
+        the structure: ValueError if the deviations say otherwise."""
+        numbers = self._numbers(seed, position_noise, velocity_noise)
+        if _silent(numbers) != self._silent:
+            raise ValueError(
+                "measurement noise was built "
+                + ("off" if self._silent else "on")
+                + ": build a diagram for the other case"
+            )
+        context.get_mutable_numeric_parameter(0).SetFromVector(numbers)
+
     def get_noise_output_port(self, robot: int):
         return self._ports[robot]
 
@@ -147,15 +179,20 @@ class _MeasurementNoise:
             return np.zeros((n * copies, self._size))
         k = int(np.floor(t / self._period + 1e-9))
         block, offset = divmod(k, NOISE_BLOCK)
-        drawn = key = None
-        if context is not None and self._seed_port is not None:
-            drawn = _common.as_float(self._seed_port.Eval(context))
-            key = drawn.tobytes()
+        drawn = None
+        if context is None:
+            numbers = self._default
+        else:
+            numbers = _common.as_float(context.get_numeric_parameter(0).CopyToVector())
+            if self._seed_port is not None:
+                drawn = _common.as_float(self._seed_port.Eval(context))
+        key = numbers.tobytes() + (b"" if drawn is None else drawn.tobytes())
         memo = [None] * 3 if context is None else self._memo.Eval(context)
         if memo[0] != key or memo[1] != block:
-            seeds = [self._seed] * copies
+            seed = int(numbers[0])
+            seeds = [seed] * copies
             if drawn is not None:
-                seeds = [int(s) if s >= 0 else self._seed for s in drawn.tolist()]
+                seeds = [int(s) if s >= 0 else seed for s in drawn.tolist()]
             # The block's array is reused, the copies' draws written into it
             # and scaled in place: a batch of 100 spent 1.16 s on its noise
             # with a new array per block, 0.80 s so (measured).
@@ -166,7 +203,7 @@ class _MeasurementNoise:
             draws.flags.writeable = True
             for b, seed in enumerate(seeds):
                 draws[:, b * n : (b + 1) * n] = self._draw(seed, block)
-            draws *= self._scale
+            draws *= np.tile(np.repeat(numbers[1:], 2), self._size // 4)
             draws.flags.writeable = False
             memo[:] = key, block, draws
         return memo[2][offset]
