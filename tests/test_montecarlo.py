@@ -15,7 +15,12 @@ import pandas as pd
 import pytest
 
 from drake_formation import montecarlo as mc
-from drake_formation.scenario import ScenarioError, load_scenario
+from drake_formation.scenario import (
+    ScenarioError,
+    Uncertainty,
+    load_scenario,
+    scenario_to_yaml,
+)
 
 STUDY = """
 small:
@@ -62,7 +67,7 @@ def test_samples_are_reproducible_and_concrete():
         [f.actuator_gain for f in a.planner.faults], drawn_a["actuator_gain"]
     )
     assert drawn_a["seed"] == mc.sample_seed(7, 3)
-    assert load_scenario(data=mc.scenario_to_yaml(a)).uncertainty == mc.Uncertainty()
+    assert load_scenario(data=scenario_to_yaml(a)).uncertainty == Uncertainty()
 
 
 def test_invalid_draw_raises_a_scenario_error():
@@ -244,9 +249,12 @@ def _command(*argv):
 
 @pytest.mark.cluster
 def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
-    samples = 12
+    # Long enough that a Ctrl-C at the first batch's rows leaves most to
+    # run: the batches of shorter runs finished within 0.1 s of each other,
+    # before the signal was handled.
+    samples = 24
     scenario = tmp_path / "study.yaml"
-    scenario.write_text(STUDY.replace("duration: 0.3", "duration: 1.0"))
+    scenario.write_text(STUDY.replace("duration: 0.3", "duration: 4.0"))
     folder = tmp_path / "out"
     argv = [
         str(scenario),
@@ -257,7 +265,7 @@ def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
         "--workers",
         "1",
         "--batch",
-        "3",
+        "2",
         "--quiet",
     ]
     process = subprocess.Popen(
@@ -275,7 +283,7 @@ def test_interrupted_study_resumes_with_every_sample_once(tmp_path):
     while not (results.is_dir() and len(list(results.glob("[!.]*.parquet"))) >= 1):
         assert process.poll() is None, process.communicate()
         assert time.monotonic() < deadline
-        time.sleep(0.2)
+        time.sleep(0.05)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 130, err
@@ -559,7 +567,7 @@ def test_a_continuous_batch_freezes_its_runaways(tmp_path, capsys):
     # Every copy stopping early is no failure of the batch either.
     everyone = mc.make_study(
         load_scenario(
-            data=mc.scenario_to_yaml(scenario),
+            data=scenario_to_yaml(scenario),
             overrides=["runaway_position_error=1e-6"],
         ),
         samples=3,
@@ -601,6 +609,42 @@ def test_a_scenario_that_cannot_be_batched_runs_sample_by_sample(tmp_path):
     rows = mc.run_batch(list(study.jobs()))
     assert [row["status"] for row in rows] == ["ok", "ok"]
     assert mc.choose_batch(mc.make_study(scenario, samples=40), 40, 2) == 20
+
+
+def test_dask_still_has_the_private_flag_that_skips_its_forkserver_preload():
+    from drake_formation.montecarlo import workarounds
+
+    assert workarounds.skip_forkserver_preload()
+
+
+def test_asyncio_does_not_report_the_gathers_a_ctrl_c_left_behind():
+    """A Ctrl-C during a study leaves Dask's gather task to end in
+    AllExit; asyncio logs it when the task is collected. The filter drops
+    those records, and only those."""
+    import logging
+
+    from distributed.client import AllExit
+
+    from drake_formation.montecarlo import workarounds
+
+    workarounds.quiet_interrupted_gathers()
+    workarounds.quiet_interrupted_gathers()  # once
+    logger = logging.getLogger("asyncio")
+    assert logger.filters.count(workarounds._interrupted_gather) == 1
+
+    def record(error):
+        return logging.LogRecord(
+            "asyncio",
+            logging.ERROR,
+            __file__,
+            1,
+            "Task exception was never retrieved",
+            None,
+            (type(error), error, None),
+        )
+
+    assert not logger.filter(record(AllExit()))
+    assert logger.filter(record(RuntimeError("a real one")))
 
 
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's mallopt")
