@@ -13,9 +13,9 @@ Typical use::
 The public API: :func:`load_scenario` (:mod:`drake_formation.scenario`),
 :func:`build_diagram` (:mod:`drake_formation.build`; its ``.diagram`` is the
 Drake Diagram), :func:`add_formation` (the closed loop in a DiagramBuilder of
-one's own, with an external force input per robot), :func:`simulate` and
-:class:`Result`
-(:mod:`drake_formation.run`). They are imported on first use, so that
+one's own, with an external force input per robot), :func:`simulate`
+(:mod:`drake_formation.run`) and :class:`Result`
+(:mod:`drake_formation.result`). They are imported on first use, so that
 ``import drake_formation.model`` stays free of Drake.
 """
 
@@ -31,7 +31,7 @@ _API = {
     "build_diagram": "drake_formation.build",
     "add_formation": "drake_formation.build",
     "simulate": "drake_formation.run",
-    "Result": "drake_formation.run",
+    "Result": "drake_formation.result",
 }
 
 __all__ = ["__version__", *_API]

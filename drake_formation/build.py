@@ -17,7 +17,7 @@ from pydrake.systems.primitives import (
     VectorLogSink,
 )
 
-from drake_formation.model import law
+from drake_formation.model import graphs
 from drake_formation.model.events import links_down
 from drake_formation.numbers import (
     SYSTEM_NUMBERS,
@@ -38,11 +38,11 @@ from drake_formation.systems.plant import (
     DifferentialDrivePlant,
     FleetPointMassPlant,
     PointMassPlant,
-    WheelTorqueMap,
 )
 from drake_formation.systems.safety import SafetyFilter
 from drake_formation.systems.sensors import MeasurementNoise, noise_size
 from drake_formation.systems.uncertainty import UncertaintySource
+from drake_formation.systems.wheels import WheelTorqueMap
 
 # What each robot's ``telemetry`` output carries, in order, with sizes.
 TELEMETRY_FIELDS = (
@@ -226,7 +226,7 @@ def make_robot(
     its two controllers.
 
     ``values`` are robot i's numbers (:meth:`numbers.RobotValues.row`);
-    ``x0`` its plant's default state (6,); ``graph`` the robots' law.Graph
+    ``x0`` its plant's default state (6,); ``graph`` the robots' graphs.Graph
     (``Scenario.graph``; None: the controller section's topology, without
     a repair).
 
@@ -243,7 +243,7 @@ def make_robot(
     """
     controller = scenario.controller
     if graph is None:
-        graph = law.neighbor_graph(
+        graph = graphs.neighbor_graph(
             scenario.robots.count, controller.topology, controller.edges
         )
     slots = neighbor_slots(graph, i, controller.topology)
@@ -303,7 +303,7 @@ def make_robot(
 
 
 def neighbor_slots(graph, i: int, topology: str) -> list:
-    """Robot i's neighbour slots in ``graph`` (law.Graph of ``topology``):
+    """Robot i's neighbour slots in ``graph`` (graphs.Graph of ``topology``):
     (name, neighbour, link, owned) each, in slot order. A ring's or chain's
     are named ``prev`` and ``next``, a graph's by the neighbour's index."""
     row = graph.row(i)
@@ -402,8 +402,8 @@ class Formation:
 
     def set_parameter(self, root_context, name: str, value) -> None:
         """Sets Context parameter ``name`` of every controller that has it
-        (``SYNC_PARAMETERS`` of controllers.py, ``HEADING_PARAMETERS``,
-        ``WHEEL_PARAMETERS``, the safety filter's ``SAFETY_PARAMETERS``) to
+        (``SYNC_PARAMETERS`` of sync_controller_base.py, ``HEADING_PARAMETERS``,
+        ``WHEEL_PARAMETERS`` of wheels.py, the safety filter's ``SAFETY_PARAMETERS``) to
         ``value`` (a number, or one per robot) in
         ``root_context``; raises ValueError for an unknown name. In a random
         Context a gain that the uncertainty draws is the drawn one, whatever
@@ -617,7 +617,7 @@ def _add_shared(builder, scenario, graph, copies=1):
     the UncertaintySource ``uncertainty`` (wired into both); returns them
     (the source or None), a function that delays a port as the network does
     (a delayed signal starts as its value at t = 0) and the delays it adds,
-    by kind. ``graph`` is the scenario's law.Graph (its slots size the
+    by kind. ``graph`` is the scenario's graphs.Graph (its slots size the
     sensors' noise)."""
     n, ctrl = scenario.robots.count, scenario.controller
     drawn = has_uncertainty(scenario.uncertainty) or copies > 1

@@ -461,7 +461,7 @@ def _figures(args) -> int:
 
 def _animate(args) -> int:
     from drake_formation.plots import animation
-    from drake_formation.run import Result
+    from drake_formation.result import Result
 
     if args.no_html and args.no_gif:
         raise InputError("nothing to write: --no-html and --no-gif both given")

@@ -40,7 +40,7 @@ import tempfile
 import pydot
 
 from drake_formation.build import NO_EXTERNAL_FORCE, build_diagram
-from drake_formation.model import law
+from drake_formation.model import graphs
 from drake_formation.model.schedules import Schedule
 from drake_formation.scenario import ScenarioError, validate
 from drake_formation.scenario.schema import PER_ROBOT_FIELDS
@@ -320,7 +320,7 @@ def ring_dot(built, links) -> str:
     other systems in a row below.
 
     Edges: one per pair of robots that read each other (both arrowheads;
-    dashed grey where ``links``, ``law.ring_links``, zeroes the link, as at
+    dashed grey where ``links``, ``graphs.ring_links``, zeroes the link, as at
     the open end of a chain), one from the planner to each robot, and the
     wires among the systems of the row. The wires between the row and the
     robots or the planner are not drawn (one per robot would cross the
@@ -472,7 +472,7 @@ def overview_dot(scenario) -> str:
     n, topology = scenario.robots.count, scenario.controller.topology
     # A graph's robots sit on the closed ring too; its chords are wires
     # between robots like the ring's.
-    links = [1.0] * n if topology == "graph" else law.ring_links(n, topology)
+    links = [1.0] * n if topology == "graph" else graphs.ring_links(n, topology)
     return ring_dot(built, links)
 
 

@@ -9,7 +9,7 @@ final position and synchronization errors.
 import argparse
 
 from drake_formation.analysis import metrics
-from drake_formation.model.law import ANTI_WINDUP
+from drake_formation.model.saturation import ANTI_WINDUP
 from drake_formation.run import simulate
 from drake_formation.scenario import load_scenario
 

@@ -33,7 +33,10 @@ def test_the_model_imports_no_drake():
     code = (
         "import sys, drake_formation.model.law, drake_formation.model.formation, "
         "drake_formation.model.events, drake_formation.model.schedules, "
-        "drake_formation.model.jet; print('pydrake' in sys.modules)"
+        "drake_formation.model.jet, drake_formation.model.components, "
+        "drake_formation.model.graphs, drake_formation.model.steering, "
+        "drake_formation.model.drives, drake_formation.model.stability, "
+        "drake_formation.model.saturation; print('pydrake' in sys.modules)"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True

@@ -14,7 +14,7 @@ from drake_formation.build import (
     TELEMETRY_SIZE,
     build_diagram,
 )
-from drake_formation.model import law
+from drake_formation.model import graphs, law
 from drake_formation.model.formation import make_formation
 from drake_formation.scenario import load_scenario
 from drake_formation.systems import layout
@@ -24,9 +24,9 @@ from drake_formation.systems.planner import FormationPlanner
 from drake_formation.systems.plant import (
     DifferentialDrivePlant,
     PointMassPlant,
-    WheelTorqueMap,
 )
 from drake_formation.systems.sensors import NOISE_SIZE
+from drake_formation.systems.wheels import WheelTorqueMap
 
 # Forces of O(10^2) N computed by the same NumPy law in two arrangements.
 ATOL = 1e-9
@@ -363,7 +363,7 @@ def test_forces_match_the_fleet_law(topology, mode):
         w=np.zeros((n, 2)),
         mass_estimate=np.ones((n, 2)),
         active=refs[:, layout.ACTIVE],
-        graph=law.neighbor_graph(n, topology),
+        graph=graphs.neighbor_graph(n, topology),
         beta=scenario.controller.beta,
         Lambda=scenario.controller.Lambda,
         K_eps=scenario.controller.K_eps,

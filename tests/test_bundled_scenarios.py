@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from drake_formation.analysis import metrics
-from drake_formation.model import law
+from drake_formation.model import components
 from drake_formation.model.schedules import Schedule
 from drake_formation.run import check_scenario, simulate
 from drake_formation.scenario import list_bundled_scenarios, load_scenario
@@ -87,7 +87,9 @@ def test_triangle_values():
     )
     assert np.all(np.abs(start - vertices) <= 0.15)
     tangents = np.radians([120.0, 240.0, 0.0])
-    offsets = np.degrees(law.wrap_angle(scenario.initial_headings_rad() - tangents))
+    offsets = np.degrees(
+        components.wrap_angle(scenario.initial_headings_rad() - tangents)
+    )
     assert np.all(np.abs(offsets) <= 15.0)
 
 

@@ -10,7 +10,7 @@ import psutil
 import pytest
 
 from drake_formation import cache, simulate
-from drake_formation.run import RESULT_ARRAYS, Result
+from drake_formation.result import RESULT_ARRAYS, Result
 from drake_formation.scenario import load_scenario
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from drake_formation.analysis import experiments
-from drake_formation.model import law
+from drake_formation.model import drives
 from drake_formation.run import simulate
 from drake_formation.scenario import load_scenario, scenario_to_yaml
 
@@ -23,7 +23,7 @@ def test_wheel_torques_reproduce_the_applied_wrench(triangle_result):
     scenario = load_scenario(data=result.scenario)
     torques = experiments.wheel_torques(result)
     assert torques.shape == result.force.shape
-    force, torque = law.body_wrench(
+    force, torque = drives.body_wrench(
         torques,
         result.theta,
         wheel_radius=scenario.robots.wheel_radius,

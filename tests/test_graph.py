@@ -8,7 +8,7 @@ from drake_formation import cli
 from drake_formation import montecarlo as mc
 from drake_formation.analysis import metrics
 from drake_formation.build import build_diagram
-from drake_formation.model import law
+from drake_formation.model import graphs, law
 from drake_formation.run import simulate
 from drake_formation.scenario import ScenarioError, load_scenario
 
@@ -33,8 +33,8 @@ def _incidence(n, edges):
 
 
 def test_a_ring_given_as_edges_gets_the_rings_slots():
-    ring = law.neighbor_graph(5, "ring")
-    given = law.neighbor_graph(5, "graph", [[i, (i + 1) % 5] for i in range(5)])
+    ring = graphs.neighbor_graph(5, "ring")
+    given = graphs.neighbor_graph(5, "graph", [[i, (i + 1) % 5] for i in range(5)])
     for a, b in zip(ring, given, strict=True):
         np.testing.assert_array_equal(a, b)
 
@@ -45,7 +45,7 @@ def test_graph_sync_errors_are_the_incidence_and_laplacian_products():
     rng = np.random.default_rng(4)
     n = 6
     edges = [[0, 1], [2, 1], [1, 3], [3, 4], [4, 5], [5, 0], [2, 5], [0, 3]]
-    graph = law.neighbor_graph(n, "graph", edges)
+    graph = graphs.neighbor_graph(n, "graph", edges)
     z, z_dot = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
     neighbors = [
         (z[index], z_dot[index], link)
@@ -230,7 +230,7 @@ def test_graph_diagrams_draw_the_chords_and_cut_to_three_robots(small_scenario):
 
 
 def test_repaired_links_close_the_ring_around_abandoned_robots():
-    graph = law.neighbor_graph(6, "ring", repairable=[2, 3])
+    graph = graphs.neighbor_graph(6, "ring", repairable=[2, 3])
     active = np.ones(6)
     np.testing.assert_array_equal(graph.repaired(active).edge_link, graph.edge_link)
     active[[2, 3]] = 0.0
@@ -245,12 +245,12 @@ def test_repaired_links_close_the_ring_around_abandoned_robots():
     row = dict(zip(graph.neighbor[1], repaired.link[1], strict=True))
     assert row[4] == 1.0 and row[2] == 0.0 and row[0] == 1.0
     # Without the repair the topology stays as it is.
-    assert not law.neighbor_graph(6, "ring").repair
+    assert not graphs.neighbor_graph(6, "ring").repair
 
 
 def test_a_repaired_graph_links_every_pair_of_neighbours_of_the_gap():
     # The star's centre abandoned: its three leaves link to each other.
-    graph = law.neighbor_graph(4, "graph", [[0, 1], [0, 2], [0, 3]], repairable=[0])
+    graph = graphs.neighbor_graph(4, "graph", [[0, 1], [0, 2], [0, 3]], repairable=[0])
     active = np.array([0.0, 1.0, 1.0, 1.0])
     repaired = graph.repaired(active)
     linked = {
@@ -342,7 +342,7 @@ def test_a_two_robot_graph_reads_its_one_neighbour_with_noise(small_scenario):
 
 
 def test_a_repair_links_the_ends_of_a_chain_through_abandoned_robots():
-    graph = law.neighbor_graph(5, "chain", repairable=[1, 2, 3])
+    graph = graphs.neighbor_graph(5, "chain", repairable=[1, 2, 3])
     repaired = graph.repaired(np.array([1.0, 0.0, 0.0, 0.0, 1.0]))
     linked = {
         tuple(e)

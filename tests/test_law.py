@@ -1,7 +1,15 @@
 import numpy as np
 import pytest
 
-from drake_formation.model import law
+from drake_formation.model import (
+    components,
+    drives,
+    graphs,
+    law,
+    saturation,
+    stability,
+    steering,
+)
 from drake_formation.model.formation import SuperellipseFormation
 from drake_formation.model.schedules import Schedule
 
@@ -43,7 +51,7 @@ def _control(
         w=w,
         mass_estimate=mass,
         active=np.ones(N) if active is None else active,
-        graph=law.neighbor_graph(N, topology),
+        graph=graphs.neighbor_graph(N, topology),
         K_r=K_r,
         adaptation_gain=gamma,
         **GAINS,
@@ -71,7 +79,7 @@ def test_fleet_velocity_terms_are_those_of_the_whole_law_bit_for_bit(topology):
         c_dot=r.c_dot,
         w=w,
         active=active,
-        graph=law.neighbor_graph(N, topology),
+        graph=graphs.neighbor_graph(N, topology),
         beta=GAINS["beta"],
         Lambda=GAINS["Lambda"],
     )
@@ -84,7 +92,7 @@ def test_fleet_velocity_terms_are_those_of_the_whole_law_bit_for_bit(topology):
         e=np.stack([e, 2 * e]),
         c=r.c,
         active=np.stack([active, active]),
-        graph=law.neighbor_graph(N, topology),
+        graph=graphs.neighbor_graph(N, topology),
     )
     np.testing.assert_array_equal(stacked[0], terms.sync_error)
     np.testing.assert_array_equal(stacked[1], 2 * stacked[0])  # each its own
@@ -94,7 +102,7 @@ def test_inverse_of_2x2_stack():
     rng = np.random.default_rng(0)
     c = rng.normal(size=(7, 2, 2)) + 3 * np.eye(2)
     np.testing.assert_allclose(
-        law.inverse(c) @ c, np.tile(np.eye(2), (7, 1, 1)), atol=1e-12
+        components.inverse(c) @ c, np.tile(np.eye(2), (7, 1, 1)), atol=1e-12
     )
 
 
@@ -102,7 +110,7 @@ def test_sync_errors_ring_sum_to_zero_and_chain_drops_the_last_link():
     rng = np.random.default_rng(1)
     z, z_dot = rng.normal(size=(N, 2)), rng.normal(size=(N, 2))
     for topology in ("ring", "chain"):
-        links = law.ring_links(N, topology)
+        links = graphs.ring_links(N, topology)
         eps, s, _ = law.sync_errors(
             z,
             z_dot,
@@ -125,7 +133,7 @@ def test_sync_errors_ring_sum_to_zero_and_chain_drops_the_last_link():
 
 def test_neighbor_graph_rejects_unknown_topology():
     with pytest.raises(ValueError, match=r"controller.topology.*'star'"):
-        law.neighbor_graph(3, "star")
+        graphs.neighbor_graph(3, "star")
 
 
 def _deviated_control(formation, t, w):
@@ -146,15 +154,15 @@ def test_u_dot_is_the_exact_derivative_of_u(coupling):
     d_a = _deviation(t)[2]
     plus, ref_p = _deviated_control(formation, t + h, w + h * terms.integral_rate)
     minus, ref_m = _deviated_control(formation, t - h, w - h * terms.integral_rate)
-    r_plus = law.matvec(ref_p.c, plus.rho)
-    r_minus = law.matvec(ref_m.c, minus.rho)
+    r_plus = components.matvec(ref_p.c, plus.rho)
+    r_minus = components.matvec(ref_m.c, minus.rho)
     r_dot = (r_plus - r_minus) / (2 * h)
-    expected = law.matvec(law.inverse(ref.c), r_dot) + ref.a_desired + d_a
+    expected = components.matvec(components.inverse(ref.c), r_dot) + ref.a_desired + d_a
     # force = M acceleration + K_r rho + c^T K_eps s (eq. 12).
     feedforward = (
         terms.force
         - 120.0 * terms.rho
-        - 10.0 * law.transpose_matvec(ref.c, terms.integral_rate)
+        - 10.0 * components.transpose_matvec(ref.c, terms.integral_rate)
     )
     np.testing.assert_allclose(feedforward, 1.3 * expected, rtol=1e-6, atol=1e-5)
 
@@ -187,7 +195,7 @@ def test_lyapunov_function_decreases_along_the_closed_loop():
         t = k * dt
         terms, _ = _control(formation, t, x[:, 0:2], x[:, 2:4], x[:, 4:6], mass=mass)
         values.append(
-            law.lyapunov(
+            stability.lyapunov(
                 rho=terms.rho, mass=mass, eps=terms.sync_error, w=x[:, 4:6], **GAINS
             )
         )
@@ -207,7 +215,7 @@ def test_per_robot_control_matches_the_fleet_and_virtual_robots_are_zero():
     w = 0.05 * rng.normal(size=(N, 2))
     active = np.array([1.0, 1.0, 0.0, 1.0, 1.0])
     fleet, _ = _control(formation, 0.5, q, v, w, active=active, topology="chain")
-    links = law.ring_links(N, "chain")
+    links = graphs.ring_links(N, "chain")
     e, e_dot = r.q_desired - q, r.v_desired - v
     z, z_dot = law.coupled_error(r.c, r.c_dot, e, e_dot)
     for i in (0, 1, 3, 4):
@@ -275,10 +283,10 @@ def test_the_law_on_floats_equals_the_law_on_arrays_bit_for_bit():
     theta, omega = rng.normal(size=N), rng.normal(size=N)
     e_ddot = rng.normal(size=(N, 2))
     heading = dict(inertia=0.3, k_p=25.0, k_v=10.0, deadband=0.001)
-    torques = law.heading_law(
+    torques = steering.heading_law(
         e=e, e_dot=e_dot, e_ddot=e_ddot, theta=theta, omega=omega, **heading
     )
-    toward = law.velocity_heading_law(
+    toward = steering.velocity_heading_law(
         velocity=fleet.velocity,
         velocity_rate=fleet.velocity_rate,
         theta=theta,
@@ -287,11 +295,11 @@ def test_the_law_on_floats_equals_the_law_on_arrays_bit_for_bit():
     )
     for i in range(N):
         x = float(theta[i]), float(omega[i])
-        one = law.heading_terms(
+        one = steering.heading_terms(
             _floats(e[i]), _floats(e_dot[i]), _floats(e_ddot[i]), *x, **heading
         )
         assert isinstance(one, float) and one == torques[i]
-        one = law.velocity_heading_terms(
+        one = steering.velocity_heading_terms(
             _floats(fleet.velocity[i]), _floats(fleet.velocity_rate[i]), *x, **heading
         )
         assert isinstance(one, float) and one == toward[i]
@@ -315,7 +323,7 @@ def test_non_synchronous_baseline_ignores_the_neighbours():
             w=np.zeros((N, 2)),
             mass_estimate=np.ones((N, 2)),
             active=np.ones(N),
-            graph=law.neighbor_graph(N, "ring"),
+            graph=graphs.neighbor_graph(N, "ring"),
             K_r=120.0,
             adaptation_gain=0.0,
             **gains,
@@ -355,7 +363,7 @@ def test_heading_law_matches_atan2_derivatives():
     td_dot = (theta_d(t + h) - theta_d(t - h)) / (2 * h)
     td_ddot = (theta_d(t + h) - 2 * theta_d(t) + theta_d(t - h)) / h**2
     theta, omega = 0.2, -0.4
-    torque = law.heading_law(
+    torque = steering.heading_law(
         e=e,
         e_dot=e_dot,
         e_ddot=e_ddot,
@@ -371,7 +379,7 @@ def test_heading_law_matches_atan2_derivatives():
 
 
 def test_heading_dead_band_only_damps():
-    torque = law.heading_law(
+    torque = steering.heading_law(
         e=np.array([1e-5, -2e-5]),
         e_dot=np.array([3.0, 1.0]),
         e_ddot=np.array([5.0, 5.0]),
@@ -383,7 +391,7 @@ def test_heading_dead_band_only_damps():
         deadband=1e-3,
     )
     assert torque == pytest.approx(-2.0 * 4.0 * 0.5)
-    just_outside = law.heading_law(
+    just_outside = steering.heading_law(
         e=np.array([1e-3, 0.0]),
         e_dot=np.zeros(2),
         e_ddot=np.zeros(2),
@@ -401,7 +409,7 @@ def test_velocity_heading_law_turns_along_the_reference_velocity():
     common = dict(inertia=2.0, k_p=10.0, k_v=4.0, deadband=1e-3)
     # v along +y, turning at v x v' / |v|^2 = (0 * 0 - 3 * (-1.5)) / 9 =
     # 0.5 rad/s; the robot faces +x at rest.
-    torque = law.velocity_heading_law(
+    torque = steering.velocity_heading_law(
         velocity=np.array([0.0, 3.0]),
         velocity_rate=np.array([-1.5, 0.0]),
         theta=0.0,
@@ -410,7 +418,7 @@ def test_velocity_heading_law_turns_along_the_reference_velocity():
     )
     assert torque == pytest.approx(2.0 * (4.0 * 0.5 + 10.0 * np.pi / 2))
     # The shortest way round: v at -170 deg from a heading of 170 deg.
-    torque = law.velocity_heading_law(
+    torque = steering.velocity_heading_law(
         velocity=np.array([np.cos(-np.radians(170)), np.sin(-np.radians(170))]),
         velocity_rate=np.zeros(2),
         theta=np.radians(170),
@@ -419,7 +427,7 @@ def test_velocity_heading_law_turns_along_the_reference_velocity():
     )
     assert torque == pytest.approx(2.0 * 10.0 * np.radians(20))
     # Inside the dead band the heading is held: the torque only damps.
-    torque = law.velocity_heading_law(
+    torque = steering.velocity_heading_law(
         velocity=np.array([9e-4, 0.0]),
         velocity_rate=np.array([0.0, 5.0]),
         theta=1.0,
@@ -460,7 +468,7 @@ def test_no_slip_force_keeps_the_speed_and_removes_the_sideways_velocity():
     drive = rng.normal(size=4)  # the wheels' force along the heading, N
     h = np.stack([np.cos(theta), np.sin(theta)], -1)
     h_perp = np.stack([-h[:, 1], h[:, 0]], -1)
-    reaction = law.no_slip_force(mass, theta, velocity, omega, settling_rate=7.0)
+    reaction = drives.no_slip_force(mass, theta, velocity, omega, settling_rate=7.0)
     acceleration = (drive[:, None] * h + reaction) / mass[:, None]
     # d/dt (q' . h) = q'' . h + q' . (omega h_perp), likewise for h_perp.
     v_dot = np.sum(acceleration * h, -1) + omega * np.sum(velocity * h_perp, -1)
@@ -470,7 +478,7 @@ def test_no_slip_force_keeps_the_speed_and_removes_the_sideways_velocity():
     # Rolling along the heading, the reaction is the centripetal force.
     along = 1.5 * h
     np.testing.assert_allclose(
-        law.no_slip_force(mass, theta, along, omega),
+        drives.no_slip_force(mass, theta, along, omega),
         (mass * omega * 1.5)[:, None] * h_perp,
         atol=1e-12,
     )
@@ -478,7 +486,7 @@ def test_no_slip_force_keeps_the_speed_and_removes_the_sideways_velocity():
 
 def test_wrap_angle_range():
     x = np.array([-np.pi, np.pi, 3 * np.pi, 0.1, -7.0])
-    w = law.wrap_angle(x)
+    w = components.wrap_angle(x)
     assert np.all(w > -np.pi) and np.all(w <= np.pi)
     np.testing.assert_allclose(np.cos(w), np.cos(x), atol=1e-12)
 
@@ -490,9 +498,9 @@ def test_wheel_map_inverts_the_body_wrench(theta_deg):
     theta = np.radians(theta_deg)
     geometry = dict(wheel_radius=0.0975, half_wheel_base=0.165)
     wanted = np.array([2.0, -1.5])
-    tau = law.wheel_torques(wanted, 0.7, theta, **geometry)
+    tau = drives.wheel_torques(wanted, 0.7, theta, **geometry)
     assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) < 10)
-    force, torque = law.body_wrench(tau, theta, **geometry)
+    force, torque = drives.body_wrench(tau, theta, **geometry)
     assert torque == pytest.approx(0.7)
     # Eq. 47 keeps the x force where |cos| >= |sin|, eq. 48 the y force.
     axis = 0 if abs(np.cos(theta)) >= abs(np.sin(theta)) else 1
@@ -505,7 +513,7 @@ def test_theorem1_margin_closed_forms():
     # Orthonormal curve frame: (c^{-1})' c is skew, the margin is K_r itself.
     r = _formation("curve_frame").reference(0.4)
     np.testing.assert_allclose(
-        law.theorem1_margin(r.c, r.c_dot, 2.0, 5.0), 5.0, atol=1e-12
+        stability.theorem1_margin(r.c, r.c_dot, 2.0, 5.0), 5.0, atol=1e-12
     )
     # Inverse shape: c^{-1} = A diagonal, margin = K_r - m max(A'/A).
     r = _formation("inverse_shape").reference(0.4)
@@ -516,13 +524,13 @@ def test_theorem1_margin_closed_forms():
     )
     expected = 5.0 - 2.0 * np.max(A_dot / A, axis=1)
     np.testing.assert_allclose(
-        law.theorem1_margin(r.c, r.c_dot, 2.0, 5.0), expected, rtol=1e-10
+        stability.theorem1_margin(r.c, r.c_dot, 2.0, 5.0), expected, rtol=1e-10
     )
 
 
 def test_lyapunov_terms():
     eps = np.array([[1.0, 0.0], [0.0, 2.0]])
-    v = law.lyapunov(
+    v = stability.lyapunov(
         rho=np.zeros((2, 2)),
         mass=np.ones((2, 2)),
         eps=eps,
@@ -541,10 +549,10 @@ def test_matvec_and_its_transpose_on_small_and_large_stacks(n):
     rng = np.random.default_rng(n)
     c, x = rng.normal(size=(n, 2, 2)), rng.normal(size=(n, 2))
     np.testing.assert_allclose(
-        law.matvec(c, x), np.einsum("...ij,...j->...i", c, x), rtol=0, atol=1e-15
+        components.matvec(c, x), np.einsum("...ij,...j->...i", c, x), rtol=0, atol=1e-15
     )
     np.testing.assert_allclose(
-        law.transpose_matvec(c, x),
+        components.transpose_matvec(c, x),
         np.einsum("...ji,...j->...i", c, x),
         rtol=0,
         atol=1e-15,
@@ -552,7 +560,7 @@ def test_matvec_and_its_transpose_on_small_and_large_stacks(n):
 
 
 def test_the_smooth_band_edge_joins_damping_to_eq_23():
-    deadband, width = 0.001, law.BAND_EDGE
+    deadband, width = 0.001, steering.BAND_EDGE
     gains = dict(inertia=0.3, k_p=25.0, k_v=10.0, deadband=deadband)
     theta, omega = 0.4, -0.7
     e_dot, e_ddot = (0.3, -0.2), (1.5, 2.0)
@@ -560,7 +568,7 @@ def test_the_smooth_band_edge_joins_damping_to_eq_23():
 
     def torque(r, edge):
         e = (r * np.cos(1.0), r * np.sin(1.0))
-        return law.heading_terms(
+        return steering.heading_terms(
             e, e_dot, e_ddot, theta, omega, band_edge=edge, **gains
         )
 
@@ -578,7 +586,7 @@ def test_the_smooth_band_edge_joins_damping_to_eq_23():
         right = (torque(r0 + h, width) - torque(r0, width)) / h
         assert left == pytest.approx(right, rel=1e-3, abs=1e-3)
     weights = [
-        law._band_edge(r * r, deadband, width) for r in np.linspace(0, 0.006, 61)
+        steering.band_edge(r * r, deadband, width) for r in np.linspace(0, 0.006, 61)
     ]
     assert weights[0] == 0.0 and weights[-1] == 1.0
     assert np.all(np.diff(weights) >= 0.0)
@@ -588,31 +596,39 @@ def test_the_smooth_band_edge_joins_damping_to_eq_23():
 def test_anti_windup_rates(method):
     rng = np.random.default_rng(7)
     n = 6
-    c = law.split_matrix(rng.normal(size=(n, 2, 2)) + 3 * np.eye(2))
-    s = law.split(rng.normal(size=(n, 2)))
-    commanded = law.split(10 * rng.normal(size=(n, 2)))
+    c = components.split_matrix(rng.normal(size=(n, 2, 2)) + 3 * np.eye(2))
+    s = components.split(rng.normal(size=(n, 2)))
+    commanded = components.split(10 * rng.normal(size=(n, 2)))
     gains = dict(method=method, gain=10.0, K_r=120.0, beta=15.0, Lambda=35.0)
     zero = (np.zeros(n), np.zeros(n))
 
     # Nothing clipped, nothing held: the paper's w' = s, to the last bit.
-    rate, held_rate = law.integral_rate_terms(s, commanded, commanded, c, zero, **gains)
-    np.testing.assert_array_equal(law.join(rate), law.join(s))
-    np.testing.assert_array_equal(law.join(held_rate), 0.0)
+    rate, held_rate = saturation.integral_rate_terms(
+        s, commanded, commanded, c, zero, **gains
+    )
+    np.testing.assert_array_equal(components.join(rate), components.join(s))
+    np.testing.assert_array_equal(components.join(held_rate), 0.0)
 
     # Clipped at 4 N; something held back already.
-    applied = law.saturate_terms(commanded, 4.0)
-    held = law.split(0.01 * rng.normal(size=(n, 2)))
-    rate, held_rate = law.integral_rate_terms(s, commanded, applied, c, held, **gains)
-    rate, held_rate = law.join(rate), law.join(held_rate)
+    applied = saturation.saturate_terms(commanded, 4.0)
+    held = components.split(0.01 * rng.normal(size=(n, 2)))
+    rate, held_rate = saturation.integral_rate_terms(
+        s, commanded, applied, c, held, **gains
+    )
+    rate, held_rate = components.join(rate), components.join(held_rate)
     # w + H integrates s: the ring's sum of w + H is conserved.
-    np.testing.assert_allclose(rate + held_rate, law.join(s), atol=1e-15)
-    d = law.join(applied) - law.join(commanded)
+    np.testing.assert_allclose(rate + held_rate, components.join(s), atol=1e-15)
+    d = components.join(applied) - components.join(commanded)
     clipped = np.linalg.norm(d, axis=1) > 0
     assert clipped.any() and not clipped.all()
     # How w' moves the command: K_r Lambda beta c^-1 w'.
-    c_inv = law.inverse(law.join([law.join(c[:2]), law.join(c[2:])]).swapaxes(-1, -2))
+    c_inv = components.inverse(
+        components.join([components.join(c[:2]), components.join(c[2:])]).swapaxes(
+            -1, -2
+        )
+    )
     push = 120.0 * 35.0 * 15.0 * np.einsum("nij,nj->ni", c_inv, rate)
-    release = law.join(s) + 10.0 * law.join(held)
+    release = components.join(s) + 10.0 * components.join(held)
     if method == "conditional":
         stopped = np.all(rate == 0.0, axis=1)
         outward = np.einsum("ni,nij,nj->n", d, c_inv, release) < 0
@@ -621,12 +637,14 @@ def test_anti_windup_rates(method):
         assert np.all(np.einsum("ni,ni->n", d, push)[stopped] == 0.0)
     else:
         # While clipped the w term moves the command by gain d per second.
-        s_push = 120.0 * 35.0 * 15.0 * np.einsum("nij,nj->ni", c_inv, law.join(s))
+        s_push = (
+            120.0 * 35.0 * 15.0 * np.einsum("nij,nj->ni", c_inv, components.join(s))
+        )
         np.testing.assert_allclose((push - s_push)[clipped], 10.0 * d[clipped])
         np.testing.assert_array_equal(rate[~clipped], release[~clipped])
     # One robot on floats gets the fleet's numbers.
     k = int(np.flatnonzero(clipped)[0])
-    one = law.integral_rate_terms(
+    one = saturation.integral_rate_terms(
         *[tuple(float(x[k]) for x in v) for v in (s, commanded, applied, c, held)],
         **gains,
     )
@@ -635,8 +653,8 @@ def test_anti_windup_rates(method):
 
 def test_back_calculation_without_w_in_the_law_changes_nothing():
     s, commanded = (1.0, -2.0), (30.0, 40.0)
-    applied = law.saturate_terms(commanded, 5.0)
-    rate, held_rate = law.integral_rate_terms(
+    applied = saturation.saturate_terms(commanded, 5.0)
+    rate, held_rate = saturation.integral_rate_terms(
         s,
         commanded,
         applied,
@@ -658,23 +676,32 @@ def test_conditional_returns_nothing_held_while_the_limit_clips():
     # away): while the limit clips, w' is 0 or s, never s + k_a H.
     rng = np.random.default_rng(11)
     n = 8
-    c = law.split_matrix(rng.normal(size=(n, 2, 2)) + 3 * np.eye(2))
-    s = law.split(rng.normal(size=(n, 2)))
-    commanded = law.split(10 * rng.normal(size=(n, 2)))
-    held = law.split(rng.normal(size=(n, 2)))
-    limited = law.saturate_terms(commanded, 8.0)
+    c = components.split_matrix(rng.normal(size=(n, 2, 2)) + 3 * np.eye(2))
+    s = components.split(rng.normal(size=(n, 2)))
+    commanded = components.split(10 * rng.normal(size=(n, 2)))
+    held = components.split(rng.normal(size=(n, 2)))
+    limited = saturation.saturate_terms(commanded, 8.0)
     # A filter's change on top: d is the clip and the filter's change.
     applied = tuple(limited[k] + 0.5 * rng.normal(size=n) for k in (0, 1))
     gains = dict(method="conditional", gain=10.0, K_r=120.0, beta=15.0, Lambda=35.0)
-    rate, held_rate = law.integral_rate_terms(
+    rate, held_rate = saturation.integral_rate_terms(
         s, commanded, applied, c, held, limited=limited, **gains
     )
-    rate, held_rate, s_ = law.join(rate), law.join(held_rate), law.join(s)
+    rate, held_rate, s_ = (
+        components.join(rate),
+        components.join(held_rate),
+        components.join(s),
+    )
     np.testing.assert_allclose(rate + held_rate, s_, atol=1e-15)
-    saturated = np.linalg.norm(law.join(limited) - law.join(commanded), axis=1) > 0
+    saturated = (
+        np.linalg.norm(components.join(limited) - components.join(commanded), axis=1)
+        > 0
+    )
     assert saturated.any() and not saturated.all()
     stopped = np.all(rate == 0.0, axis=1)
     np.testing.assert_array_equal(rate[saturated & ~stopped], s_[saturated & ~stopped])
     # Where the limit does not clip, as without ``limited``.
-    free = law.join(law.integral_rate_terms(s, commanded, applied, c, held, **gains)[0])
+    free = components.join(
+        saturation.integral_rate_terms(s, commanded, applied, c, held, **gains)[0]
+    )
     np.testing.assert_array_equal(rate[~saturated], free[~saturated])

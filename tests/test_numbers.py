@@ -8,7 +8,7 @@ import pytest
 from drake_formation import cache, simulate
 from drake_formation.build import build_diagram
 from drake_formation.numbers import NUMBER_FIELDS, structure_key, write_numbers
-from drake_formation.run import RESULT_ARRAYS
+from drake_formation.result import RESULT_ARRAYS
 from drake_formation.scenario import load_scenario
 
 # Four robots of paper_sync, 0.3 s.

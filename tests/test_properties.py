@@ -28,7 +28,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from drake_formation import cli
-from drake_formation.model import law
+from drake_formation.model import graphs, law
 from drake_formation.model.formation import FormationError, SuperellipseFormation
 from drake_formation.model.schedules import PROFILES, Schedule
 from drake_formation.run import check_scenario
@@ -223,7 +223,7 @@ def _control(inputs, gains):
     # A ring whose link from robot i to i+1 is link_next[i].
     inputs = dict(inputs)
     link_next = inputs.pop("link_next")
-    graph = law.neighbor_graph(len(link_next), "ring")._replace(
+    graph = graphs.neighbor_graph(len(link_next), "ring")._replace(
         link=np.stack([np.roll(link_next, 1), link_next], axis=1),
         edge_link=link_next,
     )

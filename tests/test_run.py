@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from drake_formation.analysis import metrics
-from drake_formation.model import law
+from drake_formation.model import graphs, law, saturation
 from drake_formation.model.formation import FormationError, make_formation
-from drake_formation.run import RESULT_ARRAYS, Result, simulate
+from drake_formation.result import RESULT_ARRAYS, Result
+from drake_formation.run import simulate
 from drake_formation.scenario import load_scenario
 from drake_formation.scenario.schema import BUILDS
 from drake_formation.systems import layout
@@ -65,7 +66,7 @@ def test_sampled_command_is_computed_from_the_state_at_each_sample(small_scenari
         w=result.integral,
         mass_estimate=mass,
         active=result.active,
-        graph=law.neighbor_graph(4, "ring"),
+        graph=graphs.neighbor_graph(4, "ring"),
         beta=15.0,
         Lambda=35.0,
         K_eps=10.0,
@@ -93,7 +94,7 @@ def _true_reference_velocity(result):
         c_dot=ref.c_dot,
         w=result.integral,
         active=result.active,
-        graph=law.neighbor_graph(4, "ring"),
+        graph=graphs.neighbor_graph(4, "ring"),
         beta=scenario.controller.beta,
         Lambda=scenario.controller.Lambda,
     )
@@ -417,9 +418,9 @@ def test_actuator_saturation_limits_force_and_torque(small_scenario):
 
 def test_saturation_keeps_the_direction():
     force = np.array([[3.0, 4.0], [0.3, 0.4], [0.0, 0.0]])
-    out = law.saturate(force, np.array([1.0, 1.0, 1.0]))
+    out = saturation.saturate(force, np.array([1.0, 1.0, 1.0]))
     np.testing.assert_allclose(out, [[0.6, 0.8], [0.3, 0.4], [0.0, 0.0]])
-    np.testing.assert_array_equal(law.saturate(force, np.inf), force)
+    np.testing.assert_array_equal(saturation.saturate(force, np.inf), force)
 
 
 def test_results_do_not_depend_on_the_duration():

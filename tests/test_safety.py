@@ -127,7 +127,7 @@ def test_the_crossing_without_and_with_the_filter():
 
 
 def test_the_filter_runs_the_same_in_both_builds():
-    from drake_formation.run import RESULT_ARRAYS
+    from drake_formation.result import RESULT_ARRAYS
 
     fleet = _run("crossing_safe", "duration=1.5", "build=fleet")
     per_robot = _run("crossing_safe", "duration=1.5", "build=per_robot")
@@ -173,7 +173,7 @@ def test_the_report_says_when_the_limits_were_dropped(capsys):
 
 
 def test_results_written_before_the_filter_load_with_zeros(tmp_path):
-    from drake_formation.run import RESULT_ARRAYS, Result
+    from drake_formation.result import RESULT_ARRAYS, Result
 
     result = _run("crossing", "duration=0.1")
     arrays = {k: getattr(result, k) for k in RESULT_ARRAYS}

@@ -10,7 +10,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort
 
-from drake_formation.model import law
+from drake_formation.model import drives, law, steering
 from drake_formation.model.formation import SuperellipseFormation
 from drake_formation.model.schedules import Schedule
 from drake_formation.systems import layout
@@ -25,8 +25,8 @@ from drake_formation.systems.planner import (
 from drake_formation.systems.plant import (
     DifferentialDrivePlant,
     PointMassPlant,
-    WheelTorqueMap,
 )
+from drake_formation.systems.wheels import WheelTorqueMap
 
 # Tolerances: the systems call the same NumPy code as the expected values, so
 # they agree to rounding; closed forms by hand agree to a few ulps of O(10^3).
@@ -330,7 +330,7 @@ def test_differential_drive_plant_derivatives(theta, no_slip):
     plant.get_external_force_input_port().FixValue(context, external)
     force = np.array([np.cos(theta), np.sin(theta)]) * (tau_l + tau_r) / r
     torque = R / r * (tau_l - tau_r)
-    ground = law.no_slip_force(mass, theta, x[3:5], x[5]) if no_slip else 0.0
+    ground = drives.no_slip_force(mass, theta, x[3:5], x[5]) if no_slip else 0.0
     np.testing.assert_allclose(
         plant.EvalTimeDerivatives(context).CopyToVector(),
         np.concatenate(
@@ -392,7 +392,7 @@ def test_wheel_torque_map_input_accessors():
 
 @pytest.mark.parametrize("theta", [0.2, 1.3, -2.9, -1.7])
 def test_wheel_torque_map_matches_the_law_and_inverts_the_plant(theta):
-    """Output = law.wheel_torques; a force along the heading goes through the
+    """Output = drives.wheel_torques; a force along the heading goes through the
     differential-drive plant unchanged (both branches, eqs. 47 and 48)."""
     r, R = 0.0975, 0.165
     wheels = WheelTorqueMap(wheel_radius=r, half_wheel_base=R)
@@ -406,7 +406,7 @@ def test_wheel_torque_map_matches_the_law_and_inverts_the_plant(theta):
     out = wheels.get_wheel_torques_output_port().Eval(context)
     np.testing.assert_allclose(
         out,
-        law.wheel_torques(force, torque, theta, wheel_radius=r, half_wheel_base=R),
+        drives.wheel_torques(force, torque, theta, wheel_radius=r, half_wheel_base=R),
         atol=ATOL,
     )
     plant = _diff_drive()
@@ -749,7 +749,7 @@ def _heading_context(system, x, ref, force, mass):
 
 
 def _expected_heading(x, ref, acceleration):
-    return ref[layout.ACTUATOR_GAIN] * law.heading_law(
+    return ref[layout.ACTUATOR_GAIN] * steering.heading_law(
         e=ref[layout.Q_DESIRED] - x[layout.POSITION],
         e_dot=ref[layout.V_DESIRED] - x[layout.VELOCITY],
         e_ddot=ref[layout.A_DESIRED] - np.asarray(acceleration),
@@ -871,7 +871,7 @@ def test_heading_controller_velocity_target_faces_the_reference_velocity(mode):
     )
     context = _heading_context(heading, x, refs[1], [1.0, 2.0], [1.0, 1.0])
     heading.get_reference_velocity_input_port().FixValue(context, velocity)
-    expected = law.velocity_heading_law(
+    expected = steering.velocity_heading_law(
         velocity=velocity[0:2],
         velocity_rate=velocity[2:4],
         theta=x[layout.HEADING],

@@ -1,4 +1,4 @@
-"""Pure functions of simulated runs (:class:`~drake_formation.run.Result`).
+"""Pure functions of simulated runs (:class:`~drake_formation.result.Result`).
 
 - :mod:`~drake_formation.analysis.metrics`: error norms, peaks, RMS values,
   settling times, minimum distances, a Monte Carlo sample's figures.

@@ -8,7 +8,7 @@ saved run (``Result.load``) gives the same values as a fresh one.
 import numpy as np
 
 from drake_formation.analysis.metrics import error_norms, scenario_of
-from drake_formation.model import law
+from drake_formation.model import components, drives
 
 
 def heading_errors(result) -> np.ndarray:
@@ -17,7 +17,7 @@ def heading_errors(result) -> np.ndarray:
 
     theta^d is atan2(e_y, e_x), toward the desired position (eq. 23), or
     with ``controller.heading_target: velocity`` the direction of the
-    reference velocity c^{-1} u (eq. 10, ``law.velocity_heading_law``). 0
+    reference velocity c^{-1} u (eq. 10, ``steering.velocity_heading_law``). 0
     inside the controller's dead band (m for e, m/s for c^{-1} u), where the
     desired heading is the actual one; NaN for abandoned robots."""
     ctrl = scenario_of(result).controller
@@ -26,7 +26,9 @@ def heading_errors(result) -> np.ndarray:
         deadband = ctrl.heading_velocity_deadband
     else:
         toward, deadband = result.position_error, ctrl.heading_deadband
-    error = law.wrap_angle(np.arctan2(toward[..., 1], toward[..., 0]) - result.theta)
+    error = components.wrap_angle(
+        np.arctan2(toward[..., 1], toward[..., 0]) - result.theta
+    )
     error = np.where(error_norms(toward) < deadband, 0.0, error)
     return np.where(result.active > 0, error, np.nan)
 
@@ -35,7 +37,7 @@ def wheel_torques(result) -> np.ndarray:
     """Returns the wheel torques (T, n, 2) [tau_l, tau_r] in N m that give
     the logged applied force (N) and heading torque (N m) (eqs. 47-48)."""
     robots = scenario_of(result).robots
-    return law.wheel_torques(
+    return drives.wheel_torques(
         result.force,
         result.heading_torque,
         result.theta,

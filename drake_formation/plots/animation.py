@@ -13,7 +13,7 @@
 
 Robots have the figures' colours and the desired curve is the figures' one
 (:mod:`drake_formation.plots.common`). Both take a
-:class:`~drake_formation.run.Result` (for a saved run,
+:class:`~drake_formation.result.Result` (for a saved run,
 ``Result.load(path)`` first), write atomically (a temporary file in the same
 folder, renamed) and return the path written; neither prints.
 """
@@ -194,7 +194,7 @@ def animate_html(
     until the next (0: none; also none if the result holds no scenario).
 
     Args:
-        result: a :class:`~drake_formation.run.Result`.
+        result: a :class:`~drake_formation.result.Result`.
         path: the .html file to write (replaced atomically).
         fps: frames per second of simulated time, 1/s.
         max_frames: most frames, >= 2, or None for no limit.
@@ -256,7 +256,7 @@ def animate_gif(
     robots grey with a cross.
 
     Args:
-        result: a :class:`~drake_formation.run.Result`.
+        result: a :class:`~drake_formation.result.Result`.
         path: the .gif file to write (replaced atomically).
         fps: frames per second, 1/s.
         max_frames: most frames, >= 2, or None for no limit.

@@ -11,18 +11,14 @@ import numpy as np
 from pydrake.common.schema import Deterministic, Gaussian, Uniform, UniformDiscrete
 from pydrake.systems.analysis import SimulatorConfig
 
+from drake_formation.model.drives import DRIVES
 from drake_formation.model.events import NEIGHBORS, Abandonment, Fault, LinkDrop
 from drake_formation.model.formation import COUPLINGS
-from drake_formation.model.law import (
-    ANTI_WINDUP,
-    DRIVES,
-    HEADING_TARGETS,
-    MODES,
-    TOPOLOGIES,
-    Graph,
-    neighbor_graph,
-)
+from drake_formation.model.graphs import TOPOLOGIES, Graph, neighbor_graph
+from drake_formation.model.law import MODES
+from drake_formation.model.saturation import ANTI_WINDUP
 from drake_formation.model.schedules import Schedule
+from drake_formation.model.steering import HEADING_TARGETS
 from drake_formation.scenario._common import (
     DISTRIBUTIONS,
     ScenarioError,
@@ -180,7 +176,7 @@ class Controller:
     k_v: float = 10.0
     # What the heading controller turns each robot toward: goal (its desired
     # position, eq. 23) or velocity (the velocity c^{-1} u of eq. 10 that
-    # the synchronous law steers it to; see law.velocity_heading_law).
+    # the synchronous law steers it to; see steering.velocity_heading_law).
     heading_target: str = "goal"
     # Below this position error the desired heading is held, m (goal).
     heading_deadband: float = 0.001
@@ -406,7 +402,7 @@ class Scenario:
         )
 
     def graph(self) -> Graph:
-        """Returns who reads whom: the law.Graph of ``controller.topology``
+        """Returns who reads whom: the graphs.Graph of ``controller.topology``
         (and ``controller.edges``) for ``robots.count`` robots."""
         ctrl, planner, n = self.controller, self.planner, self.robots.count
         repairable = None

@@ -3,7 +3,7 @@ eq. 10) of one robot or, with a ``count``, a whole fleet."""
 
 import numpy as np
 
-from drake_formation.model import law
+from drake_formation.model import steering
 from drake_formation.systems import _common, layout, sensors
 
 # The heading controller's numeric parameter vector, field by field (see
@@ -38,7 +38,7 @@ class _HeadingController(_common.Parameterized):
     With ``target`` "goal" (eq. 23) it turns each robot toward its desired
     position, theta^d = atan2(e_y, e_x); with "velocity" along the velocity
     its synchronous controller steers it to (``reference_velocity``,
-    ``law.velocity_heading_law``), whose dead band is ``velocity_deadband``
+    ``steering.velocity_heading_law``), whose dead band is ``velocity_deadband``
     (m/s); in sampled mode that is the velocity computed at t_{k-1}.
     It outputs tau_theta times the reference's actuator gain. The desired
     heading's second derivative needs e'' = q^d'' - q''; q'' is taken as
@@ -46,7 +46,7 @@ class _HeadingController(_common.Parameterized):
     In ``sampled`` mode the torque is computed at t_k and held; ``force`` is
     then the command held over [t_{k-1}, t_k), the acceleration the robot has
     just before t_k. Below ``deadband`` (m) of position error the desired
-    heading is the actual one (``law.heading_law``).
+    heading is the actual one (``steering.heading_law``).
 
     Args:
         mode, period: as for :class:`SyncController`.
@@ -82,15 +82,15 @@ class _HeadingController(_common.Parameterized):
         noise_size: int = sensors.NOISE_SIZE,
     ):
         _common.check_timing(mode, period)
-        if target not in law.HEADING_TARGETS:
+        if target not in steering.HEADING_TARGETS:
             raise ValueError(
-                f"controller.heading_target must be one of {law.HEADING_TARGETS}, "
+                f"controller.heading_target must be one of {steering.HEADING_TARGETS}, "
                 f"got {target!r}"
             )
         self._target = target
         # A hard switch is harmless at samples; integrated, it makes an
         # error-controlled integrator creep across each crossing.
-        self._band_edge = law.BAND_EDGE if mode == "continuous" else 0.0
+        self._band_edge = steering.BAND_EDGE if mode == "continuous" else 0.0
         self._count = n = count
         # One robot's law runs on floats, a fleet's on (n,) arrays.
         self._as = _common.ops(self._T, one_robot=n == 1)
@@ -177,7 +177,7 @@ class _HeadingController(_common.Parameterized):
         theta, omega = x[layout.HEADING], x[layout.HEADING_RATE]
         if self._target == "velocity":
             v = fields(evaluate(self._velocity_port, context), 4)
-            torque = law.velocity_heading_terms(
+            torque = steering.velocity_heading_terms(
                 (v[0], v[1]),
                 (v[2], v[3]),
                 theta,
@@ -193,7 +193,7 @@ class _HeadingController(_common.Parameterized):
             mass = fields(evaluate(self._mass_port, context), 2)
             divide = self._as.divide
             acceleration = (divide(force[0], mass[0]), divide(force[1], mass[1]))
-            torque = law.heading_terms(
+            torque = steering.heading_terms(
                 *_common.errors(ref, x),
                 _common.acceleration_error(ref, acceleration),
                 theta,

@@ -10,7 +10,8 @@ the user.
 :class:`DifferentialDrivePlant` model one robot or, with array parameters,
 a whole fleet of n robots in one system (the ``fleet`` build); the vectors
 then hold the robots' blocks one after the other (state: n blocks of 6,
-force: n blocks of 2, ...).
+force: n blocks of 2, ...). The differential drive's wheel torque map is
+:class:`drake_formation.systems.wheels.WheelTorqueMap`.
 """
 
 import numpy as np
@@ -23,7 +24,7 @@ from pydrake.systems.primitives import (
     SymbolicVectorSystem,
 )
 
-from drake_formation.model import law
+from drake_formation.model import drives
 from drake_formation.systems import _common
 from drake_formation.systems.layout import (
     DRAW_SIZE,
@@ -498,7 +499,7 @@ class _DifferentialDrivePlant(_Plant):
     ``applied_wrench`` is this drive wrench.
 
     With ``no_slip`` (a real robot's wheels) the ground adds the lateral
-    reaction of ``law.no_slip_force``, so the robot moves along its heading
+    reaction of ``drives.no_slip_force``, so the robot moves along its heading
     (q' = v [cos theta, sin theta], a unicycle). Without it (the default),
     translation obeys the point-mass model of eq. 1 literally, as the paper
     writes it: nothing resists a sideways velocity, so a robot that turns
@@ -568,13 +569,13 @@ class _DifferentialDrivePlant(_Plant):
     def _reaction(self, x, p):
         if not self._no_slip:
             return 0.0
-        return law.no_slip_force(p[0 : self.count], x[:, 2], x[:, 3:5], x[:, 5])
+        return drives.no_slip_force(p[0 : self.count], x[:, 2], x[:, 3:5], x[:, 5])
 
     def get_wheel_torques_input_port(self):
         return self._wheel_port
 
     def _wrench(self, context, x, p):
-        force, torque = law.body_wrench(
+        force, torque = drives.body_wrench(
             self._wheel_port.Eval(context).reshape(-1, 2),
             x[:, 2],
             wheel_radius=p[-2],
@@ -585,98 +586,7 @@ class _DifferentialDrivePlant(_Plant):
 
 # The wheel torque map's numeric parameter vector (see
 # WheelTorqueMap.parameter_slices).
-WHEEL_PARAMETERS = (("wheel_radius", 1), ("half_wheel_base", 1), ("max_force", "n"))
-
-
-class _WheelTorqueMap(_common.Parameterized):
-    """Wheel torques that realize a wanted force and heading torque (eqs. 47-48).
-
-    .. pydrake_system::
-
-        name: WheelTorqueMap
-        input_ports:
-        - force
-        - heading_torque
-        - state
-        output_ports:
-        - wheel_torques
-
-    Uses (47) where |cos theta| >= |sin theta| and (48) elsewhere, and
-    saturates the force along the heading at ``max_force``. Evaluated
-    continuously, as a robot's drive electronics would: held commands are
-    turned into wheel torques through the current heading.
-
-    Args:
-        wheel_radius: r, m. half_wheel_base: R, m.
-        count: how many robots (1 per robot; n for a fleet).
-        max_force: the largest force along the heading, N (one number or one
-            per robot; inf: none).
-
-    Scalar types: double, AutoDiffXd, Expression (a symbolic Expression
-    cannot be evaluated: eqs. 47-48 choose a branch).
-    """
-
-    def _declare(
-        self,
-        *,
-        wheel_radius: float,
-        half_wheel_base: float,
-        count: int = 1,
-        max_force=np.inf,
-    ):
-        self._ops = _common.ops(self._T, one_robot=False)
-        self._declare_parameters(
-            WHEEL_PARAMETERS,
-            count,
-            wheel_radius=wheel_radius,
-            half_wheel_base=half_wheel_base,
-            max_force=max_force,
-        )
-        self._force_port = self.DeclareVectorInputPort("force", 2 * count)
-        self._torque_port = self.DeclareVectorInputPort("heading_torque", count)
-        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE * count)
-        # Explicit prerequisites: Drake would otherwise probe the
-        # feedthrough symbolically, which eqs. 47-48's branch cannot take.
-        self._output_port = self.DeclareVectorOutputPort(
-            "wheel_torques",
-            2 * count,
-            self._calc,
-            prerequisites_of_calc={
-                self.all_input_ports_ticket(),
-                self.all_parameters_ticket(),
-            },
-        )
-
-    def get_force_input_port(self):
-        return self._force_port
-
-    def get_heading_torque_input_port(self):
-        return self._torque_port
-
-    def get_state_input_port(self):
-        return self._state_port
-
-    def get_wheel_torques_output_port(self):
-        return self._output_port
-
-    def _calc(self, context, output):
-        p = self._ops.parameters(context)
-        theta = self._state_port.Eval(context).reshape(-1, STATE_SIZE)[:, 2]
-        output.SetFromVector(
-            law.wheel_torques(
-                self._force_port.Eval(context).reshape(-1, 2),
-                self._torque_port.Eval(context),
-                theta,
-                wheel_radius=p[0],
-                half_wheel_base=p[1],
-                max_force=p[self._slices["max_force"]],
-            ).ravel()
-        )
-
-
 FleetPointMassPlant_ = _common.scalar_template(_FleetPointMassPlant)
 FleetPointMassPlant = FleetPointMassPlant_[None]
 DifferentialDrivePlant_ = _common.scalar_template(_DifferentialDrivePlant)
 DifferentialDrivePlant = DifferentialDrivePlant_[None]
-WheelTorqueMap_ = _common.scalar_template(_WheelTorqueMap)
-WheelTorqueMap = WheelTorqueMap_[None]

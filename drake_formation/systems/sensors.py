@@ -65,7 +65,7 @@ class _MeasurementNoise:
         copies: B copies of the robots side by side (the Monte Carlo batch),
             each with its own stream (``sample_seed`` holds B seeds);
             ``fleet_noise`` holds B n robots, copy after copy.
-        slots: neighbour slots per robot (law.Graph; the ring's 2).
+        slots: neighbour slots per robot (graphs.Graph; the ring's 2).
 
     Its numbers, [seed, position_noise, velocity_noise], are the Context's
     numeric parameter (:meth:`set_numbers`); whether there is noise at all
