@@ -32,7 +32,7 @@ _lock = threading.Lock()
 
 
 def diagram_for(scenario, *, copies: int = 1, log: bool | str = True):
-    """Returns the built diagram (build.FormationDiagram) that serves
+    """Returns the built diagram (closed_loop.ClosedLoopDiagram) that serves
     ``scenario``'s structure with ``copies`` and ``log`` (as
     :func:`build.build_diagram <drake_formation.build.build_diagram>`),
     building it on first use. Its default Context holds the numbers of the

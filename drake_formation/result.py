@@ -5,7 +5,11 @@ import dataclasses
 
 import numpy as np
 
-from drake_formation.build import TELEMETRY_FIELDS, TELEMETRY_SIZE, TELEMETRY_SLICES
+from drake_formation.closed_loop import (
+    TELEMETRY_FIELDS,
+    TELEMETRY_SIZE,
+    TELEMETRY_SLICES,
+)
 from drake_formation.io import atomic_write
 from drake_formation.model import drives, law, stability
 from drake_formation.model.events import Abandonment, fleet_status

@@ -10,13 +10,12 @@ from pydrake.systems.framework import EventStatus
 
 from drake_formation import cache
 from drake_formation.analysis import metrics
-from drake_formation.build import (
+from drake_formation.build import build_diagram
+from drake_formation.closed_loop import (
     HELD_FIELDS,
     TELEMETRY_FIELDS,
     TELEMETRY_SIZE,
     TELEMETRY_SLICES,
-    build_diagram,
-    logger_period,
 )
 from drake_formation.model import law, stability
 from drake_formation.model.events import fleet_status
@@ -25,6 +24,7 @@ from drake_formation.numbers import write_numbers
 from drake_formation.result import BLOCK, Result, analyze, edge_active
 from drake_formation.systems import layout
 from drake_formation.systems.guard import runaway
+from drake_formation.wiring import logger_period
 
 
 def _log_times(duration: float, log_period: float) -> np.ndarray:
@@ -132,7 +132,7 @@ def simulate_batch(
     and ``samples`` their concrete scenarios (``montecarlo.scenario_of_seed``
     of each seed), from which each Result is analyzed. In sampled mode each
     Result equals ``simulate(sample)``: the copies share no signal, and a
-    copy that runs away is frozen (``Formation.guard``) at the sample
+    copy that runs away is frozen (``ClosedLoop.guard``) at the sample
     ``simulate`` would have stopped it (its Result then ends there, with
     ``complete`` False), while the others run on unchanged. In continuous
     mode the copies share the integrator's steps, so a Result equals
@@ -275,7 +275,7 @@ def _result(scenario, t, data, stop_reason, detected, record=True) -> Result:
 
 
 def _run(scenario, built, context, *, progress=None, realtime_rate=0.0, read=None):
-    """Simulates ``built`` (a FormationDiagram of ``scenario``, B copies)
+    """Simulates ``built`` (a ClosedLoopDiagram of ``scenario``, B copies)
     from its root ``context`` over the scenario; returns (the log times,
     what ``read`` takes from the log (default: per copy its logged
     telemetry (T_b, n, TELEMETRY_SIZE), see :func:`_copies_telemetry`),
@@ -458,7 +458,7 @@ class _Watch:
     when in ``stop_reasons`` and ``stop_times`` (one per copy; "" and None
     while it runs). The run stops once every copy has stopped.
 
-    With a batch's guard (``Formation.guard``), a step that ends at one of
+    With a batch's guard (``ClosedLoop.guard``), a step that ends at one of
     the guard's check times is left to the guard, which makes the same test
     on the same state at the start of the next step (the monitor tested
     4,000 robots there too, 4 % of a batch's time, measured): a copy it

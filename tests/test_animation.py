@@ -2,6 +2,7 @@ import base64
 import dataclasses
 import os
 import re
+import time
 
 import numpy as np
 import pytest
@@ -32,6 +33,16 @@ def abandoned():
 
 def _threads() -> int:
     return len(os.listdir("/proc/self/task"))
+
+
+def _threads_settle_at(count: int, timeout: float = 5.0) -> int:
+    """This process's thread count once it is ``count`` again, or after
+    ``timeout`` s: a thread that ends may leave /proc/self/task a moment
+    after it was joined (a full suite saw one more, once in four runs)."""
+    deadline = time.monotonic() + timeout
+    while _threads() != count and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return _threads()
 
 
 def _meshcat_commands(html: str) -> list[bytes]:
@@ -109,7 +120,7 @@ def test_html_is_a_self_contained_recording(result, tmp_path):
     path = animation.animate_html(result, tmp_path / "run.html", fps=30.0)
     assert path == tmp_path / "run.html"
     assert os.listdir(tmp_path) == ["run.html"]  # no temporary file left behind
-    assert _threads() == threads  # the Meshcat server thread is gone
+    assert _threads_settle_at(threads) == threads  # the Meshcat server thread is gone
     html = path.read_text(encoding="utf-8")
     assert 1e6 < path.stat().st_size < 4e6
     assert "<title>drake-formation: 4 robots, 0.5 s</title>" in html
@@ -151,7 +162,7 @@ def test_html_error_leaves_no_thread_or_file(result, tmp_path, monkeypatch):
     monkeypatch.setattr(animation, "_record", fail)
     with pytest.raises(RuntimeError, match="recording failed"):
         animation.animate_html(result, tmp_path / "run.html")
-    assert _threads() == threads
+    assert _threads_settle_at(threads) == threads
     assert os.listdir(tmp_path) == []
 
 

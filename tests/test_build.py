@@ -9,11 +9,8 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from drake_formation.build import (
-    ROBOT_INPUTS,
-    TELEMETRY_SIZE,
-    build_diagram,
-)
+from drake_formation.build import ROBOT_INPUTS, build_diagram
+from drake_formation.closed_loop import TELEMETRY_SIZE
 from drake_formation.model import graphs, law
 from drake_formation.model.formation import make_formation
 from drake_formation.scenario import load_scenario

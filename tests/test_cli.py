@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from drake_formation import __version__, cli
+from drake_formation.cli import parser as parser_module
 
 SMALL = ["--set", "robots.count=4", "--set", "robots.mass=1.0", "--set", "duration=0.2"]
 
@@ -140,7 +141,7 @@ def test_list_a_file_prints_a_bare_name_without_description(capsys, two):
 
 
 def test_every_command_has_a_function():
-    parser = cli._parser()
+    parser = parser_module.make_parser()
     (commands,) = [
         a for a in parser._actions if isinstance(a, argparse._SubParsersAction)
     ]

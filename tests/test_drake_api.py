@@ -9,7 +9,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from drake_formation import add_formation, build_diagram, simulate
-from drake_formation.build import Formation, FormationDiagram
+from drake_formation.closed_loop import ClosedLoop, ClosedLoopDiagram
 from drake_formation.numbers import initial_state
 from drake_formation.run import _log_times
 from drake_formation.systems import layout
@@ -133,7 +133,7 @@ def test_set_initial_state_moves_the_robots_as_the_scenario_would(small_scenario
 
 def _with_external_force(scenario, force_of):
     """Simulates ``scenario`` in a user's DiagramBuilder, robot i pushed by
-    the constant ``force_of(i)`` (N); returns the Formation and the root
+    the constant ``force_of(i)`` (N); returns the ClosedLoop and the root
     Context at the end."""
     builder = DiagramBuilder()
     formation = add_formation(builder, scenario)
@@ -160,8 +160,8 @@ def test_add_formation_with_no_external_force_is_build_diagram(small_scenario, b
         formation.logger.FindLog(context).data(),
         built.logger.FindLog(simulator.get_context()).data(),
     )
-    assert isinstance(formation, Formation)
-    assert not isinstance(formation, FormationDiagram)
+    assert isinstance(formation, ClosedLoop)
+    assert not isinstance(formation, ClosedLoopDiagram)
 
 
 @pytest.mark.parametrize("build", ["per_robot", "fleet"])

@@ -14,7 +14,8 @@ from pathlib import Path
 import pytest
 from pydrake.systems.primitives import ConstantVectorSource
 
-from drake_formation import cli, drawings
+from drake_formation import cli, drawings, ring_drawing
+from drake_formation.build import build_diagram
 from drake_formation.scenario import (
     PER_ROBOT_FIELDS,
     Scenario,
@@ -247,7 +248,7 @@ def test_overview_folds_delays_and_lists_the_planners_inputs():
     # the ring.
     assert not [e for e in _edges(dot) if e[1] == "planner"]
     per_robot = dataclasses.replace(scenario, build="per_robot")
-    wires = drawings.wires(drawings.build_diagram(per_robot).diagram)
+    wires = ring_drawing.wires(build_diagram(per_robot).diagram)
     state = [w for w in wires if w.input == "neighbor_state_next"]
     assert [(w.source, w.output, w.delayed) for w in state[:2]] == [
         ("robot_1", "state", True),

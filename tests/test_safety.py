@@ -156,7 +156,7 @@ def test_without_a_radius_there_is_no_filter():
 
 
 def test_the_report_says_when_the_limits_were_dropped(capsys):
-    from drake_formation import cli
+    from drake_formation.cli import commands
 
     class Run:
         t = np.arange(5) * 0.1
@@ -165,7 +165,7 @@ def test_the_report_says_when_the_limits_were_dropped(capsys):
         safety_correction = np.zeros((5, 2, 2))
         safety_status = np.array([0, 1, 2, 2, 0])
 
-    cli._safety_report(Run(), 0.5)
+    commands.safety_report(Run(), 0.5)
     out, err = capsys.readouterr()
     assert "changed the commands for 0.3 s" in out
     assert "closer than safety.min_distance = 0.5 m for 0 s" in out

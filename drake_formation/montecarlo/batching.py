@@ -183,7 +183,7 @@ def choose_batch(study: Study, pending: int, workers: int) -> int:
     keeps one batch's memory (BATCH_BYTES per robot and logged sample)
     within MEMORY_FRACTION of this machine's memory per worker; 1 when the
     scenario cannot be batched (:func:`batch_problem`)."""
-    from drake_formation.build import logger_period
+    from drake_formation.wiring import logger_period
 
     scenario = load_scenario(data=study.scenario, overrides=[f"build={study.build}"])
     if batch_problem(scenario):
@@ -215,7 +215,7 @@ SERIAL_BREAK_EVEN = 6.0  # s
 def serial_estimate(study: Study, pending: int, batch: int) -> float:
     """Returns the estimated compute time (s) of ``pending`` runs of
     ``study`` in this process, in batches of ``batch``."""
-    from drake_formation.build import logger_period
+    from drake_formation.wiring import logger_period
 
     scenario = load_scenario(data=study.scenario, overrides=[f"build={study.build}"])
     steps = scenario.duration / logger_period(scenario.controller, scenario.log_period)

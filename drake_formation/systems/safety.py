@@ -48,7 +48,7 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
     limits relaxed). Double only (a QP per sample).
 
     ``min_distance``, ``gain`` (as ``safety_gain``) and ``max_force`` are
-    Context parameters (``SAFETY_PARAMETERS``; ``FormationDiagram
+    Context parameters (``SAFETY_PARAMETERS``; ``ClosedLoopDiagram
     .set_parameter`` sets ``max_force`` here and in the controllers alike).
 
     Args:

@@ -1,0 +1,253 @@
+"""The closed loop's handle (:class:`ClosedLoop`): its systems and ports in
+a DiagramBuilder, what its Contexts hold (parameters by name, the robots'
+start) and how its log reads (the telemetry's fields, TELEMETRY_FIELDS);
+:class:`ClosedLoopDiagram` is the same with its built Diagram.
+"""
+
+import dataclasses
+
+import numpy as np
+from pydrake.systems.framework import Diagram
+from pydrake.systems.primitives import VectorLogSink
+
+from drake_formation.numbers import at_rest
+from drake_formation.scenario import GAIN_DRAWS
+from drake_formation.systems import layout
+from drake_formation.systems.guard import BatchGuard
+from drake_formation.systems.planner import FormationPlanner
+from drake_formation.systems.safety import SafetyFilter
+from drake_formation.systems.uncertainty import UncertaintySource
+
+# What each robot's ``telemetry`` output carries, in order, with sizes.
+TELEMETRY_FIELDS = (
+    ("state", layout.STATE_SIZE),
+    # The sync controller's command (times the actuator gain, saturated).
+    ("force_command", 2),
+    ("heading_torque_command", 1),  # the heading controller's
+    ("integral", 2),
+    ("mass_estimate", 2),
+    # The sync controller's c^-1 u (eq. 10) and its rate, and its eps_i
+    # (eq. 7), from its own readings.
+    ("reference_velocity", 4),
+    ("measured_sync_error", 2),
+)
+
+
+# Fields held between samples in sampled mode (see run.simulate).
+HELD_FIELDS = tuple(name for name, _ in TELEMETRY_FIELDS if name != "state")
+
+
+TELEMETRY_SIZE = sum(size for _, size in TELEMETRY_FIELDS)
+
+
+def _slices(fields):
+    out, start = {}, 0
+    for name, size in fields:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+TELEMETRY_SLICES = _slices(TELEMETRY_FIELDS)
+
+
+@dataclasses.dataclass
+class ClosedLoop:
+    """The closed loop's systems in a DiagramBuilder, and its ports.
+
+    ``robots`` holds the per-robot sub-Diagrams (empty in the fleet build);
+    ``plants`` one plant per robot, or the one fleet plant; ``build`` says
+    which. The port lists are per robot in the per-robot build and hold one
+    port for all robots (robot after robot) in the fleet build:
+
+    - ``state_outputs``: [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s),
+      6 per robot;
+    - ``external_force_inputs``: a force on the robot besides its drive's
+      (N), 2 per robot; each must be connected (or fixed) before the
+      Diagram is simulated;
+    - ``telemetry_outputs``: TELEMETRY_FIELDS; per robot in the per-robot
+      build, field after field (each for all robots) in the fleet build:
+      read them with :meth:`telemetry_field`.
+
+    ``delays`` holds the network's NetworkDelay systems, of states
+    (``"state"``) and of references (``"reference"``), one per robot or one
+    (none without a delay). ``numbered`` holds the systems whose numbers
+    ``numbers.write_numbers`` writes (the planner and the delays aside),
+    each with the robots it serves: [(system, robot index (one robot's
+    system) or [robot indices] (a block's))].
+    ``controllers`` holds the systems whose Context parameters are the law's
+    knobs (sync and heading controllers, wheel torque maps), each with the
+    robots it serves: [(system, [robot indices])]; see
+    :meth:`set_parameter`. ``uncertainty`` is the UncertaintySource of a
+    scenario with an ``uncertainty`` section or of a batch (None without
+    either): see :meth:`sample`. ``copies`` is the batch's B (1: no batch;
+    ``count`` is then B n robots, copy after copy). ``logged`` says what
+    ``logger`` logs: ``"telemetry"``, ``"state"`` (the fleet's state
+    vector alone), ``"positions"`` (the fleet's positions alone, [x, y]
+    robot after robot: what a Monte Carlo batch measures) or ``""`` (no
+    logger). ``safety`` is the
+    SafetyFilter between the synchronous controllers and the plants (with
+    ``safety.min_distance`` > 0), whose ``safety_telemetry`` the
+    ``safety_logger`` logs.
+    """
+
+    planner: FormationPlanner
+    robots: list
+    plants: list
+    logger: VectorLogSink | None
+    build: str
+    count: int
+    state_outputs: list
+    external_force_inputs: list
+    telemetry_outputs: list
+    delays: dict
+    controllers: list
+    uncertainty: UncertaintySource | None
+    copies: int
+    logged: str
+    # The collision-safety filter and its logger (None without
+    # safety.min_distance).
+    safety: SafetyFilter | None = None
+    safety_logger: VectorLogSink | None = None
+    # A batch's BatchGuard, which freezes the copies that diverge (None
+    # without copies).
+    guard: BatchGuard | None = None
+    numbered: list = dataclasses.field(default_factory=list)
+    # The numbers.structure_key of the scenario built.
+    structure: str = ""
+
+    def sample(self, root_context) -> tuple:
+        """Returns (the generator seed, (n, 6) draws, {gain: value}) of the
+        sample that ``root_context`` holds: after ``SetRandomContext``, a
+        draw of the scenario's ``uncertainty`` section (the seed's sample is
+        the Monte Carlo study's ``scenario_of_seed``); in the default
+        Context (None, nominal draws, {}). The draws' columns are the first
+        six of layout's DRAW_SIZE: mass and inertia scales, x, y (m) and
+        heading (deg) offsets, actuator gain; the gains are the drawn ones
+        of ``uncertainty.controller``."""
+        if self.uncertainty is None:
+            raise ValueError(
+                "the scenario has no uncertainty section: nothing is drawn"
+            )
+        seeds, draws = self.uncertainty.sample(root_context)
+        gains = draws[0, layout.DRAWN_GAINS]
+        drawn = {
+            name: float(value)
+            for name, value in zip(GAIN_DRAWS, gains, strict=True)
+            if not np.isnan(value)
+        }
+        return seeds[0], draws[:, : layout.DRAWN_GAINS.start], drawn
+
+    def set_parameter(self, root_context, name: str, value) -> None:
+        """Sets Context parameter ``name`` of every controller that has it
+        (``SYNC_PARAMETERS`` of sync_controller_base.py, ``HEADING_PARAMETERS``,
+        ``WHEEL_PARAMETERS`` of wheels.py, the safety filter's ``SAFETY_PARAMETERS``) to
+        ``value`` (a number, or one per robot) in
+        ``root_context``; raises ValueError for an unknown name. In a random
+        Context a gain that the uncertainty draws is the drawn one, whatever
+        its parameter holds."""
+        found = False
+        for system, robots in self.controllers:
+            slices = system.parameter_slices()
+            if name not in slices:
+                continue
+            found = True
+            part = slices[name]
+            size = part.stop - part.start
+            values = np.broadcast_to(np.asarray(value, dtype=float), (self.count,))
+            picked = values[robots] if size == len(robots) else values[:size]
+            parameters = system.GetMyMutableContextFromRoot(
+                root_context
+            ).get_mutable_numeric_parameter(0)
+            vector = parameters.CopyToVector()
+            vector[part] = picked
+            parameters.SetFromVector(vector)
+        if not found:
+            known = sorted(
+                {n for system, _ in self.controllers for n in system.parameter_slices()}
+            )
+            raise ValueError(f"unknown parameter {name!r}; known: {', '.join(known)}")
+
+    def set_initial_state(self, root_context, positions, headings) -> None:
+        """Puts robots at rest at ``positions`` (n, 2) m and ``headings`` (n,)
+        rad in the diagram's root context (the default Context already holds
+        the scenario's start, :func:`initial_state`)."""
+        x = at_rest(positions, headings)
+        for plant, block in zip(self.plants, self._blocks(x), strict=True):
+            plant.GetMyMutableContextFromRoot(root_context).SetContinuousState(
+                block.ravel()
+            )
+        planner_context = self.planner.GetMyContextFromRoot(root_context)
+        self.set_delayed_start(
+            root_context, x, self.planner.references(0.0, planner_context)
+        )
+
+    def _blocks(self, rows) -> list:
+        """``rows`` (one per robot) as the blocks of the robots' systems:
+        all in the fleet build, one by one in the per-robot build."""
+        return [rows] if self.build == "fleet" else list(rows[:, None])
+
+    def set_delayed_start(self, root_context, x0, references) -> None:
+        """Fills the network's buffers in ``root_context`` as if the robots
+        had been at rest at their start ``x0`` (count, 6) with the
+        planner's ``references`` (count, 20) before t = 0 (the default
+        Context's are the scenario's)."""
+        for kind, rows in (("state", x0), ("reference", references)):
+            delays = self.delays[kind]
+            for delay, block in zip(
+                delays, self._blocks(rows) if delays else [], strict=True
+            ):
+                delay.set_numbers(
+                    delay.GetMyMutableContextFromRoot(root_context),
+                    initial=block,
+                )
+
+    def positions(self, data, rows=slice(None)) -> np.ndarray:
+        """Returns the robots' positions in the logger's samples
+        ``data[rows]`` ((T, width) samples) as (len(rows), n, 2), m, whatever
+        the logger logs (a view of ``data`` for a log of the positions and a
+        slice of rows, else a copy)."""
+        if self.logged != "positions":
+            return self.telemetry_field(data, "state", rows, layout.POSITION)
+        data = np.asarray(data)
+        return data.reshape(len(data), self.count, 2)[rows]
+
+    def telemetry(self, data) -> np.ndarray:
+        """Returns the logger's (T, width) samples as (T, n, TELEMETRY_SIZE)."""
+        return np.concatenate(
+            [self.telemetry_field(data, name) for name, _ in TELEMETRY_FIELDS], axis=2
+        )
+
+    def telemetry_field(
+        self, data, name: str, rows=slice(None), part=slice(None)
+    ) -> np.ndarray:
+        """Returns one TELEMETRY_FIELDS entry of the logger's samples
+        ``data[rows]`` ((T, width) samples) as (len(rows), n, size), or its
+        entries ``part`` alone (a slice of the field's size; a copy of those
+        only)."""
+        data = np.asarray(data)
+        n = self.count
+        if self.logged == "state" and name != "state":
+            raise ValueError(f"the logger logs the state alone, not {name}")
+        if self.logged == "positions":
+            raise ValueError(
+                f"the logger logs the positions alone, not {name}: use positions()"
+            )
+        if self.build != "fleet":
+            field = TELEMETRY_SLICES[name]
+            picked = data.reshape(len(data), n, TELEMETRY_SIZE)[:, :, field]
+            return picked[:, :, part][rows]
+        # The fleet logger holds each field for all robots, field after field.
+        start = TELEMETRY_SLICES[name].start * n
+        size = dict(TELEMETRY_FIELDS)[name]
+        picked = data[:, start : start + size * n].reshape(len(data), n, size)
+        return picked[:, :, part][rows]
+
+
+@dataclasses.dataclass
+class ClosedLoopDiagram(ClosedLoop):
+    """The closed loop built alone (:func:`build_diagram`): its ``diagram``
+    and the handles of :class:`ClosedLoop`, whose external force inputs are
+    fed zeros."""
+
+    diagram: Diagram = dataclasses.field(kw_only=True)
