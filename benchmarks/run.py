@@ -200,6 +200,7 @@ def _simulate_counting(scenario, progress):
     Simulator it made and the time spent in each of PHASES (the module's
     Simulator and those functions are wrapped for the call)."""
     import drake_formation.run as run_module
+    from drake_formation import cache
 
     made, phases = [], {}
     originals = {
@@ -213,11 +214,11 @@ def _simulate_counting(scenario, progress):
         made.append(simulator)
         return simulator
 
-    def timed(name):
+    def timed(name, function):
         def call(*args, **kwargs):
             start = time.perf_counter()
             try:
-                return originals[name](*args, **kwargs)
+                return function(*args, **kwargs)
             finally:
                 phases[name] = phases.get(name, 0.0) + time.perf_counter() - start
 
@@ -226,12 +227,16 @@ def _simulate_counting(scenario, progress):
     run_module.Simulator = recording
     for name in PHASES:
         if name in originals:
-            setattr(run_module, name, timed(name))
+            setattr(run_module, name, timed(name, originals[name]))
+    # simulate builds through the diagram cache (cold in a row's process).
+    diagram_for = cache.diagram_for
+    cache.diagram_for = timed("build_diagram", diagram_for)
     try:
         result = run_module.simulate(scenario, progress=progress)
     finally:
         for name, function in originals.items():
             setattr(run_module, name, function)
+        cache.diagram_for = diagram_for
     integrator = made[-1].get_integrator()
     stats = dict(
         phases=phases,

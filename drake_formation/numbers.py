@@ -144,30 +144,33 @@ def planner_numbers(scenario) -> dict:
     )
 
 
+def _fields(section, **names) -> dict:
+    """{keyword: the section's field of that name}."""
+    return {keyword: getattr(section, name) for keyword, name in names.items()}
+
+
 def _sync(scenario, values: RobotValues, x0) -> dict:
-    ctrl = scenario.controller
+    gains = ("beta", "Lambda", "K_eps", "adaptation_gain", "anti_windup_gain")
     return dict(
-        beta=ctrl.beta,
-        Lambda=ctrl.Lambda,
-        K_eps=ctrl.K_eps,
+        _fields(scenario.controller, **{name: name for name in gains}),
         K_r=values.K_r,
-        adaptation_gain=ctrl.adaptation_gain,
         initial_mass_estimate=values.initial_mass_estimate,
         max_force=values.max_force,
         link_timeout=scenario.network.link_timeout,
-        anti_windup_gain=ctrl.anti_windup_gain,
     )
 
 
 def _heading(scenario, values: RobotValues, x0) -> dict:
-    ctrl = scenario.controller
     return dict(
+        _fields(
+            scenario.controller,
+            k_p="k_p",
+            k_v="k_v",
+            deadband="heading_deadband",
+            velocity_deadband="heading_velocity_deadband",
+        ),
         rotational_inertia=values.inertia_estimate,
         max_torque=values.max_torque,
-        k_p=ctrl.k_p,
-        k_v=ctrl.k_v,
-        deadband=ctrl.heading_deadband,
-        velocity_deadband=ctrl.heading_velocity_deadband,
     )
 
 

@@ -180,8 +180,8 @@ def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None)
     if complete:
         q = data[0].reshape(len(t), len(samples), -1, 2)
         formation = _formation_terms(scenario, t)
-    # A few samples at a time, so that their arrays stay in the cache: a
-    # batch of 100 was measured in 1.5 s at once, 0.9 s ten at a time.
+    # A few samples at a time, so that their arrays stay in the CPU's cache
+    # (faster than all at once; benchmarks/RESULTS.md).
     for start in range(0, len(complete), METRICS_CHUNK):
         part = complete[start : start + METRICS_CHUNK]
         measured = _batch_metrics(
@@ -460,8 +460,8 @@ class _Watch:
 
     With a batch's guard (``ClosedLoop.guard``), a step that ends at one of
     the guard's check times is left to the guard, which makes the same test
-    on the same state at the start of the next step (the monitor tested
-    4,000 robots there too, 4 % of a batch's time, measured): a copy it
+    on the same state at the start of the next step (testing there too
+    cost a batch a few per cent of its time): a copy it
     freezes stops at the time it froze, as the monitor would have stopped
     it, with the same reason (a frozen copy's state stands still). Other
     steps' ends and the run's end (:meth:`finish`) are tested here."""

@@ -14,3 +14,14 @@ def small_scenario():
         )
 
     return make
+
+
+# Modules that build hundreds of diagrams run last: pydrake never frees a
+# Diagram that holds a Python system, and a process holding that many runs
+# every later test slower (a run of tests/test_properties.py's mutated
+# scenarios took 16.5 s alone, 27.5 s after tests/test_numbers.py).
+BUILDS_MANY_DIAGRAMS = ("test_numbers.py",)
+
+
+def pytest_collection_modifyitems(items):
+    items.sort(key=lambda item: item.path.name in BUILDS_MANY_DIAGRAMS)

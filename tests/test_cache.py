@@ -2,8 +2,10 @@
 of runs that does not grow the process."""
 
 import gc
+import importlib.util
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import psutil
@@ -14,16 +16,17 @@ from drake_formation.result import RESULT_ARRAYS, Result
 from drake_formation.scenario import load_scenario
 
 
-def _sweep(k: int) -> list:
-    """The k-th scenario of a sweep over gains, formation radii, masses and
-    a fault's time, all of one structure (paper_sync, 0.12 s)."""
-    return [
-        "duration=0.12",
-        f"controller.beta={15 + 0.5 * k}",
-        f"formation.a={{initial: {2.0 + 0.01 * k}}}",
-        f"robots.mass={1.0 + 0.02 * k}",
-        f"planner.faults=[{{robot: 3, time: {0.01 * (k % 10)}, actuator_gain: 0.5}}]",
-    ]
+def _script(name: str):
+    path = Path(__file__).resolve().parent.parent / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# The k-th scenario of scripts/simulate_loop.py's sweep over gains,
+# formation radii, masses and a fault's time, all of one structure.
+_sweep = _script("simulate_loop").sweep
 
 
 def _same(a: Result, b: Result) -> bool:

@@ -88,10 +88,12 @@ def test_committed_diagrams_are_up_to_date(bundled_files):
     assert {p.stem for p in COMMITTED.glob("*.svg")} == {p[:-4] for p in expected}
 
 
-def test_readme_embeds_every_committed_svg():
-    readme = (REPO / "README.md").read_text(encoding="utf-8")
+def test_the_docs_embed_every_committed_svg():
+    page = (REPO / "docs" / "diagrams.md").read_text(encoding="utf-8")
     for path in sorted(COMMITTED.glob("*.svg")):
-        assert f"](diagrams/{path.name})" in readme, path.name
+        assert f"](../diagrams/{path.name})" in page, path.name
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    assert "](diagrams/paper_sync.svg)" in readme
 
 
 def test_bundled_scenarios_with_the_same_structure_share_their_files(

@@ -10,20 +10,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+REPO = Path(__file__).resolve().parent.parent
+README = REPO / "README.md"
+# The Drake user's guide goes on from the README's Python examples.
+GUIDE = REPO / "docs" / "drake_guide.md"
 
 
-def _python_blocks() -> list[str]:
-    return re.findall(r"```python\n(.*?)```", README.read_text(encoding="utf-8"), re.S)
+def _python_blocks(path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", path.read_text(encoding="utf-8"), re.S)
 
 
 def test_the_python_examples_run_in_order(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    blocks = _python_blocks()
-    assert len(blocks) >= 3
+    assert _python_blocks(README) and len(_python_blocks(GUIDE)) >= 3
     namespace: dict = {}
-    for block in blocks:
-        exec(compile(block, str(README), "exec"), namespace)
+    for path in (README, GUIDE):
+        for block in _python_blocks(path):
+            exec(compile(block, str(path), "exec"), namespace)
     assert (tmp_path / "run.npz").exists()
     # What the wind example says of its run.
     offset = namespace["offset"]

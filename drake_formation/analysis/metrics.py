@@ -119,8 +119,8 @@ def _closest_squares(q, active) -> np.ndarray:
 
     # Robots first, (n, B T): robot k against every later robot is then
     # rows minus a row and their smallest a minimum of rows, the same
-    # differences to the last bit as gathers of the pairs, and 3.5x faster
-    # than slices along the robots' axis (measured).
+    # differences to the last bit as gathers of the pairs, and faster than
+    # slices along the robots' axis.
     def rows(a):
         return np.ascontiguousarray(np.moveaxis(a, 2, 0).reshape(n, -1))
 
@@ -226,7 +226,7 @@ def batch_metrics(
         count = np.maximum(np.sum(weight, axis=(1, 2)), 1.0)
         errors = np.asarray(errors)
         # By components: the same sums to the last bit as np.sum over the
-        # axis of 2, 13x faster (measured).
+        # axis of 2, and much faster.
         squares = errors[..., 0] ** 2 + errors[..., 1] ** 2
         norms = np.where(mask, np.sqrt(squares), 0.0)
         columns[f"max_{name}_error"] = np.max(norms, axis=(1, 2))

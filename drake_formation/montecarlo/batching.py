@@ -160,8 +160,6 @@ def run_batch(jobs: list) -> list:
 # 400 not yet weighed against 200), and the memory a batch may take (a
 # fraction of the machine's, per worker).
 MAX_BATCH = 200
-
-
 MEMORY_FRACTION = 0.25
 
 
@@ -207,8 +205,6 @@ def choose_batch(study: Study, pending: int, workers: int) -> int:
 # 5.4-5.6 s serially and 6.2-6.5 s on the cluster, 100 in 6.8-7.2 s and
 # 6.5-8.2 s, 200 in 7.7-8.5 s and 7.2 s; estimated 1.9, 3.8 and 7.7 s).
 COST_PER_ROBOT_STEP = {"batched": 2.4e-6, "single": 40e-6}
-
-
 SERIAL_BREAK_EVEN = 6.0  # s
 
 

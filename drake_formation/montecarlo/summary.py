@@ -167,8 +167,7 @@ def write_summary(
     folder held before it, wall time in s, samples per second or None for a
     run that wrote none, batch size, workers), if given, is recorded under
     "run". With a Dask ``client``, its workers draw the figures side by
-    side (eight took 1.5 to 1.8 s on the local cluster's two workers, 2.0
-    to 2.4 s in this process, measured). They draw with their own
+    side (faster than this process alone). They draw with their own
     matplotlib settings (their matplotlibrc and fonts, not this process's
     rcParams): the same bytes as here for workers of this machine's
     installation that this process has not restyled."""

@@ -31,8 +31,8 @@ import threading
 # first, adapting) anew and unmaps it when freed, and returns the top of its
 # heap to the system past its trim threshold. A batch of 100 samples
 # allocates and frees arrays of 0.1 to 200 MB at every step, noise block and
-# measurement: 250,000 to 300,000 page faults per batch, 10 to 20 % of its
-# time (measured on the 2-core machine; README). Above these thresholds the
+# measurement: hundreds of thousands of page faults per batch, a tenth of
+# its time or more (benchmarks/RESULTS.md). Above these thresholds the
 # freed memory stays in the process for the next array.
 M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
 
@@ -76,10 +76,10 @@ def keep_freed_memory() -> bool:
 
 # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which also
 # fixes glibc's mmap threshold, so every array over 128 kB is mapped and
-# unmapped anew: a batch ran 2x slower (measured). A task runs in a thread,
-# whose glibc heaps grow 64 MiB at a time; with one heap for every thread, as
-# a plain process's main thread has, a warm batch of 100 took 250 page
-# faults, not 68,000 (measured).
+# unmapped anew, and a batch ran much slower. A task runs in a thread, whose
+# glibc heaps grow 64 MiB at a time; with one heap for every thread, as a
+# plain process's main thread has, a warm batch takes a few hundred page
+# faults instead of tens of thousands (benchmarks/RESULTS.md).
 # The rest are Dask's own defaults (one OpenMP, MKL and OpenBLAS thread),
 # named here so that the worker server gets them before Dask is imported.
 WORKER_ENVIRON = {
@@ -102,9 +102,8 @@ def start_worker_server() -> bool:
     """Starts, in the background, the process that the embedded cluster's
     workers are forked from (multiprocessing's forkserver), which imports
     Dask and this package first: a worker then starts in milliseconds, not
-    in the second that a new interpreter's imports took (measured, runs
-    alternated: 200 paired samples of paper_study took 16.5 and 16.8 s wall
-    with spawned workers, 15.6 and 15.7 s with forked ones).
+    in the second that a new interpreter's imports take (the study's
+    figures with either: benchmarks/RESULTS.md).
     Called early, its imports run beside the caller's own work;
     :func:`dask_client` calls it otherwise. Returns whether workers will be
     forked: on Linux, if the server starts (elsewhere, or if it cannot,
@@ -114,8 +113,8 @@ def start_worker_server() -> bool:
     PYTHONHASHSEED: OMP_NUM_THREADS=1, MALLOC_ARENA_MAX=1, ...) and
     Ctrl-C ignored (only this process stops; it shuts the workers down); a
     forkserver that this process started before is reused as it is. It
-    stays until this process exits (110 MiB resident here, measured), so
-    that the next cluster starts as fast."""
+    stays until this process exits (about 100 MiB resident), so that the
+    next cluster starts as fast."""
     import multiprocessing
     from multiprocessing import forkserver
 

@@ -50,9 +50,8 @@ def scalar_template(mixin):
 def _frames_for_modules():
     """Within it, pydrake finds the module of a caller from its frame
     alone. Its templates find it with ``inspect.stack()``, which reads the
-    source of every frame on the stack: instantiating our ten systems for
-    floats took 0.16 s of every process's import so (measured; the module
-    found is the same)."""
+    source of every frame on the stack, a large share of every process's
+    import (benchmarks/RESULTS.md); the module found is the same."""
     original = getattr(cpp_template, "_get_module_from_stack", None)
     if original is None:  # another pydrake: nothing to speed up
         yield
@@ -332,10 +331,10 @@ class Fleet:
     @staticmethod
     def copied_fields(vector, size):
         """Returns :meth:`fields` as a new (size, n) array, each field's
-        entries side by side: NumPy reads a 4,000-robot field 7x faster so
-        than through the view (12 against 1.6 us per product of two
-        reference fields, measured), which pays for the copy where a field
-        is read many times (the synchronous law)."""
+        entries side by side: NumPy reads a large fleet's field several
+        times faster so than through the view (benchmarks/RESULTS.md),
+        which pays for the copy where a field is read many times (the
+        synchronous law)."""
         return np.ascontiguousarray(Fleet.fields(vector, size))
 
     @classmethod
@@ -418,8 +417,8 @@ _QD, _VD, _AD = layout.Q_DESIRED.start, layout.V_DESIRED.start, layout.A_DESIRED
 
 def side_by_side(a, b) -> np.ndarray:
     """Returns [a b], (n, 2 k), of two (n, k) arrays whose rows are
-    contiguous. Float rows are copied as one item each: NumPy copies 4,000
-    rows of 3 floats 1.7x faster so than float by float (measured)."""
+    contiguous. Float rows are copied as one item each, faster than float
+    by float (benchmarks/RESULTS.md)."""
     n, k = a.shape
     if not (a.dtype == b.dtype == float and a.strides[-1] == b.strides[-1] == 8):
         return np.concatenate([a, b], axis=1)

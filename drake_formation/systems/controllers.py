@@ -276,8 +276,8 @@ class _FleetSyncController(_SyncControllerBase):
     def _readings(self, context):
         # The fields copied side by side once per update, the neighbours'
         # gathered from them: the law reads every field many times, and a
-        # batch's synchronous update took half the time so (3.5 s against
-        # 1.7 s per 1,001 updates of 4,000 robots, measured).
+        # batch's synchronous update takes half the time so
+        # (benchmarks/RESULTS.md, "Measurements behind the code").
         fields, evaluate = self._as.copied_fields, self._as.evaluate
         state, reference = layout.STATE_SIZE, layout.REFERENCE_SIZE
         own_state = evaluate(self._state_port, context)

@@ -8,14 +8,16 @@ A robot's ``reference`` (20), from the planner: desired q^d, q^d', q^d''
 once the robot is abandoned and virtual) and ``actuator_gain`` (the factor a
 fault puts on its force and heading torque; 0 once abandoned).
 
-A robot's ``draws`` (13), from the uncertainty source: what a random Context
-drew for it: its true mass and rotational inertia as multiples of the
-scenario's, its initial x and y (m) and heading (deg) offsets, its actuator
-gain, then its controller gains beta, Lambda, K_eps, K_r, k_p, k_v,
-adaptation_gain (the GAIN_DRAWS of drake_formation.scenario; NaN: not
-drawn, the Context parameter holds). The default Context holds
+A robot's ``draws`` (DRAW_SIZE, 13), from the uncertainty source: what a
+random Context drew for it: its true mass and rotational inertia as
+multiples of the scenario's, its initial x and y (m) and heading (deg)
+offsets, its actuator gain, then its controller gains beta, Lambda, K_eps,
+K_r, k_p, k_v, adaptation_gain (the GAIN_DRAWS of drake_formation.scenario;
+NaN: not drawn, the Context parameter holds). The default Context holds
 NOMINAL_DRAWS.
 """
+
+from drake_formation.scenario.draws import GAIN_DRAWS
 
 STATE_SIZE = 6
 POSITION = slice(0, 2)
@@ -35,10 +37,10 @@ ACTUATOR_GAIN = 19
 
 WRENCH_SIZE = 3  # applied force (2, N) and heading torque (1, N m)
 
-DRAW_SIZE = 13
 MASS_SCALE = 0
 INERTIA_SCALE = 1
 INITIAL_OFFSET = slice(2, 5)  # x, y (m), heading (deg)
 DRAWN_GAIN = 5
-DRAWN_GAINS = slice(6, 13)
-NOMINAL_DRAWS = (1.0, 1.0, 0.0, 0.0, 0.0, 1.0) + (float("nan"),) * 7
+DRAWN_GAINS = slice(6, 6 + len(GAIN_DRAWS))
+DRAW_SIZE = DRAWN_GAINS.stop
+NOMINAL_DRAWS = (1.0, 1.0, 0.0, 0.0, 0.0, 1.0) + (float("nan"),) * len(GAIN_DRAWS)

@@ -341,8 +341,8 @@ class _FormationPlanner:
         if self._T is not float:  # pydrake gives other scalars' vectors as copies
             output.SetFromVector(self._fleet.Eval(context).ravel())
             return
-        # Straight into the port: a batch of 4,000 robots' references copied
-        # once per sample, not three times (measured: 137 against 61 us).
+        # Straight into the port: a batch's references copied once per
+        # sample, not three times.
         self._write_fleet(
             context, output.get_mutable_value().reshape(-1, layout.REFERENCE_SIZE)
         )

@@ -448,8 +448,9 @@ class _FleetPointMassPlant(_Plant):
         return self._input_accelerations.Eval(context)
 
     def _calc_accelerations(self, context, value):
-        # By components: NumPy loops over (n, 2) and (n, 3) arrays' short
-        # rows took 300 us per update of 4,000 robots (measured).
+        # By components: NumPy's loops over the short rows of (n, 2) and
+        # (n, 3) arrays cost more than the copies (benchmarks/RESULTS.md,
+        # "Measurements behind the code").
         n, evaluate = self._count, self._ops.evaluate
         p = self._parameters(context)
         force = evaluate(self._force_port, context)

@@ -194,8 +194,8 @@ class _MeasurementNoise:
             if drawn is not None:
                 seeds = [int(s) if s >= 0 else seed for s in drawn.tolist()]
             # The block's array is reused, the copies' draws written into it
-            # and scaled in place: a batch of 100 spent 1.16 s on its noise
-            # with a new array per block, 0.80 s so (measured).
+            # and scaled in place: a new array per block cost a batch a
+            # third more time on its noise (benchmarks/RESULTS.md).
             draws = memo[2]
             if draws is None:
                 draws = np.empty((NOISE_BLOCK, n * copies, self._size))
