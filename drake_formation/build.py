@@ -354,13 +354,6 @@ def _add_per_robot(builder, scenario, *, log: bool) -> ClosedLoop:
         external_force_inputs=[r.GetInputPort("external_force") for r in robots],
         telemetry_outputs=telemetry,
         delays=delays,
-        controllers=[
-            (robot.GetSubsystemByName(name), [i])
-            for i, robot in enumerate(robots)
-            for name in CONTROLLERS
-            if robot.HasSubsystemNamed(name)
-        ]
-        + ([] if filter_ is None else [(filter_, list(range(n)))]),
         uncertainty=uncertainty,
         copies=1,
         logged="telemetry" if log else "",
@@ -531,11 +524,6 @@ def _add_fleet(builder, scenario, *, log: bool | str, copies: int = 1) -> Closed
         external_force_inputs=[plant.get_external_force_input_port()],
         telemetry_outputs=[telemetry],
         delays=delays,
-        controllers=[
-            (system, list(range(count)))
-            for system in (sync, heading, wheels, filter_)
-            if system is not None
-        ],
         uncertainty=uncertainty,
         copies=copies,
         logged=log if log in ("state", "positions") else "telemetry" if log else "",

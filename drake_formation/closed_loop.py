@@ -74,20 +74,19 @@ class ClosedLoop:
     (none without a delay). ``numbered`` holds the systems whose numbers
     ``numbers.write_numbers`` writes (the planner and the delays aside),
     each with the robots it serves: [(system, robot index (one robot's
-    system) or [robot indices] (a block's))].
-    ``controllers`` holds the systems whose Context parameters are the law's
-    knobs (sync and heading controllers, wheel torque maps), each with the
-    robots it serves: [(system, [robot indices])]; see
-    :meth:`set_parameter`. ``uncertainty`` is the UncertaintySource of a
-    scenario with an ``uncertainty`` section or of a batch (None without
-    either): see :meth:`sample`. ``copies`` is the batch's B (1: no batch;
-    ``count`` is then B n robots, copy after copy). ``logged`` says what
-    ``logger`` logs: ``"telemetry"``, ``"state"`` (the fleet's state
-    vector alone), ``"positions"`` (the fleet's positions alone, [x, y]
-    robot after robot: what a Monte Carlo batch measures) or ``""`` (no
-    logger). ``safety`` is the
-    SafetyFilter between the synchronous controllers and the plants (with
-    ``safety.min_distance`` > 0), whose ``safety_telemetry`` the
+    system) or [robot indices] (a block's))]. ``controllers`` are those of
+    them whose Context parameters are the law's knobs (sync and heading
+    controllers, wheel torque maps, the safety filter), each with the robots
+    it serves: [(system, [robot indices])]; see :meth:`set_parameter`.
+    ``uncertainty`` is the UncertaintySource of a scenario with an
+    ``uncertainty`` section or of a batch (None without either): see
+    :meth:`sample`. ``copies`` is the batch's B (1: no batch; ``count`` is
+    then B n robots, copy after copy). ``logged`` says what ``logger`` logs:
+    ``"telemetry"``, ``"state"`` (the fleet's state vector alone),
+    ``"positions"`` (the fleet's positions alone, [x, y] robot after robot:
+    what a Monte Carlo batch measures) or ``""`` (no logger). ``safety`` is
+    the SafetyFilter between the synchronous controllers and the plants
+    (with ``safety.min_distance`` > 0), whose ``safety_telemetry`` the
     ``safety_logger`` logs.
     """
 
@@ -101,7 +100,6 @@ class ClosedLoop:
     external_force_inputs: list
     telemetry_outputs: list
     delays: dict
-    controllers: list
     uncertainty: UncertaintySource | None
     copies: int
     logged: str
@@ -115,6 +113,16 @@ class ClosedLoop:
     numbered: list = dataclasses.field(default_factory=list)
     # The numbers.structure_key of the scenario built.
     structure: str = ""
+
+    @property
+    def controllers(self) -> list:
+        """The numbered systems with named parameters (set_parameter), each
+        with the robots it serves: [(system, [robot indices])]."""
+        return [
+            (system, [robots] if isinstance(robots, int) else list(robots))
+            for system, robots in self.numbered
+            if hasattr(system, "parameter_slices")
+        ]
 
     def sample(self, root_context) -> tuple:
         """Returns (the generator seed, (n, 6) draws, {gain: value}) of the

@@ -226,10 +226,10 @@ SYSTEM_NUMBERS = {
 
 def write_numbers(formation, root_context, scenario) -> None:
     """Writes every number of ``scenario`` into ``root_context``, a Context
-    of the diagram of ``formation`` (build.Formation), which must have been
-    built for a scenario of the same :func:`structure_key`: the planner's
-    plan, each numbered system's parameters and the start of its state,
-    the network's buffers. A run from it equals one from a fresh build of
+    of the diagram of ``formation`` (closed_loop.ClosedLoop), which must
+    have been built for a scenario of the same :func:`structure_key`: the
+    planner's plan, each numbered system's parameters and the start of its
+    state, the network's buffers. A run from it equals one from a fresh build of
     ``scenario``, bit for bit. Raises ValueError for a scenario of another
     structure."""
     key = structure_key(scenario, copies=formation.copies, log=_log(formation))
@@ -246,9 +246,12 @@ def write_numbers(formation, root_context, scenario) -> None:
     copies = formation.copies
     values = RobotValues.of(scenario, copies)
     x0 = np.tile(initial_state(scenario, references), (copies, 1))
+    rows = {}  # a robot's values, for each of its systems
     for system, robots in formation.numbered:
         one = isinstance(robots, int)
-        block = values.row(robots) if one else values
+        if one and robots not in rows:
+            rows[robots] = values.row(robots)
+        block = rows[robots] if one else values
         start = x0[robots] if one else x0
         numbers = SYSTEM_NUMBERS[system.get_name()](scenario, block, start)
         system.set_numbers(system.GetMyMutableContextFromRoot(root_context), **numbers)

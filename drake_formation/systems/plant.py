@@ -80,7 +80,7 @@ class _Plant:
         self,
         mass,
         rotational_inertia,
-        geometry=(),
+        geometry=None,
         initial_state=None,
         drawn=False,
         freezable=False,
@@ -109,8 +109,12 @@ class _Plant:
             },
         )
 
-    def _parameter_vector(self, mass, rotational_inertia, geometry=()):
-        """[masses (n), rotational inertias (n), geometry...], checked."""
+    def _parameter_vector(self, mass, rotational_inertia, geometry=None):
+        """[masses (n), rotational inertias (n), geometry...] (``geometry``:
+        {name: value}), checked."""
+        geometry = geometry or {}
+        for name, value in geometry.items():
+            _positive(name, value)
         mass = _positive("mass", mass)
         inertia = _positive("rotational_inertia", rotational_inertia)
         if mass.shape != inertia.shape or mass.size != self._count:
@@ -118,7 +122,7 @@ class _Plant:
                 f"robots.mass and robots.rotational_inertia have {mass.size} and "
                 f"{inertia.size} entries, expected {self._count} (one per robot)"
             )
-        return np.concatenate([mass, inertia, np.asarray(geometry, float)])
+        return np.concatenate([mass, inertia, np.array(list(geometry.values()))])
 
     def _set_numbers(self, context, mass, rotational_inertia, geometry, initial_state):
         context.get_mutable_numeric_parameter(0).SetFromVector(
@@ -442,7 +446,7 @@ class _FleetPointMassPlant(_Plant):
     def set_numbers(self, context, *, mass, rotational_inertia, initial_state=None):
         """Writes the constructor's numbers (units as there) into ``context``
         (this system's): its parameters and state."""
-        self._set_numbers(context, mass, rotational_inertia, (), initial_state)
+        self._set_numbers(context, mass, rotational_inertia, None, initial_state)
 
     def _state_accelerations(self, context, x):
         return self._input_accelerations.Eval(context)
@@ -527,12 +531,10 @@ class _DifferentialDrivePlant(_Plant):
         drawn: bool = False,
         freezable: bool = False,
     ):
-        _positive("wheel_radius", wheel_radius)
-        _positive("half_wheel_base", half_wheel_base)
         self._declare_plant(
             mass,
             rotational_inertia,
-            (wheel_radius, half_wheel_base),
+            dict(wheel_radius=wheel_radius, half_wheel_base=half_wheel_base),
             initial_state=initial_state,
             drawn=drawn,
             freezable=freezable,
@@ -557,15 +559,8 @@ class _DifferentialDrivePlant(_Plant):
     ) -> None:
         """Writes the constructor's numbers (units as there) into ``context``
         (this system's): its parameters and state."""
-        _positive("wheel_radius", wheel_radius)
-        _positive("half_wheel_base", half_wheel_base)
-        self._set_numbers(
-            context,
-            mass,
-            rotational_inertia,
-            (wheel_radius, half_wheel_base),
-            initial_state,
-        )
+        geometry = dict(wheel_radius=wheel_radius, half_wheel_base=half_wheel_base)
+        self._set_numbers(context, mass, rotational_inertia, geometry, initial_state)
 
     def _reaction(self, x, p):
         if not self._no_slip:

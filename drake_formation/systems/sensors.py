@@ -89,6 +89,7 @@ class _MeasurementNoise:
     ):
         self._count, self._period = count, period
         self._copies = int(copies)
+        self._ops = _common.ops(self._T, one_robot=True)
         self._size = size = noise_size(slots)
         numbers = self._numbers(seed, position_noise, velocity_noise)
         self._default = numbers
@@ -183,7 +184,7 @@ class _MeasurementNoise:
         if context is None:
             numbers = self._default
         else:
-            numbers = _common.as_float(context.get_numeric_parameter(0).CopyToVector())
+            numbers = _common.as_float(self._ops.parameters(context))
             if self._seed_port is not None:
                 drawn = _common.as_float(self._seed_port.Eval(context))
         key = numbers.tobytes() + (b"" if drawn is None else drawn.tobytes())
