@@ -28,7 +28,7 @@ from drake_formation.numbers import (
     structure_key,
 )
 from drake_formation.systems import layout
-from drake_formation.systems.controllers import FleetSyncController, SyncController
+from drake_formation.systems.controllers import SyncController
 from drake_formation.systems.guard import BatchGuard
 from drake_formation.systems.sensors import noise_size
 from drake_formation.wiring import (
@@ -416,8 +416,7 @@ def _add_fleet(builder, scenario, *, log: bool | str, copies: int = 1) -> Closed
     ]
     sync = builder.AddNamedSystem(
         "sync_controller",
-        FleetSyncController(
-            count=count,
+        SyncController(
             graph=graph.tile(copies, n),
             **options,
             drawn_gains=drawn_gains,

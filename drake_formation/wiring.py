@@ -24,11 +24,7 @@ from drake_formation.systems import layout
 from drake_formation.systems.heading_controller import HeadingController
 from drake_formation.systems.network import NetworkDelay
 from drake_formation.systems.planner import FormationPlanner
-from drake_formation.systems.plant import (
-    DifferentialDrivePlant,
-    FleetPointMassPlant,
-    PointMassPlant,
-)
+from drake_formation.systems.plant import DifferentialDrivePlant, PointMassPlant
 from drake_formation.systems.safety import SafetyFilter
 from drake_formation.systems.sensors import MeasurementNoise
 from drake_formation.systems.uncertainty import UncertaintySource
@@ -106,17 +102,10 @@ def add_vehicle(
             plant.get_wheel_torques_input_port(),
         )
     else:
-        # A drawn plant is the Python one: Drake's primitives cannot take
-        # a scale of the mass from an input.
-        if count == 1 and not drawn:
-            plant = builder.AddNamedSystem("plant", PointMassPlant(**numbers("plant")))
-        else:
-            plant = builder.AddNamedSystem(
-                "plant",
-                FleetPointMassPlant(
-                    drawn=drawn, freezable=freezable, **numbers("plant")
-                ),
-            )
+        plant = builder.AddNamedSystem(
+            "plant",
+            PointMassPlant(drawn=drawn, freezable=freezable, **numbers("plant")),
+        )
         if not filtered:
             builder.Connect(sync.get_force_output_port(), plant.get_force_input_port())
         builder.Connect(

@@ -5,24 +5,16 @@ from outside the robot (wind, a push, a tether) added to what its drive
 applies; ``build_diagram`` feeds it zeros, ``add_formation`` leaves it to
 the user.
 
-:class:`PointMassPlant` is one robot, a Diagram of Drake's C++ primitives
-(the double integrator is linear). :class:`FleetPointMassPlant` and
-:class:`DifferentialDrivePlant` model one robot or, with array parameters,
-a whole fleet of n robots in one system (the ``fleet`` build); the vectors
-then hold the robots' blocks one after the other (state: n blocks of 6,
+:class:`PointMassPlant` and :class:`DifferentialDrivePlant` model a block
+of robots in one system: one robot (the per-robot build's ``robot_<i>``),
+the whole fleet (the ``fleet`` build) or a batch's copies of it; the
+vectors hold the robots' blocks one after the other (state: n blocks of 6,
 force: n blocks of 2, ...). The differential drive's wheel torque map is
 :class:`drake_formation.systems.wheels.WheelTorqueMap`.
 """
 
 import numpy as np
-from pydrake.symbolic import MakeVectorVariable
-from pydrake.systems.framework import BasicVector_, Diagram, DiagramBuilder
-from pydrake.systems.primitives import (
-    AffineSystem,
-    ConstantVectorSource,
-    Multiplexer,
-    SymbolicVectorSystem,
-)
+from pydrake.systems.framework import BasicVector_
 
 from drake_formation.model import drives
 from drake_formation.systems import _common
@@ -41,24 +33,6 @@ def _positive(name, value):
     if np.any(bad):
         raise ValueError(f"robots.{name} must be > 0, got {value[bad][0]!r}")
     return value
-
-
-def _inverse_mass(mass, rotational_inertia) -> np.ndarray:
-    """[1/m, 1/I] of one robot, checked (ValueError: not one positive number)."""
-    mass = _one(_positive("mass", mass), "mass")
-    inertia = _one(
-        _positive("rotational_inertia", rotational_inertia), "rotational_inertia"
-    )
-    return np.array([1.0 / mass, 1.0 / inertia])
-
-
-def _one(value, name):
-    if value.size != 1:
-        raise ValueError(
-            f"robots.{name}: PointMassPlant is one robot, got {value.size} values "
-            "(FleetPointMassPlant takes one per robot)"
-        )
-    return float(value[0])
 
 
 class _Plant:
@@ -257,139 +231,13 @@ def _initial_state(value, count):
     return value
 
 
-def _velocity_dynamics():
-    """A SymbolicVectorSystem of one robot's velocity (eq. 1): state [x',
-    y', theta'] (m/s, rad/s; zero by default, at rest), input [tau_qx,
-    tau_qy, tau_theta, f_x, f_y, 1/m, 1/I] (the applied wrench, the
-    external force, the inverse mass and inertia), derivatives [tau_q / m +
-    f / m, tau_theta / I], output the state. Times 1/m, and the external
-    force's part added after, as FleetPointMassPlant rounds them, so that
-    both builds agree to the last bit."""
-    v = MakeVectorVariable(3, "v")
-    u = MakeVectorVariable(WRENCH_SIZE + 4, "u")
-    inverse_mass, inverse_inertia = u[5], u[6]
-    return SymbolicVectorSystem(
-        state=v,
-        input=u,
-        dynamics=[
-            u[0] * inverse_mass + u[3] * inverse_mass,
-            u[1] * inverse_mass + u[4] * inverse_mass,
-            u[2] * inverse_inertia,
-        ],
-        output=v,
-    )
-
-
-class PointMassPlant(Diagram):
-    """One robot driven directly by a planar force and a heading torque (eq. 1).
+class _PointMassPlant(_Plant):
+    """Robots driven directly by a planar force and a heading torque (eq.
+    1), one robot or a block of n in one system.
 
     .. pydrake_system::
 
         name: PointMassPlant
-        input_ports:
-        - force
-        - heading_torque
-        - external_force
-        output_ports:
-        - state
-        - applied_wrench
-
-    ``state`` is [x, y, theta, x', y', theta'] (m, rad, m/s, rad/s);
-    ``applied_wrench`` is [tau_qx, tau_qy, tau_theta] (N, N m) as applied by
-    the robot; ``external_force`` (N) acts besides it.
-    Inside, all Drake's C++ primitives, so that no Python runs when the
-    integrator evaluates it: a ConstantVectorSource ``inverse_mass`` [1/m,
-    1/I], whose value is the Context's parameter (:meth:`set_numbers`);
-    a Multiplexer ``inputs`` of the three inputs and it into the
-    SymbolicVectorSystem ``velocity`` (its state [x', y', theta']), which
-    an AffineSystem ``position`` integrates (its state [x, y, theta]); a
-    Multiplexer ``state`` of both and a Multiplexer ``applied_wrench``. It
-    converts to AutoDiffXd and Expression, and clones, like any Diagram of
-    Drake's primitives, default Context included.
-
-    Args:
-        mass: m_i, kg (M_i = m_i I).
-        rotational_inertia: I_i, kg m^2.
-        initial_state: the default Context's state (6,), at rest (zero
-            velocities); zeros if None.
-    """
-
-    def __init__(self, *, mass: float, rotational_inertia: float, initial_state=None):
-        super().__init__()
-        x0 = _initial_state(initial_state, 1)
-        if np.any(x0[3:6] != 0.0):
-            raise ValueError(
-                "PointMassPlant starts at rest: initial_state's velocities must "
-                f"be 0, got {x0[3:6].tolist()}"
-            )
-        builder = DiagramBuilder()
-        source = builder.AddNamedSystem(
-            "inverse_mass",
-            ConstantVectorSource(_inverse_mass(mass, rotational_inertia)),
-        )
-        inputs = builder.AddNamedSystem("inputs", Multiplexer([2, 1, 2, 2]))
-        # The position first: the Diagram's state is its systems' states in
-        # the order they were added, [x, y, theta, x', y', theta'].
-        position = builder.AddNamedSystem(
-            "position",
-            AffineSystem(
-                np.zeros((3, 3)),
-                np.eye(3),
-                np.zeros(3),
-                np.eye(3),
-                np.zeros((3, 3)),
-                np.zeros(3),
-            ),
-        )
-        position.configure_default_state(x0[0:3])
-        velocity = builder.AddNamedSystem("velocity", _velocity_dynamics())
-        state = builder.AddNamedSystem("state", Multiplexer([3, 3]))
-        wrench = builder.AddNamedSystem("applied_wrench", Multiplexer([2, 1]))
-        builder.Connect(source.get_output_port(), inputs.get_input_port(3))
-        builder.Connect(inputs.get_output_port(0), velocity.get_input_port())
-        builder.Connect(velocity.get_output_port(), position.get_input_port())
-        builder.Connect(position.get_output_port(), state.get_input_port(0))
-        builder.Connect(velocity.get_output_port(), state.get_input_port(1))
-        for k, name in enumerate(("force", "heading_torque", "external_force")):
-            exported = builder.ExportInput(inputs.get_input_port(k), name)
-            if k < 2:
-                builder.ConnectInput(exported, wrench.get_input_port(k))
-        builder.ExportOutput(state.get_output_port(0), "state")
-        builder.ExportOutput(wrench.get_output_port(0), "applied_wrench")
-        builder.BuildInto(self)
-
-    def set_numbers(self, context, *, mass, rotational_inertia, initial_state=None):
-        """Writes the constructor's numbers (units as there) into ``context``
-        (this plant's): the inverse mass and inertia, and the state."""
-        source = self.GetSubsystemByName("inverse_mass")
-        source.get_mutable_source_value(
-            self.GetMutableSubsystemContext(source, context)
-        ).SetFromVector(_inverse_mass(mass, rotational_inertia))
-        context.SetContinuousState(_initial_state(initial_state, 1))
-
-    def get_force_input_port(self):
-        return self.GetInputPort("force")
-
-    def get_heading_torque_input_port(self):
-        return self.GetInputPort("heading_torque")
-
-    def get_external_force_input_port(self):
-        return self.GetInputPort("external_force")
-
-    def get_state_output_port(self):
-        return self.GetOutputPort("state")
-
-    def get_applied_wrench_output_port(self):
-        return self.GetOutputPort("applied_wrench")
-
-
-class _FleetPointMassPlant(_Plant):
-    """Every robot of the ``fleet`` build driven by its planar force and
-    heading torque (eq. 1), in one system.
-
-    .. pydrake_system::
-
-        name: FleetPointMassPlant
         input_ports:
         - force
         - heading_torque
@@ -400,9 +248,11 @@ class _FleetPointMassPlant(_Plant):
         - state
         - applied_wrench
 
-    The vectors hold the robots' blocks one after the other; per robot as
-    :class:`PointMassPlant`. (A LinearSystem of n robots would be dense:
-    36 n^2 entries.) Scalar types: double, AutoDiffXd, Expression.
+    ``state`` is [x, y, theta, x', y', theta'] per robot (m, rad, m/s,
+    rad/s); ``applied_wrench`` is [tau_qx, tau_qy, tau_theta] per robot (N,
+    N m) as applied by the robot; ``external_force`` (N) acts besides it.
+    (A LinearSystem of n robots would be dense: 36 n^2 entries.) Scalar
+    types: double, AutoDiffXd, Expression.
 
     Args:
         mass: m_i, kg; one number, or one per robot.
@@ -460,8 +310,8 @@ class _FleetPointMassPlant(_Plant):
         force = evaluate(self._force_port, context)
         external = evaluate(self._external_port, context)
         # Times 1/m, not / m, and the external force's part added after: the
-        # rounding of PointMassPlant's B matrix, so that both builds agree to
-        # the last bit.
+        # rounding of the C++ plant that the per-robot build once used, kept
+        # so that today's results equal the earlier ones to the last bit.
         inverse_mass = 1.0 / p[0:n]
         out = np.empty((n, 3), dtype=self._ops.dtype)
         for k in (0, 1):
@@ -516,7 +366,7 @@ class _DifferentialDrivePlant(_Plant):
         wheel_radius: r, m. half_wheel_base: R, m (shared by all robots).
         no_slip: whether the wheels hold the robot against sliding sideways.
         initial_state: the default Context's state, (n, 6); zeros if None.
-        drawn, freezable: as for :class:`FleetPointMassPlant`.
+        drawn, freezable: as for :class:`PointMassPlant`.
     """
 
     def _declare(
@@ -582,7 +432,7 @@ class _DifferentialDrivePlant(_Plant):
 
 # The wheel torque map's numeric parameter vector (see
 # WheelTorqueMap.parameter_slices).
-FleetPointMassPlant_ = _common.scalar_template(_FleetPointMassPlant)
-FleetPointMassPlant = FleetPointMassPlant_[None]
+PointMassPlant_ = _common.scalar_template(_PointMassPlant)
+PointMassPlant = PointMassPlant_[None]
 DifferentialDrivePlant_ = _common.scalar_template(_DifferentialDrivePlant)
 DifferentialDrivePlant = DifferentialDrivePlant_[None]

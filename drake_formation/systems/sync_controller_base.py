@@ -1,8 +1,8 @@
-"""What both synchronous controllers share (:class:`_SyncControllerBase`):
-the law's parameters, its timing (sampled or continuous), its state and
-outputs, the network's hold of dropped links and the anti-windup; the
-subclasses in :mod:`drake_formation.systems.controllers` declare the
-inputs."""
+"""The synchronous controller's law, timing and state
+(:class:`_SyncControllerBase`): the law's parameters, its timing (sampled
+or continuous), its state and outputs, the network's hold of dropped links
+and the anti-windup; :class:`drake_formation.systems.controllers.SyncController`
+declares the inputs."""
 
 import numpy as np
 from pydrake.common.value import Value
@@ -96,7 +96,7 @@ def _control(ref, x, neighbors, links, owned, w, mass_estimate, gains, slot_w=No
 
 
 class _SyncControllerBase(_common.Parameterized):
-    """Timing, state and outputs shared by the synchronous controllers.
+    """Timing, state and outputs of the synchronous controller.
 
     ``continuous``: the law is evaluated continuously; the integral w = int s
     and the mass estimate are continuous states integrated by the simulator.
@@ -138,10 +138,8 @@ class _SyncControllerBase(_common.Parameterized):
     array per slot) of graphs.Graph; slot k's readings get noise fields
     4 (k + 1) .. 4 (k + 2) - 1 (sensors.neighbor_slice).
 
-    Subclasses declare the inputs and implement ``_readings``.
+    The subclass declares the inputs and implements ``_readings``.
     """
-
-    _one_robot = False
 
     def _declare_base(
         self,
@@ -172,8 +170,8 @@ class _SyncControllerBase(_common.Parameterized):
             )
         self._anti_windup = anti_windup
         self._count = n = count
-        # One robot's law runs on floats, a fleet's on (n,) arrays.
-        self._as = _common.ops(self._T, self._one_robot)
+        # One robot's law runs on floats, a block's on (n,) arrays.
+        self._as = _common.ops(self._T, one_robot=n == 1)
         links = np.asarray(links, dtype=float).reshape(n, -1)
         self._slots = slots = links.shape[1]
         self._links = [self._as.fields(column, 1)[0] for column in links.T]
