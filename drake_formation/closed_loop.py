@@ -171,10 +171,48 @@ class ClosedLoop:
             vector[part] = picked
             parameters.SetFromVector(vector)
         if not found:
-            known = sorted(
-                {n for system, _ in self.controllers for n in system.parameter_slices()}
+            raise self._unknown(name)
+
+    def parameter_values(self, root_context, name: str) -> np.ndarray:
+        """Returns (count,): Context parameter ``name`` (as
+        :meth:`set_parameter` names them) of each robot, as the controllers
+        compute with it in ``root_context`` (drawn gains in; a robot's first
+        system that has it: set_parameter sets them all alike); NaN for a
+        robot that no system with it serves. Raises ValueError for an
+        unknown name."""
+        out = np.full(self.count, np.nan)
+        found = False
+        for system, robots in self.controllers:
+            if name not in system.parameter_slices():
+                continue
+            context = system.GetMyContextFromRoot(root_context)
+            value = system.parameter_values(context)[name]
+            rows = np.asarray(robots)
+            value = np.broadcast_to(
+                value if value.size == rows.size else value[0], rows.shape
             )
-            raise ValueError(f"unknown parameter {name!r}; known: {', '.join(known)}")
+            unset = np.isnan(out[rows])
+            out[rows[unset]] = value[unset]
+            found = True
+        if not found:
+            raise self._unknown(name)
+        return out
+
+    def _unknown(self, name: str) -> ValueError:
+        known = sorted(
+            {n for system, _ in self.controllers for n in system.parameter_slices()}
+        )
+        return ValueError(f"unknown parameter {name!r}; known: {', '.join(known)}")
+
+    def masses(self, root_context) -> np.ndarray:
+        """Returns (count,): each robot's mass (kg) in ``root_context``, as
+        its plant computes with it (a drawn scale in)."""
+        return np.concatenate(
+            [
+                plant.masses(plant.GetMyContextFromRoot(root_context))
+                for plant in self.plants
+            ]
+        )
 
     def set_initial_state(self, root_context, positions, headings) -> None:
         """Puts robots at rest at ``positions`` (n, 2) m and ``headings`` (n,)

@@ -232,13 +232,7 @@ def write_numbers(formation, root_context, scenario) -> None:
     state, the network's buffers. A run from it equals one from a fresh build of
     ``scenario``, bit for bit. Raises ValueError for a scenario of another
     structure."""
-    key = structure_key(scenario, copies=formation.copies, log=_log(formation))
-    if key != formation.structure:
-        raise ValueError(
-            "write_numbers: the scenario's structure differs from the "
-            "diagram's (robot count, topology, drive, build, mode, features): "
-            "build a diagram for it (cache.diagram_for)"
-        )
+    check_structure(formation, scenario)
     planner = formation.planner
     planner_context = planner.GetMyMutableContextFromRoot(root_context)
     planner.set_numbers(planner_context, **planner_numbers(scenario))
@@ -256,6 +250,18 @@ def write_numbers(formation, root_context, scenario) -> None:
         numbers = SYSTEM_NUMBERS[system.get_name()](scenario, block, start)
         system.set_numbers(system.GetMyMutableContextFromRoot(root_context), **numbers)
     formation.set_delayed_start(root_context, x0, np.tile(references, (copies, 1)))
+
+
+def check_structure(formation, scenario) -> None:
+    """Raises ValueError unless ``scenario`` is of the structure that
+    ``formation`` (closed_loop.ClosedLoop) was built for."""
+    key = structure_key(scenario, copies=formation.copies, log=_log(formation))
+    if key != formation.structure:
+        raise ValueError(
+            "the scenario's structure differs from the diagram's (robot "
+            "count, topology, drive, build, mode, features): build a diagram "
+            "for it (cache.diagram_for)"
+        )
 
 
 def _log(formation):

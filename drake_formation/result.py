@@ -12,8 +12,7 @@ from drake_formation.closed_loop import (
 )
 from drake_formation.io import atomic_write
 from drake_formation.model import drives, law, stability
-from drake_formation.model.events import Abandonment, fleet_status
-from drake_formation.model.formation import make_formation
+from drake_formation.model.events import Abandonment, fleet_status, with_drawn_gain
 from drake_formation.systems import layout
 
 # The arrays a Result holds, with their shapes (T log times, n robots).
@@ -147,24 +146,109 @@ def edge_active(active, graph):
     return first * ((graph.edge_link > 0) | graph.edge_cut)
 
 
-def analyze(scenario, t, telemetry, detected=None, record=True) -> Result:
+@dataclasses.dataclass(frozen=True)
+class RunNumbers:
+    """The numbers a run's analysis reads (:func:`analyze`), as the
+    Context it ran from held them (a drawn value in, a value changed with
+    ``ClosedLoop.set_parameter`` in): the planner's ``plan`` (formation,
+    faults, abandonments) and ``first_fault`` (n,), s, each robot's first
+    fault time less the slack (inf: none); per robot (n,): the plants'
+    ``mass`` (kg), the synchronous controllers' ``beta`` (1/s), ``Lambda``
+    (1/s), ``K_eps`` (N/m), ``adaptation_gain``, ``K_r`` (N s/m) and
+    ``max_force`` (N; inf: none), and ``drawn_gain``, the drawn actuator
+    gains (None: no uncertainty source); the wheel torque map's
+    ``wheel_radius`` and ``half_wheel_base`` (m) with a differential drive
+    (else None)."""
+
+    plan: object
+    first_fault: np.ndarray
+    mass: np.ndarray
+    beta: np.ndarray
+    Lambda: np.ndarray
+    K_eps: np.ndarray
+    adaptation_gain: np.ndarray
+    K_r: np.ndarray
+    max_force: np.ndarray
+    drawn_gain: np.ndarray | None = None
+    wheel_radius: float | None = None
+    half_wheel_base: float | None = None
+
+    @staticmethod
+    def read(built, root_context) -> list:
+        """Returns each copy's RunNumbers (one without copies) in
+        ``root_context``, a Context of ``built`` (closed_loop.ClosedLoop)."""
+        plan = built.planner.plan(built.planner.GetMyContextFromRoot(root_context))
+        per_robot = {
+            name: built.parameter_values(root_context, name) for name in _SYNC_NUMBERS
+        }
+        per_robot["mass"] = built.masses(root_context)
+        if built.uncertainty is not None:
+            draws = built.uncertainty.sample(root_context)[1]
+            per_robot["drawn_gain"] = draws[:, layout.DRAWN_GAIN]
+        geometry = {}
+        known = {
+            name
+            for system, _ in built.controllers
+            for name in system.parameter_slices()
+        }
+        if "wheel_radius" in known:
+            geometry = {
+                name: float(built.parameter_values(root_context, name)[0])
+                for name in ("wheel_radius", "half_wheel_base")
+            }
+        n = built.count // built.copies
+        return [
+            RunNumbers(
+                plan=plan,
+                first_fault=plan.first_fault[rows],
+                **{name: value[rows] for name, value in per_robot.items()},
+                **geometry,
+            )
+            for rows in (slice(b * n, (b + 1) * n) for b in range(built.copies))
+        ]
+
+    def actuator_gains(self, t, abandon=None) -> tuple:
+        """Returns (active, actuator_gain) at the times t (s), t.shape + (n,):
+        the plan's (``fleet_status``; ``abandon``, if given, instead of
+        the plan's abandonments), drawn actuator gains in."""
+        abandon = self.plan.abandon if abandon is None else abandon
+        active, gain = fleet_status(t, len(self.mass), self.plan.faults, abandon)
+        if self.drawn_gain is not None:
+            gain = with_drawn_gain(t, gain, self.drawn_gain, self.first_fault)
+        return active, gain
+
+
+# The synchronous controllers' parameters that RunNumbers reads.
+_SYNC_NUMBERS = ("beta", "Lambda", "K_eps", "adaptation_gain", "K_r", "max_force")
+
+
+def _uniform(values):
+    """A float where every robot's value is one (the law's scalar path),
+    else the (n,) values."""
+    values = np.asarray(values, dtype=float)
+    return float(values[0]) if np.all(values == values[0]) else values
+
+
+def analyze(scenario, numbers, t, telemetry, detected=None, record=True) -> Result:
     """Builds a Result from logged telemetry (T, n, TELEMETRY_SIZE).
 
-    Desired trajectories and the planner's status are pure functions of time
-    and are re-evaluated; the true sync errors and V are computed from the
+    ``numbers`` (:class:`RunNumbers`) are the values the run computed
+    with; ``scenario`` gives the structure (robot count, drive, graph) and,
+    with ``record``, the Result's ``scenario`` text (else empty). Desired
+    trajectories and the planner's status are pure functions of time and
+    are re-evaluated; the true sync errors and V are computed from the
     logged true states with the same law functions the controllers use;
     what the controllers computed from their readings (commands, reference
     velocity, their sync errors) is read from the telemetry. ``detected``
     (n,) holds when the planner's detection abandoned each robot (inf:
-    never); without ``record`` the Result's ``scenario`` text is empty.
-    Every quantity at a time depends only on that time's row, so
+    never). Every quantity at a time depends only on that time's row, so
     the rows are computed a block at a time (a large fleet's intermediate
     arrays stay small).
     """
     from drake_formation.scenario import scenario_to_yaml
 
     n = scenario.robots.count
-    abandon = list(scenario.planner.abandon)
+    abandon = list(numbers.plan.abandon)
     if detected is not None:
         abandon += [
             Abandonment(int(i), float(detected[i]))
@@ -176,7 +260,7 @@ def analyze(scenario, t, telemetry, detected=None, record=True) -> Result:
     x, force, heading_torque, w, mass_estimate, velocity, sync_error = (
         telemetry[..., TELEMETRY_SLICES[name]] for name, _ in TELEMETRY_FIELDS
     )
-    computed = _Rows(scenario, abandon)
+    computed = _Rows(scenario, numbers, abandon)
     step = max(1, BLOCK // (2 * max(n, 1)))
     blocks = [slice(k, k + step) for k in range(0, len(t), step)] or [slice(0, 0)]
     out = {}
@@ -207,7 +291,7 @@ def analyze(scenario, t, telemetry, detected=None, record=True) -> Result:
         measured_sync_error=sync_error,
         integral=w,
         mass_estimate=mass_estimate,
-        mass=computed.mass,
+        mass=numbers.mass,
         abandon_time=abandon_time,
         safety_correction=correction,
         safety_status=status,
@@ -221,38 +305,41 @@ class _Rows:
     """The Result's computed quantities at some log times: a callable
     (t (T,), telemetry (T, n, TELEMETRY_SIZE)) -> {name: (T, ...)}."""
 
-    def __init__(self, scenario, abandon):
-        self.scenario, self.abandon = scenario, abandon
-        n = scenario.robots.count
-        self.formation = make_formation(scenario.formation, n)
-        self.mass = scenario.masses()
-        self.K_r = scenario.K_r_values()
+    def __init__(self, scenario, numbers, abandon):
+        self.numbers, self.abandon = numbers, abandon
+        self.differential = scenario.robots.drive == "differential_drive"
         self.graph = scenario.graph()
-        self.max_force = scenario.max_forces()
+        self.gains = {
+            name: _uniform(getattr(numbers, name))
+            for name in ("beta", "Lambda", "K_eps", "adaptation_gain")
+        }
+        K_eps = self.gains["K_eps"]
+        # Each edge weighed by its first robot's K_eps (one number: Theorem 1's).
+        self.edge_K_eps = (
+            K_eps if np.ndim(K_eps) == 0 else K_eps[self.graph.edges[:, 0]]
+        )
 
     def __call__(self, t, telemetry):
-        scenario, ctrl = self.scenario, self.scenario.controller
-        n = scenario.robots.count
-        ref = self.formation.reference(t)
-        active, gain = fleet_status(t, n, scenario.planner.faults, self.abandon)
+        numbers, gains = self.numbers, self.gains
+        ref = numbers.plan.formation.reference(t)
+        active, gain = numbers.actuator_gains(t, self.abandon)
         x, force, heading_torque, w, mass_estimate, _, _ = (
             telemetry[..., TELEMETRY_SLICES[name]] for name, _ in TELEMETRY_FIELDS
         )
         q, v = x[..., layout.POSITION], x[..., layout.VELOCITY]
         out = {}
-        robots = scenario.robots
-        if robots.drive == "differential_drive":
+        if self.differential:
             # Only what the wheels deliver reaches the robot (eqs. 45-48).
             geometry = dict(
-                wheel_radius=robots.wheel_radius,
-                half_wheel_base=robots.half_wheel_base,
+                wheel_radius=numbers.wheel_radius,
+                half_wheel_base=numbers.half_wheel_base,
             )
             theta = x[..., layout.HEADING]
             wheels = drives.wheel_torques(
                 force,
                 heading_torque[..., 0],
                 theta,
-                max_force=self.max_force,
+                max_force=numbers.max_force,
                 **geometry,
             )
             out["force"], out["heading_torque"] = drives.body_wrench(
@@ -270,21 +357,22 @@ class _Rows:
             w=w,
             active=active,
             graph=graph,
-            beta=ctrl.beta,
-            Lambda=ctrl.Lambda,
+            beta=gains["beta"],
+            Lambda=gains["Lambda"],
         )
-        mass2 = np.repeat(self.mass[:, None], 2, axis=1)
+        mass2 = np.repeat(numbers.mass[:, None], 2, axis=1)
         out["lyapunov"] = stability.lyapunov(
             rho=rho,
             mass=mass2,
             eps=sync_error,
             w=w,
-            beta=ctrl.beta,
-            Lambda=ctrl.Lambda,
-            K_eps=ctrl.K_eps,
+            beta=gains["beta"],
+            Lambda=gains["Lambda"],
+            K_eps=gains["K_eps"],
+            edge_K_eps=self.edge_K_eps,
             active=active,
             mass_error=mass2 - mass_estimate,
-            adaptation_gain=ctrl.adaptation_gain,
+            adaptation_gain=gains["adaptation_gain"],
         )
         return dict(
             out,
@@ -296,6 +384,6 @@ class _Rows:
             active=active,
             actuator_gain=gain,
             theorem1_margin=stability.theorem1_margin(
-                ref.c, ref.c_dot, self.mass, self.K_r
+                ref.c, ref.c_dot, numbers.mass, numbers.K_r
             ),
         )

@@ -18,10 +18,9 @@ from drake_formation.closed_loop import (
     TELEMETRY_SLICES,
 )
 from drake_formation.model import law, stability
-from drake_formation.model.events import fleet_status
 from drake_formation.model.formation import make_formation
-from drake_formation.numbers import write_numbers
-from drake_formation.result import BLOCK, Result, analyze, edge_active
+from drake_formation.numbers import check_structure, write_numbers
+from drake_formation.result import BLOCK, Result, RunNumbers, analyze, edge_active
 from drake_formation.systems import layout
 from drake_formation.systems.guard import runaway
 from drake_formation.wiring import logger_period
@@ -68,6 +67,8 @@ def simulate(
     progress: typing.Callable[[float], None] | None = None,
     extend=None,
     realtime_rate: float = 0.0,
+    built=None,
+    context=None,
 ) -> Result:
     """Simulates a scenario and returns its Result; prints nothing.
 
@@ -92,20 +93,48 @@ def simulate(
     (:mod:`drake_formation.cache`; with ``extend``, built for this run):
     each run starts from a new Context with the scenario's numbers written
     in (:func:`drake_formation.numbers.write_numbers`), bit for bit the
-    default Context of a fresh build.
+    default Context of a fresh build. ``built``, if given, is the diagram
+    to run instead (a ClosedLoopDiagram of the scenario's structure, from
+    ``build_diagram``); with ``context``, a Context of it at t = 0 (say,
+    changed with ``built.set_parameter`` or ``built.set_initial_state``),
+    the run starts from that Context as it is (and advances it), and the
+    Result's V, sync errors and Theorem 1 margin use the numbers it holds
+    (:class:`~drake_formation.result.RunNumbers`); the scenario gives the
+    rest (duration, simulator, log) and the Result's ``scenario`` text.
     """
     check_scenario(scenario)
     if not (math.isfinite(realtime_rate) and realtime_rate >= 0.0):
         raise ValueError(f"realtime_rate must be >= 0, got {realtime_rate!r}")
-    if extend is None:
-        built = cache.diagram_for(scenario)
-    else:
-        built = build_diagram(scenario, extend=extend)
-    context = _context(built, scenario)
+    built = _diagram(scenario, extend, built, context)
+    if context is None:
+        context = _context(built, scenario)
+    elif context.get_time() != 0.0:
+        raise ValueError(
+            f"context: its time is {context.get_time()!r} s; simulate runs from t = 0"
+        )
+    (numbers,) = RunNumbers.read(built, context)
     t, data, reasons, detected = _run(
         scenario, built, context, progress=progress, realtime_rate=realtime_rate
     )
-    return _result(scenario, t, data[0], reasons[0], detected)
+    return _result(scenario, numbers, t, data[0], reasons[0], detected)
+
+
+def _diagram(scenario, extend, built, context):
+    """The diagram :func:`simulate` runs."""
+    if built is None:
+        if context is not None:
+            raise ValueError("simulate: a context needs its diagram (built=)")
+        if extend is None:
+            return cache.diagram_for(scenario)
+        return build_diagram(scenario, extend=extend)
+    if extend is not None:
+        raise ValueError("simulate: give extend or built, not both")
+    if built.copies != 1:
+        raise ValueError(
+            f"simulate: built holds {built.copies} copies (simulate_batch)"
+        )
+    check_structure(built, scenario)
+    return built
 
 
 def _context(built, scenario):
@@ -146,10 +175,17 @@ def simulate_batch(
     diagram serves many batches, each from a new Context.
     """
     samples = list(samples)
-    t, data, reasons = _run_batch(scenario, seeds, samples, built, progress)
+    if len(samples) != len(list(seeds)):
+        raise ValueError(
+            f"simulate_batch takes as many samples as seeds, got {len(samples)} "
+            f"samples and {len(list(seeds))} seeds"
+        )
+    t, data, reasons, numbers = _run_batch(scenario, seeds, built, progress)
     return [
-        _result(sample, t, part, reason, None, record=record_scenarios)
-        for sample, part, reason in zip(samples, data, reasons, strict=True)
+        _result(sample, copy, t, part, reason, None, record=record_scenarios)
+        for sample, copy, part, reason in zip(
+            samples, numbers, data, reasons, strict=True
+        )
     ]
 
 
@@ -157,35 +193,28 @@ def simulate_batch(
 METRICS_CHUNK = 10
 
 
-def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None):
-    """Simulates as :func:`simulate_batch` and returns, per sample, (its
+def simulate_batch_metrics(scenario, seeds, band: float, *, built=None):
+    """Simulates as :func:`simulate_batch` and returns, per seed's sample, (its
     ``metrics.sample_metrics`` with settling ``band``, m; its stop reason,
     "" if complete), without building the Results: the samples that ran to
     the end are measured together from their logged positions (the same
     figures but for summation order and the Theorem 1 margin's rounding), the
     others from their positions until they stopped (``{}`` for one that
     logged nothing)."""
-    samples = list(samples)
-    t, data, reasons = _run_batch(
-        scenario,
-        seeds,
-        samples,
-        built,
-        None,
-        read=_logged_positions,
-        log="positions",
+    t, data, reasons, numbers = _run_batch(
+        scenario, seeds, built, None, read=_logged_positions, log="positions"
     )
     complete = [b for b, reason in enumerate(reasons) if not reason]
-    figures = [{} for _ in samples]
+    figures = [{} for _ in numbers]
     if complete:
-        q = data[0].reshape(len(t), len(samples), -1, 2)
-        formation = _formation_terms(scenario, t)
+        q = data[0].reshape(len(t), len(numbers), -1, 2)
+        formation = _formation_terms(numbers[0].plan, t)
     # A few samples at a time, so that their arrays stay in the CPU's cache
     # (faster than all at once; benchmarks/RESULTS.md).
     for start in range(0, len(complete), METRICS_CHUNK):
         part = complete[start : start + METRICS_CHUNK]
         measured = _batch_metrics(
-            scenario, [samples[b] for b in part], t, q[:, part], band, formation
+            scenario, [numbers[b] for b in part], t, q[:, part], band, formation
         )
         for b, row in zip(part, measured, strict=True):
             figures[b] = row
@@ -194,22 +223,22 @@ def simulate_batch_metrics(scenario, seeds, samples, band: float, *, built=None)
         if reason and len(q):
             (figures[b],) = _batch_metrics(
                 scenario,
-                [samples[b]],
+                [numbers[b]],
                 t[: len(q)],
                 q[:, None],
                 band,
-                _formation_terms(scenario, t[: len(q)]),
+                _formation_terms(numbers[b].plan, t[: len(q)]),
             )
     return list(zip(figures, reasons, strict=True))
 
 
-def _run_batch(scenario, seeds, samples, built, progress, read=None, log=True):
+def _run_batch(scenario, seeds, built, progress, read=None, log=True):
+    """Runs a batch (:func:`simulate_batch`): returns (the log times, what
+    ``read`` takes from the log, per copy its stop reason and its
+    RunNumbers)."""
     seeds = list(seeds)
-    if len(seeds) != len(samples) or not seeds:
-        raise ValueError(
-            f"simulate_batch takes as many samples as seeds, got {len(samples)} "
-            f"samples and {len(seeds)} seeds"
-        )
+    if not seeds:
+        raise ValueError("simulate_batch takes at least one seed, got none")
     if built is None:
         check_scenario(scenario)
         built = cache.diagram_for(scenario, copies=len(seeds), log=log)
@@ -222,39 +251,36 @@ def _run_batch(scenario, seeds, samples, built, progress, read=None, log=True):
         )
     context = _context(built, scenario)
     built.uncertainty.set_sample_seeds(context, seeds)
+    numbers = RunNumbers.read(built, context)
     t, data, reasons, _ = _run(scenario, built, context, progress=progress, read=read)
-    return t, data, reasons
+    return t, data, reasons, numbers
 
 
-def _formation_terms(scenario, t):
+def _formation_terms(plan, t):
     """(the formation's reference at the times t, each robot's smallest
     eigenvalue of sym(c^-1 c') over them, (n,)) for :func:`_batch_metrics`:
     the same in every sample. The smallest eigenvalue of sym(M c^-1 c') is
     M times it (M > 0), so that each sample's margin is found from it."""
-    reference = make_formation(scenario.formation, scenario.robots.count).reference(t)
+    reference = plan.formation.reference(t)
     margin = stability.theorem1_margin(reference.c, reference.c_dot, 1.0, 0.0)
     return reference, margin.min(axis=0)
 
 
-def _batch_metrics(scenario, samples, t, q, band, formation) -> list[dict]:
-    """``metrics.batch_metrics`` of complete samples (all of one formation,
-    faults and abandonments apart from drawn actuator gains) from their
-    logged positions q (T, B, n, 2), as analyze and sample_metrics would
-    compute them one by one; ``formation`` is :func:`_formation_terms` at
-    the times t."""
-    n = scenario.robots.count
+def _batch_metrics(scenario, numbers, t, q, band, formation) -> list[dict]:
+    """``metrics.batch_metrics`` of complete samples of one plan (their
+    RunNumbers ``numbers``) from their logged positions q (T, B, n, 2), as
+    analyze and sample_metrics would compute them one by one;
+    ``formation`` is :func:`_formation_terms` at the times t."""
     q = q.swapaxes(0, 1)
     reference, smallest = formation
-    active = np.stack(
-        [fleet_status(t, n, s.planner.faults, s.planner.abandon)[0] for s in samples]
-    )
+    active = np.stack([copy.actuator_gains(t)[0] for copy in numbers])
     e = reference.q_desired - q
     graph = scenario.graph()
     if graph.repair:
         graph = graph.repaired(active)
     eps = law.fleet_sync_errors(e=e, c=reference.c, active=active, graph=graph)
-    masses = np.stack([s.masses() for s in samples])
-    margin = np.stack([s.K_r_values() for s in samples]) + masses * smallest
+    masses = np.stack([copy.mass for copy in numbers])
+    margin = np.stack([copy.K_r for copy in numbers]) + masses * smallest
     return metrics.batch_metrics(
         t,
         q,
@@ -267,8 +293,10 @@ def _batch_metrics(scenario, samples, t, q, band, formation) -> list[dict]:
     )
 
 
-def _result(scenario, t, data, stop_reason, detected, record=True) -> Result:
-    result = analyze(scenario, t[: len(data)], data, detected=detected, record=record)
+def _result(scenario, numbers, t, data, stop_reason, detected, record=True):
+    result = analyze(
+        scenario, numbers, t[: len(data)], data, detected=detected, record=record
+    )
     result.complete = not stop_reason
     result.stop_reason = stop_reason
     return result

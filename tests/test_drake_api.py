@@ -11,6 +11,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 from drake_formation import add_formation, build_diagram, simulate
 from drake_formation.closed_loop import ClosedLoop, ClosedLoopDiagram
 from drake_formation.numbers import initial_state
+from drake_formation.result import RESULT_ARRAYS
 from drake_formation.run import _log_times
 from drake_formation.systems import layout
 from drake_formation.systems.network import NetworkDelay
@@ -274,11 +275,36 @@ def test_a_knob_set_in_the_context_runs_as_a_scenario_built_with_it(
     built = build_diagram(scenario)
     context = built.diagram.CreateDefaultContext()
     built.set_parameter(context, name, value)
-    got = _run(built, scenario, context)
-    wanted_scenario = small_scenario(*overrides, *base, *built_with)
-    wanted = _run(build_diagram(wanted_scenario), wanted_scenario)
-    np.testing.assert_array_equal(got, wanted)
-    assert not np.array_equal(got, _run(built, scenario))  # the knob matters
+    np.testing.assert_array_equal(
+        built.parameter_values(context, name), np.broadcast_to(value, (4,))
+    )
+    got = simulate(scenario, built=built, context=context)
+    # The Result (V, sync errors, margin) is computed with the knob's value.
+    wanted = simulate(small_scenario(*overrides, *base, *built_with))
+    assert _differing(got, wanted) == []
+    assert _differing(got, simulate(scenario, built=built))  # the knob matters
+
+
+def _differing(a, b) -> list:
+    """The RESULT_ARRAYS in which Results a and b differ."""
+    return [
+        name
+        for name in RESULT_ARRAYS
+        if not np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True)
+    ]
+
+
+def test_simulate_refuses_a_context_it_cannot_run(small_scenario):
+    scenario = small_scenario("duration=0.05")
+    built = build_diagram(scenario)
+    context = built.diagram.CreateDefaultContext()
+    with pytest.raises(ValueError, match=r"a context needs its diagram \(built=\)"):
+        simulate(scenario, context=context)
+    with pytest.raises(ValueError, match="structure differs"):
+        simulate(small_scenario("robots.drive=differential_drive"), built=built)
+    context.SetTime(0.1)
+    with pytest.raises(ValueError, match=r"context: its time is 0.1 s"):
+        simulate(scenario, built=built, context=context)
 
 
 def test_an_unknown_parameter_is_refused(small_scenario):
@@ -364,11 +390,13 @@ def test_a_random_context_runs_the_monte_carlo_sample_of_its_seed(build, drive, 
     np.testing.assert_array_equal(draws[:, layout.MASS_SCALE], drawn["mass_scale"])
     np.testing.assert_array_equal(draws[:, layout.DRAWN_GAIN], drawn["actuator_gain"])
     assert gains == {name: drawn[name] for name in ("beta", "K_r", "k_p")}
-    random = _run(built, base, context)
-    expected = _run(build_diagram(sampled), sampled)
-    np.testing.assert_array_equal(random, expected)
-    nominal = _run(build_diagram(base), base)
-    assert np.max(np.abs(random - nominal)) > 1e-3
+    random = simulate(base, built=built, context=context)
+    expected = simulate(sampled)
+    # Its Result too: the drawn masses, gains and actuator gains in V, the
+    # sync errors and the margin.
+    assert _differing(random, expected) == []
+    nominal = simulate(base, built=built)
+    assert np.max(np.abs(random.q - nominal.q)) > 1e-3
 
 
 def test_set_random_context_gives_different_reproducible_samples():

@@ -542,6 +542,38 @@ def test_lyapunov_terms():
     assert v == pytest.approx(0.5 * 0.5 * 5.0 + 0.5 * 3.0 * 2.0 * 0.5 * 4.0)
 
 
+def test_lyapunov_with_a_gain_per_robot_is_the_sum_of_each_robots_terms():
+    rng = np.random.default_rng(3)
+    terms = dict(
+        rho=rng.normal(size=(2, 2)),
+        mass=np.ones((2, 2)),
+        eps=rng.normal(size=(2, 2)),
+        w=rng.normal(size=(2, 2)),
+        mass_error=rng.normal(size=(2, 2)),
+    )
+    gains = dict(beta=[2.0, 4.0], Lambda=[3.0, 1.0], K_eps=[0.5, 2.0])
+    v = stability.lyapunov(
+        **terms,
+        **{name: np.array(value) for name, value in gains.items()},
+        adaptation_gain=np.array([0.0, 0.25]),
+    )
+    # Robot i with its own gains (a paired graph: edge i is robot i's).
+    expected = 0.0
+    for i, gamma in enumerate((0.0, 0.25)):
+        row = {name: value[i : i + 1] for name, value in terms.items()}
+        expected += stability.lyapunov(
+            **row,
+            **{name: value[i] for name, value in gains.items()},
+            adaptation_gain=gamma,
+        )
+    assert v == pytest.approx(expected, rel=1e-14)
+    uniform = {name: np.full(2, 1.5) for name in gains}
+    np.testing.assert_array_equal(
+        stability.lyapunov(**terms, **uniform, adaptation_gain=np.full(2, 0.5)),
+        stability.lyapunov(**terms, **dict.fromkeys(gains, 1.5), adaptation_gain=0.5),
+    )
+
+
 @pytest.mark.parametrize("n", [1, 3, 64, 65, 1000])
 def test_matvec_and_its_transpose_on_small_and_large_stacks(n):
     # Both branches of matvec (np.matmul for few products, the entries as

@@ -84,6 +84,16 @@ def fleet_status(t, count, faults=(), abandon=()):
     return active, gain
 
 
+def with_drawn_gain(t, gain, drawn, first_fault):
+    """Returns the actuator gains ``gain`` (t.shape + (n,), fleet_status's)
+    times each robot's drawn actuator gain ``drawn`` (n,) before its first
+    fault ``first_fault`` (n,), s, slack included; a fault's gain replaces
+    the drawn one, as in a sample's scenario (a drawn gain is a fault at
+    t = 0)."""
+    before = np.asarray(t, dtype=float)[..., None] < first_fault
+    return np.where(before, gain * drawn, gain)
+
+
 def links_down(drops, robots):
     """Returns (row, side, start, end) of the dropped links into ``robots``
     (row: the robot's position in ``robots``; side 0 is robot i-1, 1 is

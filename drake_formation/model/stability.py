@@ -19,6 +19,7 @@ def lyapunov(
     active=None,
     mass_error=None,
     adaptation_gain=0.0,
+    edge_K_eps=None,
 ):
     """Returns V of Theorem 1 as corrected in docs/equations.md section 4.
 
@@ -29,10 +30,13 @@ def lyapunov(
     graph (the ring: m = n, edge i from robot i to i+1; section 11.13 for
     any graph); mass (..., n, 2) is the diagonal of M. Inactive robots
     contribute no rho or w term. Units: J (kg m^2 / s^2) when the coupling
-    is dimensionless.
+    is dimensionless. The gains are numbers or one per robot (n,);
+    ``edge_K_eps`` (one number or (m,), default ``K_eps``) weighs the
+    edges' terms.
     """
     weight = 1.0 if active is None else np.asarray(active, dtype=float)
-    edge_terms = K_eps * np.sum(eps * eps, axis=-1)
+    edge_K_eps = K_eps if edge_K_eps is None else edge_K_eps
+    edge_terms = edge_K_eps * np.sum(eps * eps, axis=-1)
     robot_terms = weight * np.sum(mass * rho * rho, axis=-1)
     integral_terms = weight * Lambda * beta * K_eps * np.sum(w * w, axis=-1)
     # One edge per robot (the ring, the chain) is summed robot by robot, as
@@ -42,7 +46,12 @@ def lyapunov(
         per_robot = 0.5 * (robot_terms + edge_terms + integral_terms)
     else:
         per_robot = 0.5 * (robot_terms + integral_terms)
-    if adaptation_gain > 0.0 and mass_error is not None:
+    if mass_error is not None and np.ndim(adaptation_gain) > 0:
+        adaptive = np.asarray(adaptation_gain) > 0.0
+        gamma = np.where(adaptive, adaptation_gain, 1.0)
+        mass_terms = 0.5 * np.sum(mass_error**2, axis=-1) / gamma
+        per_robot = per_robot + np.where(adaptive, mass_terms, 0.0)
+    elif adaptation_gain > 0.0 and mass_error is not None:
         per_robot = per_robot + 0.5 * np.sum(mass_error**2, axis=-1) / adaptation_gain
     total = np.sum(per_robot, axis=-1)
     return total if paired else total + 0.5 * np.sum(edge_terms, axis=-1)

@@ -128,11 +128,7 @@ def run_batch(jobs: list) -> list:
             if len(ready) == len(jobs):
                 built = _batch_diagram(jobs, base)
             measured = simulate_batch_metrics(
-                base,
-                [row["seed"] for row, _ in ready],
-                [s for _, s in ready],
-                jobs[0]["band"],
-                built=built,
+                base, [row["seed"] for row, _ in ready], jobs[0]["band"], built=built
             )
         except Exception as error:
             # Each sample then reports its own error, if it has one; say

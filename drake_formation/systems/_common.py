@@ -137,6 +137,14 @@ class Parameterized:
         this system's Context: {name: slice}."""
         return dict(self._slices)
 
+    def parameter_values(self, context) -> dict:
+        """Returns {name: (size,) float array}: the parameters this system
+        computes with in ``context`` (its own, double), drawn gains in."""
+        p = self._with_drawn_gains(
+            context, np.array(context.get_numeric_parameter(0).value(), dtype=float)
+        )
+        return {name: p[part].copy() for name, part in self._slices.items()}
+
     def set_numbers(self, context, **numbers) -> None:
         """Writes the constructor's numbers (its parameters, by name: all
         of them, units as there) into ``context`` (this system's). Systems

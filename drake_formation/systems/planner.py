@@ -11,6 +11,7 @@ from drake_formation.model.events import (
     Abandonment,
     Fault,
     fleet_status,
+    with_drawn_gain,
 )
 from drake_formation.model.formation import SuperellipseFormation
 from drake_formation.systems import _common, layout
@@ -357,9 +358,8 @@ class _FormationPlanner:
             gain = _common.as_float(self._draws_port.Eval(context))[
                 layout.DRAWN_GAIN :: layout.DRAW_SIZE
             ]
-            column = out[:, layout.ACTUATOR_GAIN]
-            out[:, layout.ACTUATOR_GAIN] = np.where(
-                t < self.plan(context).first_fault, column * gain, column
+            out[:, layout.ACTUATOR_GAIN] = with_drawn_gain(
+                t, out[:, layout.ACTUATOR_GAIN], gain, self.plan(context).first_fault
             )
         if self._detect:
             detected = np.isfinite(self.abandon_times(context))

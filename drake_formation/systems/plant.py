@@ -140,6 +140,11 @@ class _Plant:
     def _draws(self, context):
         return _common.as_float(self._draws_port.Eval(context)).reshape(-1, DRAW_SIZE)
 
+    def masses(self, context) -> np.ndarray:
+        """Returns (n,): the robots' masses (kg) in ``context`` (this
+        system's, double), drawn scales in."""
+        return np.array(self._parameters(context)[: self._count], dtype=float)
+
     def _parameters(self, context):
         """The numeric parameters, with the drawn masses and inertias."""
         if not self._drawn:
