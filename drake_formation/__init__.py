@@ -14,8 +14,10 @@ The public API: :func:`load_scenario` (:mod:`drake_formation.scenario`),
 :func:`build_diagram` (:mod:`drake_formation.build`; its ``.diagram`` is the
 Drake Diagram), :func:`add_formation` (the closed loop in a DiagramBuilder of
 one's own, with an external force input per robot), :func:`simulate`
-(:mod:`drake_formation.run`) and :class:`Result`
-(:mod:`drake_formation.result`). They are imported on first use, so that
+(:mod:`drake_formation.run`), :class:`Result`
+(:mod:`drake_formation.result`) and :func:`linearize`
+(:mod:`drake_formation.linearization`: the closed loop linearized in
+either mode). They are imported on first use, so that
 ``import drake_formation.model`` stays free of Drake.
 """
 
@@ -32,6 +34,7 @@ _API = {
     "add_formation": "drake_formation.build",
     "simulate": "drake_formation.run",
     "Result": "drake_formation.result",
+    "linearize": "drake_formation.linearization",
 }
 
 __all__ = ["__version__", *_API]

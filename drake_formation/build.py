@@ -9,6 +9,7 @@ returns its handle (:class:`~drake_formation.closed_loop.ClosedLoop`);
 Diagram.
 """
 
+import collections
 import dataclasses
 
 import numpy as np
@@ -207,7 +208,7 @@ def build_diagram(
 
 
 def add_formation(
-    builder, scenario, *, log: bool | str = True, copies: int = 1
+    builder, scenario, *, log: bool | str = True, copies: int = 1, name: str = ""
 ) -> ClosedLoop:
     """Adds the closed loop of a scenario to ``builder`` and returns its
     systems and ports (:class:`ClosedLoop`); connect its external force
@@ -225,7 +226,9 @@ def add_formation(
     through a Selector ``positions`` (what a Monte Carlo batch measures: a
     third of the state).
     The systems' names (``planner``, ``sensors``, ``robot_<i>``, ``logger``,
-    ``guard``, ...) must be free in ``builder``.
+    ``guard``, ...) must be free in ``builder``: with ``name``, each is
+    ``<name>/<system>`` (``ClosedLoop.name``), so that several formations
+    share one builder; a clash raises ValueError.
 
     ``copies`` > 1 (the fleet build; the Monte Carlo batch) puts B copies
     of the robots side by side in the fleet's systems, each its own ring
@@ -236,18 +239,41 @@ def add_formation(
     """
     if copies != 1:
         _check_batch(scenario, copies)
+    if not isinstance(name, str) or "/" in name:
+        raise ValueError(f"name must be a string without '/', got {name!r}")
     if log not in (True, False, "state", "positions"):
         raise ValueError(
             f"log must be True, False, 'state' or 'positions', got {log!r}"
         )
+    if scenario.build != "fleet" and log in ("state", "positions"):
+        raise ValueError(f"log={log!r} needs build=fleet")
+    before = len(builder.GetSystems())
     if scenario.build == "fleet":
         formation = _add_fleet(builder, scenario, log=log, copies=copies)
-    elif log in ("state", "positions"):
-        raise ValueError(f"log={log!r} needs build=fleet")
     else:
         formation = _add_per_robot(builder, scenario, log=log)
     formation.structure = structure_key(scenario, copies=copies, log=log)
+    formation.name = name
+    formation.mode = scenario.controller.mode
+    formation.period = scenario.controller.period
+    _name_systems(builder, builder.GetSystems()[before:], name)
     return formation
+
+
+def _name_systems(builder, added, name: str) -> None:
+    """Prefixes the ``added`` systems' names with ``name/`` (if given);
+    raises ValueError if two systems of ``builder`` then share a name
+    (Drake would abort the process at Build)."""
+    if name:
+        for system in added:
+            system.set_name(f"{name}/{system.get_name()}")
+    names = collections.Counter(system.get_name() for system in builder.GetSystems())
+    clash = sorted(n for n, count in names.items() if count > 1)
+    if clash:
+        raise ValueError(
+            f"add_formation: the builder already holds systems named "
+            f"{', '.join(clash[:3])}: give each formation its own name="
+        )
 
 
 def _add_per_robot(builder, scenario, *, log: bool) -> ClosedLoop:

@@ -50,6 +50,62 @@ def _slices(fields):
 
 TELEMETRY_SLICES = _slices(TELEMETRY_FIELDS)
 
+# Each Context parameter that ClosedLoop.set_parameter sets: its scenario
+# field and the values the scenario's checks allow (scenario/validate.py);
+# "or inf" where inf means none (a limit, a timeout).
+PARAMETER_FIELDS = {
+    "beta": ("controller.beta", ">= 0"),
+    "Lambda": ("controller.Lambda", "> 0"),
+    "K_eps": ("controller.K_eps", ">= 0"),
+    "K_r": ("controller.K_r", "> 0"),
+    "adaptation_gain": ("controller.adaptation_gain", ">= 0"),
+    "anti_windup_gain": ("controller.anti_windup_gain", "> 0"),
+    "k_p": ("controller.k_p", ">= 0"),
+    "k_v": ("controller.k_v", ">= 0"),
+    "deadband": ("controller.heading_deadband", "> 0"),
+    "velocity_deadband": ("controller.heading_velocity_deadband", "> 0"),
+    "rotational_inertia": ("controller.rotational_inertia_estimate", "> 0"),
+    "mass": ("controller.initial_mass_estimate", "> 0"),
+    "max_force": ("robots.max_force", "> 0 or inf"),
+    "max_torque": ("robots.max_heading_torque", "> 0 or inf"),
+    "link_timeout": ("network.link_timeout", "> 0 or inf"),
+    "wheel_radius": ("robots.wheel_radius", "> 0"),
+    "half_wheel_base": ("robots.half_wheel_base", "> 0"),
+    "min_distance": ("safety.min_distance", "> 0"),
+    "safety_gain": ("safety.gain", "> 0"),
+}
+_RULES = {
+    ">= 0": lambda v: np.isfinite(v) & (v >= 0.0),
+    "> 0": lambda v: np.isfinite(v) & (v > 0.0),
+    "> 0 or inf": lambda v: ~np.isnan(v) & (v > 0.0),
+}
+
+
+def parameter_values(name: str, value, count: int, shared: bool) -> np.ndarray:
+    """Returns ``value`` of Context parameter ``name`` (a number, or one
+    per robot) as (count,) floats, checked as the scenario's field is
+    (:data:`PARAMETER_FIELDS`); ``shared``: one number for all robots.
+    Raises ValueError (one line, naming the parameter and its field)."""
+    field, rule = PARAMETER_FIELDS[name]
+    what = f"{name} ({field})"
+    try:
+        values = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a number, got {value!r}") from None
+    if values.ndim > 1 or values.size not in (1, count):
+        raise ValueError(
+            f"{what} takes a number or {count} (one per robot), got shape "
+            f"{values.shape}"
+        )
+    values = np.broadcast_to(values.ravel(), (count,))
+    bad = np.nonzero(~_RULES[rule](values))[0]
+    if bad.size:
+        index = "" if np.ndim(value) == 0 else f"[{bad[0]}]"
+        raise ValueError(f"{name}{index} ({field}) must be {rule}, got {value!r}")
+    if shared and np.any(values != values[0]):
+        raise ValueError(f"{what} is one number for all robots, got {value!r}")
+    return values
+
 
 @dataclasses.dataclass
 class ClosedLoop:
@@ -113,6 +169,11 @@ class ClosedLoop:
     numbered: list = dataclasses.field(default_factory=list)
     # The numbers.structure_key of the scenario built.
     structure: str = ""
+    # The prefix of its systems' names in the builder ("": none).
+    name: str = ""
+    # The controllers' mode ("sampled" or "continuous") and period h, s.
+    mode: str = "sampled"
+    period: float = 0.0
 
     @property
     def controllers(self) -> list:
@@ -162,7 +223,8 @@ class ClosedLoop:
             found = True
             part = slices[name]
             size = part.stop - part.start
-            values = np.broadcast_to(np.asarray(value, dtype=float), (self.count,))
+            shared = name in system.shared_parameters()
+            values = parameter_values(name, value, self.count, shared=shared)
             picked = values[robots] if size == len(robots) else values[:size]
             parameters = system.GetMyMutableContextFromRoot(
                 root_context
@@ -217,7 +279,21 @@ class ClosedLoop:
     def set_initial_state(self, root_context, positions, headings) -> None:
         """Puts robots at rest at ``positions`` (n, 2) m and ``headings`` (n,)
         rad in the diagram's root context (the default Context already holds
-        the scenario's start, :func:`initial_state`)."""
+        the scenario's start, :func:`initial_state`); ValueError for other
+        shapes or values that are not finite."""
+        positions = np.asarray(positions, dtype=float)
+        headings = np.asarray(headings, dtype=float)
+        for what, value, shape in (
+            ("positions", positions, (self.count, 2)),
+            ("headings", headings, (self.count,)),
+        ):
+            if value.shape != shape:
+                raise ValueError(
+                    f"set_initial_state: {what} must have shape {shape} (m, rad), "
+                    f"got {value.shape}"
+                )
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"set_initial_state: {what} must be finite")
         x = at_rest(positions, headings)
         for plant, block in zip(self.plants, self._blocks(x), strict=True):
             plant.GetMyMutableContextFromRoot(root_context).SetContinuousState(

@@ -247,7 +247,8 @@ def write_numbers(formation, root_context, scenario) -> None:
             rows[robots] = values.row(robots)
         block = rows[robots] if one else values
         start = x0[robots] if one else x0
-        numbers = SYSTEM_NUMBERS[system.get_name()](scenario, block, start)
+        role = system.get_name().removeprefix(f"{formation.name}/")
+        numbers = SYSTEM_NUMBERS[role](scenario, block, start)
         system.set_numbers(system.GetMyMutableContextFromRoot(root_context), **numbers)
     formation.set_delayed_start(root_context, x0, np.tile(references, (copies, 1)))
 

@@ -15,6 +15,8 @@ from drake_formation.model import drives, law, stability
 from drake_formation.model.events import Abandonment, fleet_status, with_drawn_gain
 from drake_formation.systems import layout
 
+# What a Result's file holds besides RESULT_ARRAYS.
+_FLAGS = ("scenario", "complete", "stop_reason")
 # The arrays a Result holds, with their shapes (T log times, n robots).
 RESULT_ARRAYS = {
     "t": "(T,) s",
@@ -115,10 +117,30 @@ class Result:
 
     @staticmethod
     def load(path) -> "Result":
-        with np.load(path) as data:
-            # Files written before the safety filter and graphs existed lack
-            # these: no filter, the ring's edges.
-            newer = ("safety_correction", "safety_status", "edges", "edge_active")
+        """Reads a Result written by :meth:`save`; raises ValueError (one
+        line) for a file that is not one, OSError if it cannot be read."""
+        try:
+            data = np.load(path, allow_pickle=False)
+        except ValueError:  # neither .npz nor .npy (NumPy then talks of pickles)
+            raise ValueError(
+                f"{path} is not a result written by simulate (a .npz file)"
+            ) from None
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError(
+                f"{path} is a NumPy array, not a result written by simulate"
+            )
+        # Files written before the safety filter and graphs existed lack
+        # these: no filter, the ring's edges.
+        newer = ("safety_correction", "safety_status", "edges", "edge_active")
+        needed = [*(k for k in RESULT_ARRAYS if k not in newer), *_FLAGS]
+        missing = [k for k in needed if k not in data.files]
+        if missing:
+            data.close()
+            raise ValueError(
+                f"{path} is not a result written by simulate: it lacks "
+                f"{', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''}"
+            )
+        with data:
             fields = {
                 k: data[k] for k in RESULT_ARRAYS if k in data.files or k not in newer
             }

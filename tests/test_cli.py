@@ -2,6 +2,7 @@
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 
@@ -101,7 +102,6 @@ def test_simulate_picks_one_scenario_of_a_file(capsys, tmp_path, two):
     ("argv", "names"),
     [
         (["simulate", "{two}"], "(a, bee)"),
-        (["simulate"], "paper_sync"),
         (["montecarlo", "{two}", "--samples", "1", "--output-dir", "{dir}"], "a, bee"),
     ],
 )
@@ -367,13 +367,59 @@ def test_montecarlo_needs_an_output_dir(capsys):
     ("argv", "message"),
     [
         (["/no/run.npz"], "RUN.npz not found"),
-        (["README.md"], "cannot read README.md as a result"),
+        (["README.md"], "README.md is not a result written by simulate (a .npz file)"),
     ],
 )
 def test_animate_bad_input(capsys, argv, message):
     os.chdir(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     code, _, err = _run(capsys, "animate", *argv)
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize(
+    ("write", "message"),
+    [
+        (lambda f: f.write(b"\x00\x01 not numpy"), r"\(a .npz file\)$"),
+        (lambda f: np.save(f, np.zeros(3)), "is a NumPy array, not a result"),
+        (
+            lambda f: np.savez(f, q=np.zeros(3)),
+            "is not a result written by simulate: it lacks t, v, theta, omega ...",
+        ),
+    ],
+    ids=["bytes", "npy", "other-npz"],
+)
+def test_animate_on_a_file_that_is_not_a_run(capsys, tmp_path, write, message):
+    path = tmp_path / "other.npz"
+    with open(path, "wb") as f:
+        write(f)
+    code, _, err = _run(capsys, "animate", str(path))
+    assert code == 2, err
+    assert re.search(message, err.strip()), err
+    assert "pickle" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_command_without_a_scenario_asks_for_one(capsys):
+    # Before: the overrides were checked against every bundled scenario
+    # first, and one of them was blamed.
+    code, _, err = _run(capsys, "simulate", "--set", "duration=0.1")
+    assert code == 2
+    assert err == (
+        "drake-formation: error: simulate needs a scenario: a bundled one's name "
+        "(see `drake-formation list`) or a YAML file, e.g. drake-formation "
+        "simulate paper_sync\n"
+    )
+
+
+def test_montecarlo_takes_the_scenario_after_compare(capsys, tmp_path):
+    study = tmp_path / "study"
+    code, _, err = _run(
+        capsys,
+        *["montecarlo", "--compare", "controller.beta=0", "paper_sync", *SMALL],
+        *["--set", "duration=0.05", "--samples", "1", "--serial", "--quiet"],
+        *["--batch", "1", "--output-dir", str(study)],
+    )
+    assert code == 0, err
+    assert "controller.beta=0" in (study / "summary.md").read_text()
 
 
 def test_a_run_stopped_early_exits_3_and_writes_its_result(capsys, tmp_path):

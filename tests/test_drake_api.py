@@ -10,7 +10,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from drake_formation import add_formation, build_diagram, simulate
 from drake_formation.closed_loop import ClosedLoop, ClosedLoopDiagram
-from drake_formation.numbers import initial_state
+from drake_formation.numbers import initial_state, write_numbers
 from drake_formation.result import RESULT_ARRAYS
 from drake_formation.run import _log_times
 from drake_formation.systems import layout
@@ -305,6 +305,99 @@ def test_simulate_refuses_a_context_it_cannot_run(small_scenario):
     context.SetTime(0.1)
     with pytest.raises(ValueError, match=r"context: its time is 0.1 s"):
         simulate(scenario, built=built, context=context)
+
+
+BAD_KNOBS = [
+    ("K_r", -5, r"^K_r \(controller.K_r\) must be > 0, got -5$"),
+    ("K_r", [100, 110, -1, 130], r"^K_r\[2\] \(controller.K_r\) must be > 0"),
+    ("max_force", float("nan"), r"max_force \(robots.max_force\) must be > 0 or inf"),
+    ("Lambda", float("inf"), r"Lambda \(controller.Lambda\) must be > 0, got inf"),
+    ("beta", [1, 2, 3], r"beta \(controller.beta\) takes a number or 4 \(one per"),
+    ("k_p", "fast", r"k_p \(controller.k_p\) must be a number, got 'fast'"),
+    ("deadband", [0.1, 0.2, 0.1, 0.1], r"deadband .* is one number for all robots"),
+]
+
+
+@pytest.mark.parametrize("name, value, message", BAD_KNOBS)
+def test_a_bad_knob_is_refused_naming_its_field(small_scenario, name, value, message):
+    built = build_diagram(small_scenario("robots.drive=differential_drive"))
+    context = built.diagram.CreateDefaultContext()
+    before = built.parameter_values(context, name)
+    with pytest.raises(ValueError, match=message):
+        built.set_parameter(context, name, value)
+    np.testing.assert_array_equal(built.parameter_values(context, name), before)
+
+
+def test_every_knob_has_its_field_and_check(small_scenario):
+    from drake_formation.closed_loop import PARAMETER_FIELDS
+
+    names = set()
+    for overrides in (
+        ["robots.drive=differential_drive", "network.link_timeout=0.1"],
+        [
+            "robots.initial_position="
+            "[[-1.4, -0.7], [1.4, -0.7], [1.4, 0.7], [-1.4, 0.7]]",
+            "safety.min_distance=0.5",
+            "controller.anti_windup=back_calculation",
+        ],
+    ):
+        built = build_diagram(small_scenario(*overrides))
+        names |= {n for s, _ in built.controllers for n in s.parameter_slices()}
+    assert names == set(PARAMETER_FIELDS)
+
+
+@pytest.mark.parametrize(
+    "positions, headings, message",
+    [
+        (np.zeros((3, 2)), np.zeros(4), r"positions must have shape \(4, 2\)"),
+        (np.zeros((4, 2)), np.zeros(2), r"headings must have shape \(4,\)"),
+        (np.full((4, 2), np.nan), np.zeros(4), "positions must be finite"),
+    ],
+)
+def test_a_bad_initial_state_is_refused(small_scenario, positions, headings, message):
+    built = build_diagram(small_scenario())
+    with pytest.raises(ValueError, match=message):
+        built.set_initial_state(
+            built.diagram.CreateDefaultContext(), positions, headings
+        )
+
+
+@pytest.mark.parametrize("build", ["per_robot", "fleet"])
+def test_two_named_formations_share_one_diagram(small_scenario, build):
+    scenarios = {
+        "a": small_scenario(f"build={build}", "duration=0.2"),
+        "b": small_scenario(f"build={build}", "duration=0.2", "controller.K_r=60"),
+    }
+    builder = DiagramBuilder()
+    formations = {
+        name: add_formation(builder, scenario, name=name)
+        for name, scenario in scenarios.items()
+    }
+    for formation in formations.values():
+        for port in formation.external_force_inputs:
+            zero = builder.AddSystem(ConstantVectorSource(np.zeros(port.size())))
+            builder.Connect(zero.get_output_port(), port)
+    diagram = builder.Build()
+    assert {"a/planner", "b/planner"} <= {s.get_name() for s in diagram.GetSystems()}
+    context = diagram.CreateDefaultContext()
+    for name, formation in formations.items():  # the numbers find their systems
+        write_numbers(formation, context, scenarios[name])
+    simulator = Simulator(diagram, context)
+    ApplySimulatorConfig(scenarios["a"].simulator_config, simulator)
+    simulator.AdvanceTo(0.2)
+    for name, formation in formations.items():
+        log = formation.logger.FindLog(simulator.get_context()).data().T
+        alone = build_diagram(scenarios[name])
+        np.testing.assert_array_equal(
+            formation.telemetry(log), _run(alone, scenarios[name])
+        )
+
+
+def test_two_formations_without_names_are_refused(small_scenario):
+    builder = DiagramBuilder()
+    add_formation(builder, small_scenario())
+    with pytest.raises(ValueError, match=r"already holds systems named .*name="):
+        add_formation(builder, small_scenario())
 
 
 def test_an_unknown_parameter_is_refused(small_scenario):

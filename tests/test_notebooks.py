@@ -116,3 +116,23 @@ def test_notebook_executes_in_short_mode(path, tmp_path, monkeypatch):
         client.execute()
     except nbclient.exceptions.CellExecutionError as error:
         pytest.fail(f"{path.name} failed (kernel of {sys.executable}):\n{error}")
+    drawn, blank = _figure_outputs(notebook)
+    assert not blank, (
+        f"{path.name}: code cells {blank} show a figure as text only "
+        "(no image): select an inline backend (%matplotlib inline)"
+    )
+    assert drawn, f"{path.name} shows no figure"
+
+
+def _figure_outputs(notebook) -> tuple:
+    """(the code cells that show an image, those that show a Figure's text
+    repr without one)."""
+    drawn, blank = [], []
+    for k, cell in enumerate(notebook.cells):
+        for output in cell.get("outputs", []):
+            data = output.get("data", {})
+            if "image/png" in data or "image/svg+xml" in data:
+                drawn.append(k)
+            elif data.get("text/plain", "").startswith("<Figure size"):
+                blank.append(k)
+    return drawn, blank

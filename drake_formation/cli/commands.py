@@ -147,8 +147,10 @@ def command_animate(args) -> int:
         raise InputError(f"--fps must be > 0, got {args.fps}")
     try:
         result = Result.load(args.run)
-    except (OSError, KeyError, ValueError) as error:
-        raise InputError(f"cannot read {args.run} as a result: {error}") from error
+    except ValueError as error:
+        raise InputError(str(error)) from None
+    except OSError as error:
+        raise InputError(f"cannot read {args.run}: {error}") from None
     stem = os.path.splitext(args.run)[0]
     if args.output_dir is not None:
         folder = output_folder(args.output_dir, "--output-dir")

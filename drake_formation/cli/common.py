@@ -57,6 +57,11 @@ def output_file(path: str, option: str) -> str:
 
 def one_scenario(args):
     """Returns (name, Scenario): the one scenario SCENARIO/--scenario name."""
+    if args.source is None and args.scenario is None:
+        raise InputError(
+            f"{args.command} needs a scenario: a bundled one's name (see "
+            f"`{PROG} list`) or a YAML file, e.g. {PROG} {args.command} paper_sync"
+        )
     scenarios = select_scenarios(
         args.source, name=args.scenario, overrides=args.overrides
     )

@@ -22,6 +22,10 @@ from drake_formation.scenario import (
 def command_montecarlo(args) -> int:
     from drake_formation import montecarlo
 
+    # --compare takes KEY=VALUE words: a word after them that is not one is
+    # SCENARIO (argparse gives it to --compare).
+    if args.source is None and args.compare and "=" not in args.compare[-1]:
+        args.source = args.compare.pop()
     _, scenario = one_scenario(args)
     if args.output_dir is None:
         raise InputError("the following arguments are required: --output-dir")

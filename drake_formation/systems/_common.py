@@ -96,6 +96,7 @@ class Parameterized:
     def _declare_parameters(self, layout_, count: int, **values) -> None:
         """Declares parameter vector 0 of ``values`` laid out by ``layout_``."""
         self._slices = _layout_slices(layout_, count)
+        self._shared = frozenset(name for name, size in layout_ if size != "n")
         self.DeclareNumericParameter(
             BasicVector_[self._T](pack_parameters(self._slices, values))
         )
@@ -136,6 +137,11 @@ class Parameterized:
         """Where each parameter sits in the numeric parameter vector 0 of
         this system's Context: {name: slice}."""
         return dict(self._slices)
+
+    def shared_parameters(self) -> frozenset:
+        """The names of the parameters that are one number for all the
+        robots this system serves."""
+        return self._shared
 
     def parameter_values(self, context) -> dict:
         """Returns {name: (size,) float array}: the parameters this system

@@ -138,6 +138,10 @@ class _HeadingController(_common.Parameterized):
             )
             self._torque_port = self.DeclareStateOutputPort("heading_torque", index)
 
+    def state_names(self) -> dict:
+        """The names of the state (for linearization)."""
+        return {"discrete": ["heading_torque"]}
+
     def get_state_input_port(self):
         return self._state_port
 

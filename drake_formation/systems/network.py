@@ -63,6 +63,11 @@ class _NetworkDelay:
         """The ``draws`` input, or None (not ``drawn``)."""
         return self._draws_port
 
+    def state_names(self) -> dict:
+        """The names of the state (for linearization): the buffer's
+        groups, ``buffer_0`` the one ``delayed_u`` gives."""
+        return {"discrete": [f"buffer_{k}" for k in range(self._steps)]}
+
     def _offset_start(self, context, state):
         draws = _common.as_float(self._draws_port.Eval(context))
         draws = draws.reshape(-1, layout.DRAW_SIZE)

@@ -371,6 +371,12 @@ class _FormationPlanner:
     def get_robot_states_input_port(self):
         return self._states_port
 
+    def state_names(self) -> dict:
+        """The names of the state (for linearization): with detection, per
+        robot how long its error has been above the threshold, then when
+        it was abandoned."""
+        return {"discrete": ["detection"]}
+
     def abandon_times(self, context) -> np.ndarray:
         """Returns (n,): when detection abandoned each robot, s (inf: never)."""
         if not self._detect:

@@ -140,6 +140,13 @@ class _Plant:
     def _draws(self, context):
         return _common.as_float(self._draws_port.Eval(context)).reshape(-1, DRAW_SIZE)
 
+    def state_names(self) -> dict:
+        """The names of the state's entries (for linearization)."""
+        fields = ("x", "y", "theta", "x_dot", "y_dot", "theta_dot")
+        if self._count == 1:
+            return {"continuous": list(fields)}
+        return {"continuous": [f"{f}[{i}]" for i in range(self._count) for f in fields]}
+
     def masses(self, context) -> np.ndarray:
         """Returns (n,): the robots' masses (kg) in ``context`` (this
         system's, double), drawn scales in."""

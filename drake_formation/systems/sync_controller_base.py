@@ -271,6 +271,16 @@ class _SyncControllerBase(_common.Parameterized):
             ]
             self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
             force, w, mass, velocity, _, sync_error = groups[:6]
+            self._group_names = [
+                "force",
+                "integral",
+                "mass_estimate",
+                "reference_velocity",
+                "sample",
+                "sync_error",
+                *(["anti_windup"] if held else []),
+                *(["repair"] if repair is not None else []),
+            ]
             self._mass_group = mass
             self._force_port = self.DeclareStateOutputPort("force", force)
             self._integral_port = self.DeclareStateOutputPort("integral", w)
@@ -321,6 +331,17 @@ class _SyncControllerBase(_common.Parameterized):
             ),
             prerequisites_of_calc={self.xc_ticket()},
         )
+
+    def state_names(self) -> dict:
+        """The names of the state (for linearization): the discrete groups'
+        in sampled mode, the continuous entries' (integral, mass estimate,
+        anti-windup, 2 per robot each) in continuous mode."""
+        if hasattr(self, "_group_names"):
+            return {"discrete": list(self._group_names)}
+        size = self.CreateDefaultContext().num_continuous_states()
+        labels = ("integral", "mass_estimate", "anti_windup")
+        per = 2 * self._count
+        return {"continuous": [f"{labels[k // per]}[{k % per}]" for k in range(size)]}
 
     def get_force_output_port(self):
         return self._force_port
