@@ -64,8 +64,12 @@ PARAMETER_FIELDS = {
     "k_v": ("controller.k_v", ">= 0"),
     "deadband": ("controller.heading_deadband", "> 0"),
     "velocity_deadband": ("controller.heading_velocity_deadband", "> 0"),
-    "rotational_inertia": ("controller.rotational_inertia_estimate", "> 0"),
-    "mass": ("controller.initial_mass_estimate", "> 0"),
+    "rotational_inertia_estimate": ("controller.rotational_inertia_estimate", "> 0"),
+    "mass": ("robots.mass", "> 0"),
+    "rotational_inertia": ("robots.rotational_inertia", "> 0"),
+    # The masses the safety filter assumes (the controllers' estimates at
+    # the start; the controllers' own are their state).
+    "mass_estimate": ("controller.initial_mass_estimate", "> 0"),
     "max_force": ("robots.max_force", "> 0 or inf"),
     "max_torque": ("robots.max_heading_torque", "> 0 or inf"),
     "link_timeout": ("network.link_timeout", "> 0 or inf"),
@@ -130,10 +134,10 @@ class ClosedLoop:
     (none without a delay). ``numbered`` holds the systems whose numbers
     ``numbers.write_numbers`` writes (the planner and the delays aside),
     each with the robots it serves: [(system, robot index (one robot's
-    system) or [robot indices] (a block's))]. ``controllers`` are those of
-    them whose Context parameters are the law's knobs (sync and heading
-    controllers, wheel torque maps, the safety filter), each with the robots
-    it serves: [(system, [robot indices])]; see :meth:`set_parameter`.
+    system) or [robot indices] (a block's))]. ``parameterized`` are those of
+    them whose Context parameters have names (:data:`PARAMETER_FIELDS`),
+    each with the robots it serves: [(system, [robot indices])]; see
+    :meth:`set_parameter`.
     ``uncertainty`` is the UncertaintySource of a scenario with an
     ``uncertainty`` section or of a batch (None without either): see
     :meth:`sample`. ``copies`` is the batch's B (1: no batch; ``count`` is
@@ -176,9 +180,10 @@ class ClosedLoop:
     period: float = 0.0
 
     @property
-    def controllers(self) -> list:
-        """The numbered systems with named parameters (set_parameter), each
-        with the robots it serves: [(system, [robot indices])]."""
+    def parameterized(self) -> list:
+        """The numbered systems with named parameters (set_parameter: the
+        plants, the controllers, the wheel torque maps, the safety filter),
+        each with the robots it serves: [(system, [robot indices])]."""
         return [
             (system, [robots] if isinstance(robots, int) else list(robots))
             for system, robots in self.numbered
@@ -208,15 +213,16 @@ class ClosedLoop:
         return seeds[0], draws[:, : layout.DRAWN_GAINS.start], drawn
 
     def set_parameter(self, root_context, name: str, value) -> None:
-        """Sets Context parameter ``name`` of every controller that has it
-        (``SYNC_PARAMETERS`` of sync_controller_base.py, ``HEADING_PARAMETERS``,
-        ``WHEEL_PARAMETERS`` of wheels.py, the safety filter's ``SAFETY_PARAMETERS``) to
-        ``value`` (a number, or one per robot) in
-        ``root_context``; raises ValueError for an unknown name. In a random
-        Context a gain that the uncertainty draws is the drawn one, whatever
-        its parameter holds."""
+        """Sets Context parameter ``name`` (:data:`PARAMETER_FIELDS`: the
+        plants', the controllers', the wheel torque maps' and the safety
+        filter's) of every system that has it to ``value`` (a number, or one
+        per robot) in ``root_context``, so that a run from it is the run of
+        the scenario with that value in the parameter's field. Raises
+        ValueError (one line) for an unknown name, or a value the field's
+        checks refuse. In a random Context a value that the uncertainty
+        draws is the drawn one, whatever the parameter holds."""
         found = False
-        for system, robots in self.controllers:
+        for system, robots in self.parameterized:
             slices = system.parameter_slices()
             if name not in slices:
                 continue
@@ -237,14 +243,14 @@ class ClosedLoop:
 
     def parameter_values(self, root_context, name: str) -> np.ndarray:
         """Returns (count,): Context parameter ``name`` (as
-        :meth:`set_parameter` names them) of each robot, as the controllers
-        compute with it in ``root_context`` (drawn gains in; a robot's first
+        :meth:`set_parameter` names them) of each robot, as the systems
+        compute with it in ``root_context`` (drawn values in; a robot's first
         system that has it: set_parameter sets them all alike); NaN for a
         robot that no system with it serves. Raises ValueError for an
         unknown name."""
         out = np.full(self.count, np.nan)
         found = False
-        for system, robots in self.controllers:
+        for system, robots in self.parameterized:
             if name not in system.parameter_slices():
                 continue
             context = system.GetMyContextFromRoot(root_context)
@@ -262,19 +268,9 @@ class ClosedLoop:
 
     def _unknown(self, name: str) -> ValueError:
         known = sorted(
-            {n for system, _ in self.controllers for n in system.parameter_slices()}
+            {n for system, _ in self.parameterized for n in system.parameter_slices()}
         )
         return ValueError(f"unknown parameter {name!r}; known: {', '.join(known)}")
-
-    def masses(self, root_context) -> np.ndarray:
-        """Returns (count,): each robot's mass (kg) in ``root_context``, as
-        its plant computes with it (a drawn scale in)."""
-        return np.concatenate(
-            [
-                plant.masses(plant.GetMyContextFromRoot(root_context))
-                for plant in self.plants
-            ]
-        )
 
     def set_initial_state(self, root_context, positions, headings) -> None:
         """Puts robots at rest at ``positions`` (n, 2) m and ``headings`` (n,)

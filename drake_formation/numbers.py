@@ -169,7 +169,7 @@ def _heading(scenario, values: RobotValues, x0) -> dict:
             deadband="heading_deadband",
             velocity_deadband="heading_velocity_deadband",
         ),
-        rotational_inertia=values.inertia_estimate,
+        rotational_inertia_estimate=values.inertia_estimate,
         max_torque=values.max_torque,
     )
 

@@ -203,14 +203,14 @@ class RunNumbers:
         per_robot = {
             name: built.parameter_values(root_context, name) for name in _SYNC_NUMBERS
         }
-        per_robot["mass"] = built.masses(root_context)
+        per_robot["mass"] = built.parameter_values(root_context, "mass")
         if built.uncertainty is not None:
             draws = built.uncertainty.sample(root_context)[1]
             per_robot["drawn_gain"] = draws[:, layout.DRAWN_GAIN]
         geometry = {}
         known = {
             name
-            for system, _ in built.controllers
+            for system, _ in built.parameterized
             for name in system.parameter_slices()
         }
         if "wheel_radius" in known:

@@ -78,7 +78,7 @@ def _command() -> str:
 
 def _run(folder: Path, run, command: str) -> str:
     name, scenario, overrides = run
-    args = [command, "simulate", "--scenario", scenario, "--quiet"]
+    args = [command, "simulate", "--scenario", scenario, "--quiet", "--overwrite"]
     for override in overrides:
         args += ["--set", override]
     args += ["--output", str(folder / f"{name}.npz")]

@@ -7,5 +7,5 @@ bash scripts/setup.sh
 mkdir -p output
 for name in paper_sync paper_nonsync; do
     echo "== $name"
-    .venv/bin/drake-formation simulate "$name" --output "output/$name.npz"
+    .venv/bin/drake-formation simulate "$name" --output "output/$name.npz" --overwrite
 done

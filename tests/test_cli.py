@@ -376,6 +376,31 @@ def test_animate_bad_input(capsys, argv, message):
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
 
 
+def test_simulate_does_not_replace_a_result_unless_told(capsys, tmp_path):
+    path = tmp_path / "run.npz"
+    path.write_bytes(b"an earlier run")
+    argv = ["simulate", "paper_sync", *SMALL, "--output", str(path), "--quiet"]
+    code, _, err = _run(capsys, *argv)
+    assert code == 2 and path.read_bytes() == b"an earlier run"
+    assert err == (
+        f"drake-formation: error: {path} exists: pass --overwrite to replace it, "
+        "or another --output\n"
+    )
+    code, _, err = _run(capsys, *argv, "--overwrite")
+    assert code == 0, err
+    assert np.load(path)["t"][-1] == pytest.approx(0.2)
+
+
+def test_diagram_needs_an_output_dir(capsys, tmp_path, monkeypatch):
+    # Its default was the repository's tracked diagrams/ folder.
+    monkeypatch.chdir(tmp_path)
+    code, _, err = _run(capsys, "diagram", "paper_sync")
+    assert code == 2 and list(tmp_path.iterdir()) == []
+    assert err == (
+        "drake-formation: error: the following arguments are required: --output-dir\n"
+    )
+
+
 @pytest.mark.parametrize(
     ("write", "message"),
     [

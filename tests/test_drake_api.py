@@ -235,41 +235,72 @@ def _run(built, scenario, context=None):
 
 
 DROP = "network.drops=[{robot: 1, neighbor: next, start: 0.05, end: 0.25}]"
-KNOBS = [
-    pytest.param("max_force", 5.0, ["robots.max_force=5"], [], id="max_force"),
-    pytest.param(
-        "max_force",
-        [4.0, 5.0, 6.0, 7.0],
-        ["robots.max_force=[4, 5, 6, 7]"],
-        ["robots.drive=differential_drive", "robots.initial_heading_deg=30"],
-        id="max_force-wheels",
-    ),
-    pytest.param(
-        "max_torque",
-        0.02,
-        ["robots.max_heading_torque=0.02"],
-        ["robots.initial_heading_deg=30"],
-        id="max_torque",
-    ),
-    pytest.param(
-        "velocity_deadband",
-        0.5,
-        ["controller.heading_velocity_deadband=0.5"],
-        ["controller.heading_target=velocity", "robots.initial_heading_deg=30"],
-        id="velocity_deadband",
-    ),
-    pytest.param(
-        "link_timeout", 0.02, ["network.link_timeout=0.02"], [DROP], id="link_timeout"
-    ),
-    pytest.param("K_r", 60.0, ["controller.K_r=60"], [], id="K_r"),
+DIFF = ["robots.drive=differential_drive", "robots.initial_heading_deg=30"]
+# Four robots that cross in the middle, with the safety filter.
+SAFE = [
+    "robots.initial_position=[[-1.4, -0.7], [1.4, -0.7], [1.4, 0.7], [-1.4, 0.7]]",
+    "safety.min_distance=0.5",
+    "duration=1.0",
 ]
+# Per Context parameter (PARAMETER_FIELDS): (a value, the overrides that make
+# it matter). The scenario built with the value in the parameter's field is
+# derived from PARAMETER_FIELDS.
+KNOBS = {
+    "beta": (5.0, []),
+    "Lambda": (20.0, []),
+    "K_eps": (30.0, []),
+    "K_r": ([100.0, 110.0, 120.0, 130.0], []),
+    "adaptation_gain": (
+        0.5,
+        ["controller.adaptation_gain=0.2", "controller.initial_mass_estimate=0.8"],
+    ),
+    "anti_windup_gain": (
+        2.0,
+        ["robots.max_force=2", "controller.anti_windup=back_calculation"],
+    ),
+    "k_p": (4.0, DIFF),
+    "k_v": (3.0, DIFF),
+    "deadband": (0.1, DIFF),
+    "velocity_deadband": (0.5, [*DIFF, "controller.heading_target=velocity"]),
+    "rotational_inertia_estimate": (0.3, DIFF),
+    # The true ones: the estimates, which default to them, pinned.
+    "mass": ([0.7, 0.9, 1.1, 1.3], ["controller.initial_mass_estimate=1.0"]),
+    "rotational_inertia": (
+        0.25,
+        [*DIFF, "controller.rotational_inertia_estimate=0.2"],
+    ),
+    "max_force": (5.0, []),
+    "max_torque": (0.02, DIFF),
+    "link_timeout": (0.02, [DROP]),
+    "wheel_radius": (0.12, DIFF),
+    "half_wheel_base": (0.2, DIFF),
+    "min_distance": (0.55, SAFE),
+    "safety_gain": (5.0, SAFE),
+}
+# Parameters whose field also sets a state: the safety filter's masses are
+# the controllers' initial mass estimates, whose own are their state
+# (numbers.write_numbers writes both).
+NOT_FIELD_ALONE = {"mass_estimate"}
 
 
-@pytest.mark.parametrize("name, value, built_with, base", KNOBS)
+def test_every_knob_has_a_case():
+    from drake_formation.closed_loop import PARAMETER_FIELDS
+
+    assert set(KNOBS) == set(PARAMETER_FIELDS) - NOT_FIELD_ALONE
+
+
+def _built_with(name, value) -> str:
+    from drake_formation.closed_loop import PARAMETER_FIELDS
+
+    return f"{PARAMETER_FIELDS[name][0]}={value}"
+
+
+@pytest.mark.parametrize("name", sorted(KNOBS))
 @pytest.mark.parametrize("build", ["per_robot", "fleet"])
 def test_a_knob_set_in_the_context_runs_as_a_scenario_built_with_it(
-    small_scenario, build, name, value, built_with, base
+    small_scenario, build, name
 ):
+    value, base = KNOBS[name]
     overrides = [f"build={build}", "duration=0.3", "robots.mass=[0.5, 1, 1.5, 2]"]
     scenario = small_scenario(*overrides, *base)
     built = build_diagram(scenario)
@@ -280,7 +311,7 @@ def test_a_knob_set_in_the_context_runs_as_a_scenario_built_with_it(
     )
     got = simulate(scenario, built=built, context=context)
     # The Result (V, sync errors, margin) is computed with the knob's value.
-    wanted = simulate(small_scenario(*overrides, *base, *built_with))
+    wanted = simulate(small_scenario(*overrides, *base, _built_with(name, value)))
     assert _differing(got, wanted) == []
     assert _differing(got, simulate(scenario, built=built))  # the knob matters
 
@@ -342,7 +373,7 @@ def test_every_knob_has_its_field_and_check(small_scenario):
         ],
     ):
         built = build_diagram(small_scenario(*overrides))
-        names |= {n for s, _ in built.controllers for n in s.parameter_slices()}
+        names |= {n for s, _ in built.parameterized for n in s.parameter_slices()}
     assert names == set(PARAMETER_FIELDS)
 
 

@@ -52,7 +52,7 @@ def test_the_monte_carlo_example_runs_as_written(tmp_path):
     block = re.search(r"```bash\n(.*?)```", section, re.S).group(1)
     first = block.replace("\\\n", " ").splitlines()[0]
     argv = shlex.split(first)
-    assert argv[0] == ".venv/bin/drake-formation" and argv[1] == "montecarlo"
+    assert argv[0] == "drake-formation" and argv[1] == "montecarlo"
     done = subprocess.run(
         [sys.executable, "-m", "drake_formation.cli", *argv[1:]],
         cwd=tmp_path,

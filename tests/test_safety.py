@@ -260,3 +260,35 @@ def test_the_crossing_with_a_force_limit_converges_with_conditional_anti_windup(
     # The QP's cone constraints hold to Clarabel's tolerance.
     assert np.linalg.norm(result.force, axis=-1).max() <= 20.0 * (1 + 1e-6)
     assert metrics.min_distance(result.q, result.active) > 0.2999
+
+
+@pytest.mark.parametrize("build", ["per_robot", "fleet"])
+def test_a_diagram_with_the_filter_clones_and_runs_alike(build):
+    """Clone() copies the filter with its Context (it failed, naming only
+    ::formation); its AutoDiffXd copy exists and says, when evaluated, that
+    the filter computes on floats only."""
+    from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+
+    from drake_formation.build import build_diagram
+    from drake_formation.scenario import load_scenario
+
+    scenario = load_scenario(
+        name="crossing_safe", overrides=[f"build={build}", "duration=0.5"]
+    )
+    built = build_diagram(scenario)
+    clone = built.diagram.Clone()
+    states = []
+    for diagram in (built.diagram, clone):
+        simulator = Simulator(diagram)
+        ApplySimulatorConfig(scenario.simulator_config, simulator)
+        simulator.AdvanceTo(scenario.duration)
+        states.append(
+            simulator.get_context().get_continuous_state_vector().CopyToVector()
+        )
+    np.testing.assert_array_equal(states[0], states[1])
+    autodiff = built.diagram.ToAutoDiffXd()
+    context = autodiff.CreateDefaultContext()
+    safety = autodiff.GetSubsystemByName("safety_filter")
+    port = safety.GetOutputPort("safety_telemetry")
+    with pytest.raises(RuntimeError, match=r"safety filter .* computes on floats only"):
+        port.Eval(safety.GetMyContextFromRoot(context))

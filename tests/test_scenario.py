@@ -439,6 +439,29 @@ def test_uncertainty_distributions_load_round_trip_and_compare():
         ),
         ("uncertainty.mass_scale=!Bogus {a: 1}", "uncertainty.mass_scale must be"),
         ("uncertainty.actuator_gain=fast", "uncertainty.actuator_gain must be"),
+        # Before: these loaded, and ran (or failed every sample).
+        (
+            "uncertainty.mass_scale=!Uniform {min: 1.2, max: 0.8}",
+            "uncertainty.mass_scale.max must be >= uncertainty.mass_scale.min = 1.2, "
+            "got 0.8",
+        ),
+        (
+            "uncertainty.mass_scale=!Gaussian {mean: 1.0, stddev: -1.0}",
+            "uncertainty.mass_scale.stddev must be >= 0, got -1.0",
+        ),
+        (
+            "uncertainty.controller.K_r=!Gaussian {mean: .nan, stddev: 1.0}",
+            "uncertainty.controller.K_r.mean must be finite, got nan",
+        ),
+        (
+            "uncertainty.actuator_gain=!UniformDiscrete {values: []}",
+            "uncertainty.actuator_gain.values must be a non-empty list, got []",
+        ),
+        (
+            "uncertainty.initial_heading_offset_deg=!Deterministic {value: .inf}",
+            "uncertainty.initial_heading_offset_deg.value must be finite",
+        ),
+        ("uncertainty.initial_position_offset=.inf", "initial_position_offset must"),
     ],
 )
 def test_bad_distributions_name_the_field(override, message):

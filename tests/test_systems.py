@@ -35,7 +35,7 @@ ATOL_LARGE = 1e-9
 
 PERIOD = 0.005  # s
 SYNC_GAINS = dict(beta=15.0, Lambda=35.0, K_eps=10.0, K_r=120.0)
-HEADING_GAINS = dict(rotational_inertia=0.2, k_p=10.0, k_v=7.0, deadband=1e-3)
+HEADING_GAINS = dict(rotational_inertia_estimate=0.2, k_p=10.0, k_v=7.0, deadband=1e-3)
 MODES = ("continuous", "sampled")
 
 
@@ -755,7 +755,7 @@ def _expected_heading(x, ref, acceleration):
         e_ddot=ref[layout.A_DESIRED] - np.asarray(acceleration),
         theta=x[layout.HEADING],
         omega=x[layout.HEADING_RATE],
-        inertia=HEADING_GAINS["rotational_inertia"],
+        inertia=HEADING_GAINS["rotational_inertia_estimate"],
         k_p=HEADING_GAINS["k_p"],
         k_v=HEADING_GAINS["k_v"],
         deadband=HEADING_GAINS["deadband"],
@@ -833,7 +833,9 @@ def test_heading_controller_zero_mass_estimate_means_zero_acceleration(mode):
 def test_heading_controller_closed_forms(mode):
     """Hand closed forms of eq. 23: in the dead band only omega is damped;
     with e = [1, 0] and e' = 0, theta^d = 0 and theta^d'' = e''_y."""
-    inertia, k_p, k_v = (HEADING_GAINS[k] for k in ("rotational_inertia", "k_p", "k_v"))
+    inertia, k_p, k_v = (
+        HEADING_GAINS[k] for k in ("rotational_inertia_estimate", "k_p", "k_v")
+    )
     heading = _heading(mode)
     ref = _references(0.0)[0]
     theta, omega = 0.4, -0.6
@@ -876,7 +878,7 @@ def test_heading_controller_velocity_target_faces_the_reference_velocity(mode):
         velocity_rate=velocity[2:4],
         theta=x[layout.HEADING],
         omega=x[layout.HEADING_RATE],
-        inertia=HEADING_GAINS["rotational_inertia"],
+        inertia=HEADING_GAINS["rotational_inertia_estimate"],
         k_p=HEADING_GAINS["k_p"],
         k_v=HEADING_GAINS["k_v"],
         deadband=0.05,

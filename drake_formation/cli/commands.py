@@ -50,6 +50,10 @@ def command_simulate(args) -> int:
     output_file(args.output, "--output")
     if not args.output.endswith(".npz"):
         raise InputError(f"--output must end in .npz, got {args.output!r}")
+    if os.path.exists(args.output) and not args.overwrite:
+        raise InputError(
+            f"{args.output} exists: pass --overwrite to replace it, or another --output"
+        )
     progress = Progress(name, scenario.duration, enabled=not args.quiet)
     result = simulate(scenario, progress=progress)
     result.save(args.output)
@@ -79,6 +83,8 @@ def command_list(args) -> int:
 def command_diagram(args) -> int:
     from drake_formation import drawings
 
+    if args.output_dir is None:  # the default once overwrote the tracked drawings
+        raise InputError("the following arguments are required: --output-dir")
     scenarios = select_scenarios(
         args.source, name=args.scenario, overrides=args.overrides
     )

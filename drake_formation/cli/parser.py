@@ -94,6 +94,11 @@ def make_parser() -> argparse.ArgumentParser:
         default="run.npz",
         help="the result file to write (default: run.npz)",
     )
+    sim.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace --output if it exists (else an existing file is an error)",
+    )
     sim.add_argument("--quiet", action="store_true", help="no progress line")
 
     ls = commands.add_parser(
@@ -115,7 +120,9 @@ def make_parser() -> argparse.ArgumentParser:
         "needs Graphviz's `dot`.",
     )
     add_scenario(dg, "every bundled scenario", "robots.count=6")
-    add_output_dir(dg, "diagrams", "folder to write into")
+    add_output_dir(
+        dg, None, "folder to write into (required; the repository's drawings: diagrams)"
+    )
 
     fg = commands.add_parser(
         "figures",

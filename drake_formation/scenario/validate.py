@@ -1,10 +1,12 @@
 """Range and consistency checks of a loaded Scenario; every error names the
 field's dotted path and the bad value in one line."""
 
+import dataclasses
 import math
 import typing
 
 import numpy as np
+from pydrake.common.schema import Deterministic, Gaussian, Uniform, UniformDiscrete
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from drake_formation.model.schedules import PROFILES
@@ -37,6 +39,7 @@ from drake_formation.scenario.schema import (
     Planner,
     Robots,
     Scenario,
+    Uncertainty,
 )
 
 # Relative tolerance for "log_period is an integer multiple of period".
@@ -479,6 +482,40 @@ def _check_per_robot_counts(scenario: Scenario) -> None:
         )
 
 
+def _check_distribution(path: str, value) -> None:
+    """Checks that a distribution (a number or a pydrake schema one) can be
+    drawn from: finite parameters, stddev >= 0, min <= max, values given."""
+    if isinstance(value, Gaussian):
+        _check_finite(f"{path}.mean", value.mean)
+        _check_nonnegative(f"{path}.stddev", value.stddev)
+    elif isinstance(value, Uniform):
+        _check_finite(f"{path}.min", value.min)
+        _check_finite(f"{path}.max", value.max)
+        if not value.min <= value.max:
+            _fail(f"{path}.max", f">= {path}.min = {value.min!r}", value.max)
+    elif isinstance(value, UniformDiscrete):
+        if len(value.values) == 0:
+            _fail(f"{path}.values", "a non-empty list", list(value.values))
+        for k, item in enumerate(value.values):
+            _check_finite(f"{path}.values[{k}]", item)
+    elif isinstance(value, Deterministic):
+        _check_finite(f"{path}.value", value.value)
+    else:
+        _check_finite(path, value)
+
+
+def _validate_uncertainty(uncertainty: Uncertainty) -> None:
+    for field in dataclasses.fields(uncertainty):
+        if field.name != "controller":
+            _check_distribution(
+                f"uncertainty.{field.name}", getattr(uncertainty, field.name)
+            )
+    for field in dataclasses.fields(uncertainty.controller):
+        value = getattr(uncertainty.controller, field.name)
+        if value is not None:
+            _check_distribution(f"uncertainty.controller.{field.name}", value)
+
+
 def validate(scenario: Scenario) -> None:
     """Raises ScenarioError for the first out-of-range or inconsistent field.
 
@@ -535,4 +572,5 @@ def validate(scenario: Scenario) -> None:
                 scenario.log_period,
             )
     _check_integer("random_seed", scenario.random_seed, 0)
+    _validate_uncertainty(scenario.uncertainty)
     _validate_run_size(scenario)

@@ -95,11 +95,15 @@ class Parameterized:
 
     def _declare_parameters(self, layout_, count: int, **values) -> None:
         """Declares parameter vector 0 of ``values`` laid out by ``layout_``."""
-        self._slices = _layout_slices(layout_, count)
-        self._shared = frozenset(name for name, size in layout_ if size != "n")
+        self._declare_layout(layout_, count)
         self.DeclareNumericParameter(
             BasicVector_[self._T](pack_parameters(self._slices, values))
         )
+
+    def _declare_layout(self, layout_, count: int) -> None:
+        """Names the fields of parameter vector 0 (declared by the caller)."""
+        self._slices = _layout_slices(layout_, count)
+        self._shared = frozenset(name for name, size in layout_ if size != "n")
 
     def _declare_draws(self, count: int) -> None:
         """Declares the ``draws`` input (layout.DRAW_SIZE per robot, from

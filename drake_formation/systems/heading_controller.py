@@ -12,7 +12,7 @@ HEADING_PARAMETERS = (
     ("k_p", "n"),
     ("k_v", "n"),
     ("deadband", 1),
-    ("rotational_inertia", "n"),
+    ("rotational_inertia_estimate", "n"),
     ("velocity_deadband", 1),
     ("max_torque", "n"),
 )
@@ -50,7 +50,8 @@ class _HeadingController(_common.Parameterized):
 
     Args:
         mode, period: as for :class:`SyncController`.
-        rotational_inertia: I_i, kg m^2; one number, or one per robot.
+        rotational_inertia_estimate: the inertia the law assumes, kg m^2; one
+            number, or one per robot.
         k_p: 1/s^2. k_v: 1/s. deadband: m.
         max_torque: the largest |heading torque|, N m (one number, or one per
             robot; inf: none).
@@ -70,7 +71,7 @@ class _HeadingController(_common.Parameterized):
         *,
         mode: str,
         period: float,
-        rotational_inertia,
+        rotational_inertia_estimate,
         k_p: float,
         k_v: float,
         deadband: float,
@@ -100,7 +101,7 @@ class _HeadingController(_common.Parameterized):
             k_p=k_p,
             k_v=k_v,
             deadband=deadband,
-            rotational_inertia=rotational_inertia,
+            rotational_inertia_estimate=rotational_inertia_estimate,
             velocity_deadband=velocity_deadband,
             max_torque=max_torque,
         )
@@ -168,7 +169,8 @@ class _HeadingController(_common.Parameterized):
         p = self._with_drawn_gains(context, self._as.parameters(context))
         part = self._slices
         k_p, k_v, inertia = (
-            fields(p[part[name]], 1)[0] for name in ("k_p", "k_v", "rotational_inertia")
+            fields(p[part[name]], 1)[0]
+            for name in ("k_p", "k_v", "rotational_inertia_estimate")
         )
         deadband = p[part["deadband"]].tolist()[0]
         noise = fields(evaluate(self._noise_port, context), self._noise_size)

@@ -35,10 +35,12 @@ def _positive(name, value):
     return value
 
 
-class _Plant:
+class _Plant(_common.Parameterized):
     """Planar rigid bodies M q'' = tau_q, I theta'' = tau_theta (eq. 1).
 
-    Numeric parameters: [masses (n), rotational inertias (n), geometry...].
+    Numeric parameters: ``mass`` (n, kg), ``rotational_inertia`` (n,
+    kg m^2), then the geometry's (``wheel_radius``, ``half_wheel_base``, m,
+    one for all robots) with a differential drive.
     ``initial_state`` ((n, 6) or (n * 6,); zeros if None) is the default
     Context's state. With ``drawn``, a ``draws`` input (layout.DRAW_SIZE per
     robot, from systems.uncertainty) scales the masses and inertias, and an
@@ -65,6 +67,10 @@ class _Plant:
         vector = BasicVector_[self._T]
         self.DeclareNumericParameter(
             vector(self._parameter_vector(mass, rotational_inertia, geometry))
+        )
+        names = ("mass", "rotational_inertia")
+        self._declare_layout(
+            [*((name, "n") for name in names), *((g, 1) for g in geometry or {})], n
         )
         x0 = vector(_initial_state(initial_state, n))
         if n == 1:
@@ -147,10 +153,11 @@ class _Plant:
             return {"continuous": list(fields)}
         return {"continuous": [f"{f}[{i}]" for i in range(self._count) for f in fields]}
 
-    def masses(self, context) -> np.ndarray:
-        """Returns (n,): the robots' masses (kg) in ``context`` (this
-        system's, double), drawn scales in."""
-        return np.array(self._parameters(context)[: self._count], dtype=float)
+    def parameter_values(self, context) -> dict:
+        """Returns {name: (size,) float array}: the parameters this plant
+        computes with in ``context`` (its own, double), drawn scales in."""
+        p = np.array(self._parameters(context), dtype=float)
+        return {name: p[part] for name, part in self._slices.items()}
 
     def _parameters(self, context):
         """The numeric parameters, with the drawn masses and inertias."""

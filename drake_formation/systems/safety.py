@@ -2,7 +2,7 @@
 plants (the filter itself: drake_formation.model.safety)."""
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import BasicVector_
 
 from drake_formation.model import safety
 from drake_formation.systems import _common, layout
@@ -15,11 +15,11 @@ SAFETY_PARAMETERS = (
     ("min_distance", 1),
     ("safety_gain", 1),
     ("max_force", "n"),
-    ("mass", "n"),
+    ("mass_estimate", "n"),
 )
 
 
-class SafetyFilter(_common.Parameterized, LeafSystem):
+class _SafetyFilter(_common.Parameterized):
     """The smallest change of the commanded forces that keeps every pair of
     active robots ``min_distance`` apart (docs/equations.md, section 11.12).
 
@@ -45,7 +45,9 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
     in full. The robots' masses are the ones the controllers assume.
     ``safety_telemetry`` is, per robot, the change of the force (N, 2) and
     the sample's status (model.safety: 0 unchanged, 1 adjusted, 2 force
-    limits relaxed). Double only (a QP per sample).
+    limits relaxed). It computes on floats only (a QP per sample): its
+    AutoDiffXd and symbolic copies exist, so that a diagram holding it can
+    be cloned and converted, but raise when evaluated.
 
     ``min_distance``, ``gain`` (as ``safety_gain``) and ``max_force`` are
     Context parameters (``SAFETY_PARAMETERS``; ``ClosedLoopDiagram
@@ -63,7 +65,7 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
             per-robot build) or one for all (the fleet build).
     """
 
-    def __init__(
+    def _declare(
         self,
         *,
         count,
@@ -75,8 +77,6 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
         initial_state,
         per_robot=False,
     ):
-        super().__init__()
-        self._T = float
         self._count = n = int(count)
         self._declare_parameters(
             SAFETY_PARAMETERS,
@@ -101,7 +101,7 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
             "reference", layout.REFERENCE_SIZE * n
         )
         # The sample: the states, then who can move (1) or not (0).
-        self.DeclareDiscreteState(self._start(initial_state))
+        self.DeclareDiscreteState(BasicVector_[self._T](self._start(initial_state)))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._sample)
         self._filtered = _common.declare_cache(
             self,
@@ -146,7 +146,7 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
             min_distance=float(min_distance),
             safety_gain=float(gain),
             max_force=np.broadcast_to(np.asarray(max_force, dtype=float), (n,)),
-            mass=np.broadcast_to(np.asarray(mass, dtype=float), (n,)),
+            mass_estimate=np.broadcast_to(np.asarray(mass, dtype=float), (n,)),
         )
 
     def _start(self, initial_state) -> np.ndarray:
@@ -194,6 +194,11 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
         ).reshape(self._count, 2)
 
     def _calc_filtered(self, context, value):
+        if self._T is not float:
+            raise RuntimeError(
+                "the safety filter (safety.min_distance > 0) computes on floats "
+                f"only (a QP per sample), not {self._T.__name__}"
+            )
         n, part = self._count, self._slices
         sample = context.get_discrete_state(0).value()
         x = sample[: layout.STATE_SIZE * n].reshape(n, -1)
@@ -203,7 +208,7 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
                 x[:, layout.POSITION],
                 x[:, layout.VELOCITY],
                 self._commands(context),
-                p[part["mass"]],
+                p[part["mass_estimate"]],
                 sample[layout.STATE_SIZE * n :],
                 max_force=p[part["max_force"]],
                 min_distance=float(p[part["min_distance"]][0]),
@@ -216,3 +221,7 @@ class SafetyFilter(_common.Parameterized, LeafSystem):
         change = filtered.forces - self._commands(context)
         status = np.full((self._count, 1), float(filtered.status))
         output.SetFromVector(np.hstack([change, status]).ravel())
+
+
+SafetyFilter_ = _common.scalar_template(_SafetyFilter)
+SafetyFilter = SafetyFilter_[None]
