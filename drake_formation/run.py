@@ -8,7 +8,7 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import EventStatus
 
-from drake_formation import cache
+from drake_formation import cache, memory
 from drake_formation.analysis import metrics
 from drake_formation.build import build_diagram
 from drake_formation.closed_loop import (
@@ -32,12 +32,15 @@ def _log_times(duration: float, log_period: float) -> np.ndarray:
 
 
 def check_scenario(scenario) -> None:
-    """Raises FormationError if the formation cannot be tracked (see
+    """Raises ScenarioError if the run would need more memory than this
+    machine has available (:func:`drake_formation.memory.check_memory`),
+    FormationError if the formation cannot be tracked (see
     SuperellipseFormation.check), at a grid of 2001 times and the log times,
     or if a desired trajectory or coupling is not finite at the 2001 times
     (e.g. |cos phi|^m underflowing to 0 for a large exponent m)."""
     from drake_formation.model.formation import FormationError
 
+    memory.check_memory(scenario)
     times = np.linspace(0.0, scenario.duration, 2001)
     grid = np.union1d(times, _log_times(scenario.duration, scenario.log_period))
     formation = make_formation(scenario.formation, scenario.robots.count)
