@@ -196,16 +196,16 @@ def simulate_batch(
 METRICS_CHUNK = 10
 
 
-def simulate_batch_metrics(scenario, seeds, band: float, *, built=None):
+def simulate_batch_metrics(scenario, seeds, band: float, *, built=None, progress=None):
     """Simulates as :func:`simulate_batch` and returns, per seed's sample, (its
     ``metrics.sample_metrics`` with settling ``band``, m; its stop reason,
     "" if complete), without building the Results: the samples that ran to
     the end are measured together from their logged positions (the same
     figures but for summation order and the Theorem 1 margin's rounding), the
     others from their positions until they stopped (``{}`` for one that
-    logged nothing)."""
+    logged nothing). ``progress`` as for :func:`simulate`."""
     t, data, reasons, numbers = _run_batch(
-        scenario, seeds, built, None, read=_logged_positions, log="positions"
+        scenario, seeds, built, progress, read=_logged_positions, log="positions"
     )
     complete = [b for b, reason in enumerate(reasons) if not reason]
     figures = [{} for _ in numbers]

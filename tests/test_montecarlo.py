@@ -82,8 +82,15 @@ def test_invalid_draw_raises_a_scenario_error():
 
 def test_embedded_cluster_matches_a_serial_run(tmp_path):
     study = mc.make_study(_scenario(), samples=4, compare=["controller.K_eps=0"])
+    reports = []
     with mc.dask_client(workers=2) as client:
-        mc.run_study(study, str(tmp_path / "dask"), client=client)
+        mc.run_study(
+            study,
+            str(tmp_path / "dask"),
+            client=client,
+            on_progress=lambda done, total: reports.append(done),
+        )
+        assert reports == sorted(reports) and reports[-1] == 8
         # The workers draw the summary's figures: the bytes drawn here.
         drawn = mc.write_summary(str(tmp_path / "dask"), client=client)
     mc.run_serial(study, str(tmp_path / "serial"))
@@ -440,6 +447,34 @@ def test_a_batched_study_gives_the_rows_of_one_sample_per_simulator(tmp_path):
     batched, single = _numbers(tmp_path / "batched"), _numbers(tmp_path / "single")
     assert len(batched) == 12 and (batched["status"] == "ok").all()
     pd.testing.assert_frame_equal(batched, single, check_exact=False, rtol=1e-9)
+
+
+def test_a_batch_reports_its_progress_while_it_runs(tmp_path):
+    # Before: a bar at 0 until the first batch ended, then a jump.
+    study = mc.make_study(_scenario(), samples=4, compare=["controller.K_eps=0"])
+    reports = []
+    mc.run_serial(
+        study,
+        str(tmp_path),
+        batch=4,
+        on_progress=lambda done, total: reports.append((done, total)),
+    )
+    done = [value for value, _ in reports]
+    assert {total for _, total in reports} == {8}
+    assert any(0 < value < 4 and value != int(value) for value in done)
+    assert done == sorted(done) and done[-1] == 8
+
+
+def test_dask_progress_events_count_a_running_batchs_part():
+    from drake_formation.montecarlo.runner import _Progress
+
+    seen = []
+    progress = _Progress(lambda done, total: seen.append((done, total)), 2, 10, [4, 4])
+    progress.event((0.0, {"batch": 0, "fraction": 0.5}))
+    progress.event((0.0, {"batch": 1, "fraction": 0.25}))
+    progress.finished(0, 4)
+    progress.event((0.0, {"batch": 1, "fraction": 1.5}))  # clipped to the batch
+    assert seen == [(4.0, 10), (5.0, 10), (7.0, 10), (10.0, 10)]
 
 
 def test_a_diverging_sample_leaves_the_rest_of_its_batch_unchanged(tmp_path):

@@ -4,6 +4,7 @@ progress bar, its summary, its Ctrl-C."""
 import contextlib
 import os
 import sys
+import threading
 import time
 
 from drake_formation.cli.common import (
@@ -109,11 +110,13 @@ def command_montecarlo(args) -> int:
     else:
         note = ""
 
+    bar = StudyProgress(enabled=not args.quiet)
+
     def started():
         if note:
             print(note, file=sys.stderr)
+        bar.progress(len(done), study.samples * len(study.variants))
 
-    bar = StudyProgress(enabled=not args.quiet)
     start = time.perf_counter()
     try:
         with contextlib.ExitStack() as stack:
@@ -125,7 +128,7 @@ def command_montecarlo(args) -> int:
                         workers=args.workers, scheduler=args.scheduler
                     )
                 )
-            options = dict(on_row=bar, batch=batch, done=done)
+            options = dict(on_row=bar, on_progress=bar.progress, batch=batch, done=done)
             if serial:
                 written = montecarlo.run_serial(
                     study, folder, on_start=started, **options
@@ -176,31 +179,56 @@ def command_montecarlo(args) -> int:
     return 0
 
 
+# tqdm's bar with the samples done as a whole number (running batches
+# count their part, so the count is a float).
+BAR_FORMAT = (
+    "{l_bar}{bar}| {n:.0f}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}{postfix}]"
+)
+
+
 class StudyProgress:
-    """A tqdm bar on stderr: samples done, failed, time left."""
+    """A tqdm bar on stderr: samples done (running batches count the part
+    they reported, so that it moves at the true rate from the start),
+    failed, time left. Its calls may come from two threads (Dask's events,
+    the rows)."""
 
     def __init__(self, enabled: bool):
         self._enabled = enabled
         self._bar = None
         self._failed = 0
+        self._lock = threading.Lock()
 
-    def __call__(self, row, done, total):
-        if not self._enabled:
-            return
+    def _show(self, done: float, total: int) -> None:
         if self._bar is None:
             from tqdm import tqdm
 
             self._bar = tqdm(
                 total=total,
-                initial=done - 1,
+                initial=done,
                 unit="sample",
                 file=sys.stderr,
                 dynamic_ncols=True,
+                bar_format=BAR_FORMAT,
             )
-        self._failed += row.get("status") != "ok"
-        self._bar.set_postfix(failed=self._failed, refresh=False)
-        self._bar.update(1)
+        elif done > self._bar.n:
+            self._bar.update(done - self._bar.n)
+
+    def progress(self, done: float, total: int) -> None:
+        """The samples done, ``done`` (a float) of ``total``."""
+        if self._enabled:
+            with self._lock:
+                self._show(done, total)
+
+    def __call__(self, row, done, total):
+        if not self._enabled:
+            return
+        with self._lock:
+            self._failed += row.get("status") != "ok"
+            if self._bar is not None:
+                self._bar.set_postfix(failed=self._failed, refresh=False)
+            self._show(done, total)
 
     def close(self):
-        if self._bar is not None:
-            self._bar.close()
+        with self._lock:
+            if self._bar is not None:
+                self._bar.close()

@@ -91,7 +91,7 @@ def _batch_diagram(jobs: list, base):
     return cache.diagram_for(base, copies=len(jobs), log="positions")
 
 
-def run_batch(jobs: list) -> list:
+def run_batch(jobs: list, progress=None) -> list:
     """Runs samples of one variant side by side in one Drake Simulator
     (:func:`drake_formation.run.simulate_batch`) and returns their rows, in
     order; each row equals its :func:`run_sample` row (the copies share no
@@ -101,19 +101,31 @@ def run_batch(jobs: list) -> list:
     be batched (:func:`batch_problem`) or a batch that raises runs sample
     by sample (the last says so on stderr, one line). ``wall_time`` is the
     batch's wall time shared equally. Never raises for a failing sample.
+    ``progress(fraction)``, if given, is called now and then with the
+    fraction of the batch done (0 to 1: its simulated time, or its samples
+    run one by one).
     """
     from drake_formation.run import simulate_batch_metrics
 
     keep_freed_memory()
+    report = progress or (lambda fraction: None)
+
+    def one_by_one():
+        rows = []
+        for k, job in enumerate(jobs):
+            rows.append(run_sample(job))
+            report((k + 1) / len(jobs))
+        return rows
+
     if len(jobs) == 1:
-        return [run_sample(jobs[0])]
+        return one_by_one()
     start = time.perf_counter()
     try:
         base = _base_scenario(jobs[0])
     except Exception:  # every sample reports the error itself
-        return [run_sample(job) for job in jobs]
+        return one_by_one()
     if batch_problem(base):
-        return [run_sample(job) for job in jobs]
+        return one_by_one()
     rows, ready = [], []
     for job in jobs:
         row = new_row(job)
@@ -128,7 +140,11 @@ def run_batch(jobs: list) -> list:
             if len(ready) == len(jobs):
                 built = _batch_diagram(jobs, base)
             measured = simulate_batch_metrics(
-                base, [row["seed"] for row, _ in ready], jobs[0]["band"], built=built
+                base,
+                [row["seed"] for row, _ in ready],
+                jobs[0]["band"],
+                built=built,
+                progress=lambda t: report(t / base.duration),
             )
         except Exception as error:
             # Each sample then reports its own error, if it has one; say
@@ -140,7 +156,7 @@ def run_batch(jobs: list) -> list:
                 file=sys.stderr,
                 flush=True,
             )
-            return [run_sample(job) for job in jobs]
+            return one_by_one()
         for (row, _), (figures, stop_reason) in zip(ready, measured, strict=True):
             _measured(row, figures, stop_reason)
     share = (time.perf_counter() - start) / len(jobs)
