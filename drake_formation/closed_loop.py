@@ -12,6 +12,7 @@ from pydrake.systems.primitives import VectorLogSink
 
 from drake_formation.numbers import at_rest
 from drake_formation.scenario import GAIN_DRAWS
+from drake_formation.scenario._common import SMALLEST
 from drake_formation.systems import layout
 from drake_formation.systems.guard import BatchGuard
 from drake_formation.systems.planner import FormationPlanner
@@ -58,7 +59,7 @@ PARAMETER_FIELDS = {
     "Lambda": ("controller.Lambda", "> 0"),
     "K_eps": ("controller.K_eps", ">= 0"),
     "K_r": ("controller.K_r", "> 0"),
-    "adaptation_gain": ("controller.adaptation_gain", ">= 0"),
+    "adaptation_gain": ("controller.adaptation_gain", "0 or >= 1e-09"),
     "anti_windup_gain": ("controller.anti_windup_gain", "> 0"),
     "k_p": ("controller.k_p", ">= 0"),
     "k_v": ("controller.k_v", ">= 0"),
@@ -82,6 +83,8 @@ _RULES = {
     ">= 0": lambda v: np.isfinite(v) & (v >= 0.0),
     "> 0": lambda v: np.isfinite(v) & (v > 0.0),
     "> 0 or inf": lambda v: ~np.isnan(v) & (v > 0.0),
+    # V divides by it (eq. 29): 0 (off) or not so small that it overflows.
+    "0 or >= 1e-09": lambda v: (v == 0.0) | (np.isfinite(v) & (v >= SMALLEST)),
 }
 
 

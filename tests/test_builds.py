@@ -99,7 +99,15 @@ def test_builds_agree_on_small_runs(small_scenario, overrides):
     _assert_same(small_scenario(*overrides))
 
 
+# Every bundled scenario's events (faults from 0.05 s, the abandonment at
+# 0.75 s, the crossing's closest pass at 3.1 s) fall in its first 4 s;
+# the rest is the same law converging (scripts/check_numbers.py compares
+# whole runs of both builds with their snapshots).
+BUNDLED_SECONDS = 4.0
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list_bundled_scenarios())
 def test_builds_agree_on_every_bundled_scenario(name):
-    _assert_same(load_scenario(name=name))
+    duration = min(load_scenario(name=name).duration, BUNDLED_SECONDS)
+    _assert_same(load_scenario(name=name, overrides=[f"duration={duration}"]))

@@ -518,3 +518,16 @@ def test_a_scalar_broadcasts_to_every_robot():
     )
     np.testing.assert_array_equal(scenario.masses(), np.full(8, 1.5))
     np.testing.assert_array_equal(scenario.K_r_values(), np.full(8, 50.0))
+
+
+@pytest.mark.parametrize("gain", ["-1.0", "2.2e-309", "1e-12"])
+def test_an_adaptation_gain_is_zero_or_a_usable_positive_number(gain):
+    # V divides by it (eq. 29): 2.2e-309 made V overflow (a mutated scenario).
+    with pytest.raises(
+        ScenarioError,
+        match=r"controller\.adaptation_gain must be 0 or in \[1e-09, 1e\+09\]",
+    ):
+        load_scenario(
+            name="paper_sync", overrides=[f"controller.adaptation_gain={gain}"]
+        )
+    load_scenario(name="paper_sync", overrides=["controller.adaptation_gain=0"])

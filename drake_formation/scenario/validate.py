@@ -204,7 +204,13 @@ def _validate_controller(controller: Controller, count: int, duration) -> None:
     _check_positive(
         "controller.heading_velocity_deadband", controller.heading_velocity_deadband
     )
-    _check_nonnegative("controller.adaptation_gain", controller.adaptation_gain)
+    # 0 turns adaptation off; V divides by it (eq. 29), so a positive gain
+    # must not be so small that the division overflows.
+    gain = controller.adaptation_gain
+    if not (gain == 0 or (_finite(gain) and SMALLEST <= gain <= LARGEST)):
+        _fail(
+            "controller.adaptation_gain", f"0 or in [{SMALLEST:g}, {LARGEST:g}]", gain
+        )
     for path, value in _entries(
         "controller.initial_mass_estimate",
         controller.initial_mass_estimate,
