@@ -88,7 +88,7 @@ _RULES = {
 }
 
 
-def parameter_values(name: str, value, count: int, shared: bool) -> np.ndarray:
+def checked_values(name: str, value, count: int, shared: bool) -> np.ndarray:
     """Returns ``value`` of Context parameter ``name`` (a number, or one
     per robot) as (count,) floats, checked as the scenario's field is
     (:data:`PARAMETER_FIELDS`); ``shared``: one number for all robots.
@@ -224,16 +224,16 @@ class ClosedLoop:
         ValueError (one line) for an unknown name, or a value the field's
         checks refuse. In a random Context a value that the uncertainty
         draws is the drawn one, whatever the parameter holds."""
-        found = False
+        values = None
         for system, robots in self.parameterized:
             slices = system.parameter_slices()
             if name not in slices:
                 continue
-            found = True
             part = slices[name]
             size = part.stop - part.start
-            shared = name in system.shared_parameters()
-            values = parameter_values(name, value, self.count, shared=shared)
+            if values is None:  # every system of the name has one layout
+                shared = name in system.shared_parameters()
+                values = checked_values(name, value, self.count, shared=shared)
             picked = values[robots] if size == len(robots) else values[:size]
             parameters = system.GetMyMutableContextFromRoot(
                 root_context
@@ -241,7 +241,7 @@ class ClosedLoop:
             vector = parameters.CopyToVector()
             vector[part] = picked
             parameters.SetFromVector(vector)
-        if not found:
+        if values is None:
             raise self._unknown(name)
 
     def parameter_values(self, root_context, name: str) -> np.ndarray:
@@ -269,11 +269,15 @@ class ClosedLoop:
             raise self._unknown(name)
         return out
 
+    def parameter_names(self) -> set:
+        """The names :meth:`set_parameter` takes in this diagram."""
+        return {
+            n for system, _ in self.parameterized for n in system.parameter_slices()
+        }
+
     def _unknown(self, name: str) -> ValueError:
-        known = sorted(
-            {n for system, _ in self.parameterized for n in system.parameter_slices()}
-        )
-        return ValueError(f"unknown parameter {name!r}; known: {', '.join(known)}")
+        known = ", ".join(sorted(self.parameter_names()))
+        return ValueError(f"unknown parameter {name!r}; known: {known}")
 
     def set_initial_state(self, root_context, positions, headings) -> None:
         """Puts robots at rest at ``positions`` (n, 2) m and ``headings`` (n,)

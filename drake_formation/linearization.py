@@ -102,34 +102,33 @@ def _period_map_jacobian(diagram, context, period: float) -> np.ndarray:
         raise ValueError(f"linearize: {_first_line(error)}") from None
     ad_context = ad.CreateDefaultContext()
     ad_context.SetTimeStateAndParametersFrom(context)
-    groups = [
-        context.get_discrete_state(k).value().copy()
-        for k in range(context.num_discrete_state_groups())
-    ]
-    x0 = np.concatenate([context.get_continuous_state_vector().CopyToVector(), *groups])
-    x = InitializeAutoDiff(x0).ravel()
+    x = InitializeAutoDiff(_state(context)).ravel()
     start = context.num_continuous_states()
     ad_context.SetContinuousState(x[:start])
-    for k, group in enumerate(groups):
-        ad_context.SetDiscreteState(k, x[start : start + group.size])
-        start += group.size
+    for k in range(context.num_discrete_state_groups()):
+        size = context.get_discrete_state(k).size()
+        ad_context.SetDiscreteState(k, x[start : start + size])
+        start += size
     simulator = Simulator_[AutoDiffXd](ad, ad_context)
     ResetIntegratorFromFlags(simulator, "runge_kutta2", AutoDiffXd(period))
     simulator.Initialize()
     t0 = context.get_time()
     # The updates at t0 + h are the next period's.
     simulator.AdvanceTo(t0 + period)
-    end = simulator.get_context()
-    x1 = np.concatenate(
+    return ExtractGradient(_state(simulator.get_context()))
+
+
+def _state(context) -> np.ndarray:
+    """The continuous state, then every discrete group, as one vector."""
+    return np.concatenate(
         [
-            end.get_continuous_state_vector().CopyToVector(),
+            context.get_continuous_state_vector().CopyToVector(),
             *(
-                end.get_discrete_state(k).CopyToVector()
-                for k in range(end.num_discrete_state_groups())
+                context.get_discrete_state(k).CopyToVector()
+                for k in range(context.num_discrete_state_groups())
             ),
         ]
     )
-    return ExtractGradient(x1)
 
 
 def _leaves(system, path=()):

@@ -208,12 +208,7 @@ class RunNumbers:
             draws = built.uncertainty.sample(root_context)[1]
             per_robot["drawn_gain"] = draws[:, layout.DRAWN_GAIN]
         geometry = {}
-        known = {
-            name
-            for system, _ in built.parameterized
-            for name in system.parameter_slices()
-        }
-        if "wheel_radius" in known:
+        if "wheel_radius" in built.parameter_names():
             geometry = {
                 name: float(built.parameter_values(root_context, name)[0])
                 for name in ("wheel_radius", "half_wheel_base")

@@ -18,6 +18,7 @@ from drake_formation.closed_loop import (
     TELEMETRY_SLICES,
 )
 from drake_formation.model import law, stability
+from drake_formation.model.events import fleet_status
 from drake_formation.model.formation import make_formation
 from drake_formation.numbers import check_structure, write_numbers
 from drake_formation.result import BLOCK, Result, RunNumbers, analyze, edge_active
@@ -177,11 +178,11 @@ def simulate_batch(
     already); by default ``cache.diagram_for(scenario, copies=B)``: one
     diagram serves many batches, each from a new Context.
     """
-    samples = list(samples)
-    if len(samples) != len(list(seeds)):
+    samples, seeds = list(samples), list(seeds)
+    if len(samples) != len(seeds):
         raise ValueError(
             f"simulate_batch takes as many samples as seeds, got {len(samples)} "
-            f"samples and {len(list(seeds))} seeds"
+            f"samples and {len(seeds)} seeds"
         )
     t, data, reasons, numbers = _run_batch(scenario, seeds, built, progress)
     return [
@@ -276,7 +277,10 @@ def _batch_metrics(scenario, numbers, t, q, band, formation) -> list[dict]:
     ``formation`` is :func:`_formation_terms` at the times t."""
     q = q.swapaxes(0, 1)
     reference, smallest = formation
-    active = np.stack([copy.actuator_gains(t)[0] for copy in numbers])
+    # One plan for every copy: who is active is the same in all of them.
+    plan = numbers[0].plan
+    one = fleet_status(t, len(numbers[0].mass), plan.faults, plan.abandon)[0]
+    active = np.broadcast_to(one, (len(numbers), *one.shape))
     e = reference.q_desired - q
     graph = scenario.graph()
     if graph.repair:
